@@ -23,7 +23,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from mt_gait.gait import GaitParams, GaitRunner, check_gait_params
-from mt_robot.joint_state_wire import JointStateFrames
+from mt_robot.wire import JointStateFrames
 from mt_robot.clock_ticker import ClockTicker
 from mt_robot.description import load_robot
 from mt_robot.node_support import (ParamSpec, StartupError, declare_parameters,
@@ -77,7 +77,7 @@ class GaitNode(Node):
         self.runner = GaitRunner(self.robot, params)
         self._autostart = values["autostart"]
 
-        # serialized once, stamped and filled per tick (see mt_robot.joint_state_wire)
+        # serialized once, stamped and filled per tick (see mt_robot.wire)
         self._commands = JointStateFrames(self.robot.joint_names, ("position", "velocity"))
         self._contacts = JointStateFrames(self.robot.leg_names, ("position",))
         self._command_pub = self.create_publisher(JointState, "joint_commands", 10)
