@@ -29,7 +29,6 @@ import threading  # noqa: E402
 import time  # noqa: E402
 from dataclasses import replace  # noqa: E402
 
-import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rcl_interfaces.msg import SetParametersResult  # noqa: E402
@@ -45,7 +44,7 @@ from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from mt_robot.description import load_robot  # noqa: E402
-from mt_robot.joint_state_wire import JointStateFrames  # noqa: E402
+from mt_robot.wire import ClockFrame, JointStateFrames, OdometryFrame  # noqa: E402
 from mt_robot.node_support import (ParamSpec, StartupError, declare_parameters,  # noqa: E402
                                    robot_parameters)
 from mt_robot.paramfile import ConfigError  # noqa: E402
@@ -222,16 +221,15 @@ class SimBridgeNode(Node):
 
     def take_commands(self) -> None:
         """Merge every joint command that arrived into the command in force; a bad one is
-        counted and warned about (throttled), and changes nothing."""
+        counted and warned about (throttled), and changes nothing. Taken serialized and
+        decoded by the filter: rclpy's conversion to a message costs more."""
         while True:
             with self._commands.handle:
-                taken = self._commands.handle.take_message(JointState, False)
+                taken = self._commands.handle.take_message(JointState, True)
             if taken is None:
                 return
-            msg = taken[0]
-            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             try:
-                self.filter.accept(msg.name, msg.position, msg.velocity, stamp)
+                self.filter.accept_serialized(taken[0])
             except BadCommand as err:
                 if self._warn.ready():
                     self.get_logger().warning(
@@ -293,28 +291,25 @@ class SimBridgeNode(Node):
 
 
 class Publisher:
-    """Fills and publishes the bridge's measurement messages (reused message objects)."""
+    """Publishes the bridge's measurements, each message type pre-serialized
+    (:mod:`mt_robot.wire`): rclpy's conversion of a message costs as much as a light robot's
+    physics step."""
 
     def __init__(self, node: SimBridgeNode):
         self.node = node
         robot = node.robot
-        self.clock = Clock()
-        # serialized once, stamped and filled per publication (mt_robot.joint_state_wire)
+        self.clock = ClockFrame()
         self.joints = JointStateFrames(robot.joint_names, ("position", "velocity", "effort"))
         self.contacts = JointStateFrames(robot.leg_names, ("position", "effort"))
-        self.odom = Odometry()
-        self.odom.header.frame_id = "odom"
-        self.odom.child_frame_id = "base_link"
+        self.odom = OdometryFrame("odom", "base_link")
+        self.stamp_ns = 0   # the last /clock value, the stamp of the state
 
     def publish_clock(self, time_ns: int) -> None:
-        self.clock.clock.sec, self.clock.clock.nanosec = divmod(time_ns, 1_000_000_000)
-        self.node.clock_pub.publish(self.clock)
+        self.stamp_ns = time_ns
+        self.node.clock_pub.publish(self.clock.pack(time_ns))
 
     def publish_state(self) -> None:
-        session = self.node.session
-        world = session.world
-        stamp = self.clock.clock
-        stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        world, stamp_ns = self.node.session.world, self.stamp_ns
         joints = world.joint_sample()
         self.node.joint_pub.publish(self.joints.pack(stamp_ns, joints.position,
                                                      joints.velocity, joints.effort))
@@ -322,18 +317,11 @@ class Publisher:
         self.node.contact_pub.publish(self.contacts.pack(stamp_ns, contacts.in_contact,
                                                          contacts.normal_force))
         base = world.base_state()
-        odom = self.odom
-        odom.header.stamp = stamp
-        position, orientation = odom.pose.pose.position, odom.pose.pose.orientation
-        position.x, position.y, position.z = base.position.tolist()
-        orientation.x, orientation.y, orientation.z, orientation.w = base.orientation.tolist()
-        rotation = _rotation(base.orientation)
-        linear, angular = rotation.T @ base.linear_velocity, rotation.T @ base.angular_velocity
-        odom.twist.twist.linear.x, odom.twist.twist.linear.y, odom.twist.twist.linear.z = \
-            linear.tolist()
-        odom.twist.twist.angular.x, odom.twist.twist.angular.y, odom.twist.twist.angular.z = \
-            angular.tolist()
-        self.node.odom_pub.publish(odom)
+        orientation = base.orientation.tolist()
+        self.node.odom_pub.publish(self.odom.pack(
+            stamp_ns, base.position.tolist(), orientation,
+            _in_body_frame(orientation, base.linear_velocity.tolist()),
+            _in_body_frame(orientation, base.angular_velocity.tolist())))
 
 
 def run_loop(node: SimBridgeNode) -> None:
@@ -345,6 +333,7 @@ def run_loop(node: SimBridgeNode) -> None:
     wait_began = None    # wall time the clock began waiting for a command
     repeated = 0.0       # wall time /clock was last republished while waiting
     last = None          # (wall, CPU) time of the previous iteration, while the trial runs
+    gait = None          # the gait_parameters the trial's steady part was last set from
     while node.context.ok():
         now = (time.perf_counter(), time.process_time())
         if last is not None:
@@ -354,7 +343,7 @@ def run_loop(node: SimBridgeNode) -> None:
         with wake:
             while node.reset_requests:
                 node.handle_reset(node.reset_requests.pop(0))
-                anchor = None
+                anchor = gait = None
                 out.publish_clock(session.time_ns)
                 out.publish_state()
             if session.finished():
@@ -389,12 +378,14 @@ def run_loop(node: SimBridgeNode) -> None:
             out.publish_clock(session.time_ns)
         if publish:
             out.publish_state()
-        _track_steady_start(node)
+        if node.gait is not gait:   # new gait parameters, or a new trial
+            gait = node.gait
+            _track_steady_start(node)
     if last is not None:
         session.trial.add_time(time.perf_counter() - last[0], time.process_time() - last[1])
     if session.finished():
         out.publish_state()
-        node.get_logger().info(session.trial.summary(node.gait_period()).line())
+        node.get_logger().info(session.summary(node.gait_period()).line())
         node.flush()
 
 
@@ -430,13 +421,15 @@ def _no_callback(_msg) -> None:
     """The callback of the subscription the physics loop takes from (never called)."""
 
 
-def _rotation(quaternion: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a unit quaternion (x, y, z, w)."""
+def _in_body_frame(quaternion: list[float], vector: list[float]) -> tuple[float, ...]:
+    """World-frame ``vector`` in the frame of orientation ``quaternion`` (x, y, z, w, unit):
+    the transposed rotation matrix times the vector (plain floats: numpy's per-call cost is
+    larger than the arithmetic)."""
     x, y, z, w = quaternion
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    a, b, c = vector
+    return ((1 - 2 * (y * y + z * z)) * a + 2 * (x * y + z * w) * b + 2 * (x * z - y * w) * c,
+            2 * (x * y - z * w) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z + x * w) * c,
+            2 * (x * z + y * w) * a + 2 * (y * z - x * w) * b + (1 - 2 * (x * x + y * y)) * c)
 
 
 def main(args: list[str] | None = None) -> int:

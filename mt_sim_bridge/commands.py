@@ -1,8 +1,9 @@
 """Joint commands for the simulated robot (pure: no rclpy).
 
 :class:`CommandFilter` checks an incoming ``joint_commands`` message (its name, position,
-velocity and stamp fields) and merges it into the command in force; a bad message is
-rejected whole with the reason, so the world keeps the last good command.
+velocity and stamp fields, or its serialized bytes) and merges it into the command in
+force; a bad message is rejected whole with the reason, so the world keeps the last good
+command.
 :class:`LockstepSchedule` says at which sim times a command falls due, so lock-step pacing
 waits exactly where the commanding node's timer fires.
 """
@@ -14,6 +15,8 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+
+from mt_robot.wire import JointStateReader
 
 
 class BadCommand(ValueError):
@@ -45,6 +48,11 @@ class CommandFilter:
         n = len(self.joint_names)
         self.command = Command(np.zeros(n), np.zeros(n), -1)
         self.rejected = 0
+        self._reader = JointStateReader()
+        # The last name list that passed its checks and its indices: a commander sends the
+        # same names every time, and the reader returns the same tuple for them.
+        self._names: tuple[str, ...] | None = None
+        self._indices = np.zeros(0, dtype=int)
 
     def accept(self, names: Sequence[str], positions: Sequence[float],
                velocities: Sequence[float], stamp_ns: int) -> Command:
@@ -62,8 +70,37 @@ class CommandFilter:
         self.command = Command(new_positions, new_velocities, int(stamp_ns))
         return self.command
 
+    def accept_serialized(self, data: bytes) -> Command:
+        """:meth:`accept` for a serialized (CDR) JointState; a malformed one is a
+        :class:`BadCommand` too."""
+        try:
+            msg = self._reader.read(data)
+        except ValueError as err:
+            self.rejected += 1
+            raise BadCommand(f"malformed message: {err}") from None
+        return self.accept(msg.names, msg.position, msg.velocity, msg.stamp_ns)
+
     def _check(self, names, positions, velocities):
-        names, positions, velocities = list(names), list(positions), list(velocities)
+        indices = self._indices_of(names)
+        try:
+            positions = np.asarray(positions, dtype=float)
+            velocities = np.asarray(velocities, dtype=float)
+        except (TypeError, ValueError):
+            raise BadCommand("a position or velocity is not a number") from None
+        if positions.shape != indices.shape:
+            raise BadCommand(f"{positions.size} positions for {indices.size} names")
+        if velocities.size and velocities.shape != indices.shape:
+            raise BadCommand(f"{velocities.size} velocities for {indices.size} names")
+        if not (np.isfinite(positions).all() and np.isfinite(velocities).all()):
+            raise BadCommand("a position or velocity is not finite")
+        return indices, positions, velocities if velocities.size else 0.0
+
+    def _indices_of(self, names) -> np.ndarray:
+        """The description indices of ``names``; :class:`BadCommand` unless each is a joint
+        named once."""
+        names = tuple(names)
+        if names is self._names or names == self._names:
+            return self._indices
         if not names:
             raise BadCommand("no joint names")
         unknown = [name for name in names if name not in self._index]
@@ -71,16 +108,9 @@ class CommandFilter:
             raise BadCommand(f"unknown joint(s) {unknown}")
         if len(set(names)) != len(names):
             raise BadCommand("a joint is named twice")
-        if len(positions) != len(names):
-            raise BadCommand(f"{len(positions)} positions for {len(names)} names")
-        if velocities and len(velocities) != len(names):
-            raise BadCommand(f"{len(velocities)} velocities for {len(names)} names")
-        values = [*positions, *velocities]
-        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
-            raise BadCommand("a position or velocity is not finite")
-        indices = np.array([self._index[name] for name in names])
-        velocities = velocities or [0.0] * len(names)
-        return indices, np.array(positions, dtype=float), np.array(velocities, dtype=float)
+        self._names = names
+        self._indices = np.array([self._index[name] for name in names])
+        return self._indices
 
 
 class LockstepSchedule:

@@ -12,7 +12,7 @@ from mt_robot.description import RobotDescription
 from mt_sim_bridge.commands import Command, LockstepSchedule
 from mt_sim_bridge.config import SimConfig
 from mt_sim_bridge.terrain import Terrain
-from mt_sim_bridge.trial import TrialMeter
+from mt_sim_bridge.trial import TrialMeter, TrialSummary
 from mt_sim_bridge.world import World
 
 
@@ -86,8 +86,14 @@ class SimSession:
         self.world.step(self._steps_per_control)
         self.steps += self._steps_per_control
         self.control_steps += 1
-        self.trial.sample(self.time, *self.world.base_xy())
+        if self.trial.needs_sample(self.time):
+            self.trial.sample(self.time, *self.world.base_xy())
         return self.control_steps % self._controls_per_publish == 0
+
+    def summary(self, period: float | None) -> TrialSummary:
+        """The trial's figures up to now (``period``: the gait period, s, if known)."""
+        self.trial.sample(self.time, *self.world.base_xy())
+        return self.trial.summary(period)
 
     def finished(self) -> bool:
         """True once ``max_sim_time`` (if not 0) is reached."""

@@ -63,6 +63,11 @@ class TrialMeter:
         if self._steady_x is not None and self._steady_x[0] < self.steady_from:
             self._steady_x = None
 
+    def needs_sample(self, t: float) -> bool:
+        """Whether a sample at sim time ``t`` is needed before the summary: the first one
+        of the steady part is (the summary samples the end itself)."""
+        return self._steady_x is None and t >= self.steady_from
+
     def sample(self, t: float, x: float, y: float) -> None:
         """The head was at ``(x, y)`` at sim time ``t``."""
         if self._steady_x is None and t >= self.steady_from:

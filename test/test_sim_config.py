@@ -116,3 +116,33 @@ def test_trial_meter_measures_the_steady_part():
     assert summary.cpu_factor == pytest.approx(20.0)
     assert "0.4000 body lengths per cycle" in summary.line()
     assert meter.summary(period=None).bl_per_cycle is None
+
+
+def test_serialized_commands_are_decoded_checked_and_merged():
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    commands = CommandFilter(JOINTS)
+    msg = JointState(name=["c", "a"], position=[3.0, 1.0], velocity=[0.3, 0.1])
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 2, 5
+    command = commands.accept_serialized(serialize_message(msg))
+    np.testing.assert_array_equal(command.positions, [1.0, 0.0, 3.0])
+    np.testing.assert_array_equal(command.velocities, [0.1, 0.0, 0.3])
+    assert command.stamp_ns == 2_000_000_005
+    msg.position = [4.0, math.nan]   # same names, a bad value: rejected, counted
+    with pytest.raises(BadCommand, match="not finite"):
+        commands.accept_serialized(serialize_message(msg))
+    with pytest.raises(BadCommand, match="malformed message: truncated"):
+        commands.accept_serialized(serialize_message(msg)[:60])
+    assert commands.rejected == 2 and commands.command is command
+
+
+def test_a_repeated_name_list_is_checked_once_but_a_changed_one_again():
+    commands = CommandFilter(JOINTS)
+    commands.accept(("a", "b"), [1.0, 2.0], [], 1)
+    commands.accept(("a", "b"), [3.0, 4.0], [], 2)
+    np.testing.assert_array_equal(commands.command.positions, [3.0, 4.0, 0.0])
+    with pytest.raises(BadCommand, match="named twice"):
+        commands.accept(("b", "b"), [1.0, 2.0], [], 3)
+    with pytest.raises(BadCommand, match="not a number"):
+        commands.accept(("a",), ["x"], [], 4)
+    assert commands.rejected == 2 and commands.command.stamp_ns == 2
