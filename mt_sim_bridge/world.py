@@ -222,6 +222,9 @@ class World:
         self._call("setJointMotorControlArray", self._body, self._knees,
                    p.VELOCITY_CONTROL, forces=[0.0] * len(self._knees))
         self._efforts = [joint.effort for joint in robot.joints]
+        self._position_gains = [self.settings.position_gain] * len(self._actuated)
+        self._velocity_gains = [1.0] * len(self._actuated)   # velocity fed forward
+        self._no_velocity = np.zeros(len(self._actuated))
         self._movable = sorted([*self._actuated, *self._knees])  # mass matrix joint order
         self._servo: ServoLaw | None = None
         self._stable_servo: StableServo | None = None
@@ -248,17 +251,19 @@ class World:
         joints, description order. Positions are clamped to each joint's limits; the
         command holds until the next call."""
         n = len(self._actuated)
-        positions = np.clip(np.asarray(positions, dtype=float), self._lower, self._upper)
-        velocities = np.zeros(n) if velocities is None else np.asarray(velocities, float)
+        positions = np.asarray(positions, dtype=float)
+        velocities = self._no_velocity if velocities is None \
+            else np.asarray(velocities, dtype=float)
         if positions.shape != (n,) or velocities.shape != (n,) \
-                or not (np.all(np.isfinite(positions)) and np.all(np.isfinite(velocities))):
+                or not (np.isfinite(positions).all() and np.isfinite(velocities).all()):
             raise ValueError(f"expected {n} finite positions and velocities")
-        gain = self.settings.position_gain
         self._servo = None
-        self._call("setJointMotorControlArray", self._body, self._actuated,
-                   self._p.POSITION_CONTROL, targetPositions=positions.tolist(),
-                   targetVelocities=velocities.tolist(), forces=self._efforts,
-                   positionGains=[gain] * n, velocityGains=[1.0] * n)
+        self._p.setJointMotorControlArray(
+            self._body, self._actuated, self._p.POSITION_CONTROL,
+            targetPositions=np.minimum(np.maximum(positions, self._lower), self._upper).tolist(),
+            targetVelocities=velocities.tolist(), forces=self._efforts,
+            positionGains=self._position_gains, velocityGains=self._velocity_gains,
+            physicsClientId=self._client)
 
     def servo(self, law: ServoLaw) -> None:
         """Drive the actuated joints by torque from now on: every step applies each joint's
@@ -337,11 +342,10 @@ class World:
     def joint_sample(self) -> JointSample:
         """Measured position, velocity and motor torque of the actuated joints (in servo
         mode, the torque of the servo law in the last step)."""
-        states = self._call("getJointStates", self._body, self._actuated)
-        torque = np.array([s[3] for s in states]) if self._servo is None \
-            else self._servo_torque.copy()
-        return JointSample(np.array([s[0] for s in states]), np.array([s[1] for s in states]),
-                           torque)
+        positions, velocities, _, torques = zip(*self._call("getJointStates", self._body,
+                                                            self._actuated))
+        torque = np.array(torques) if self._servo is None else self._servo_torque.copy()
+        return JointSample(np.array(positions), np.array(velocities), torque)
 
     def knee_positions(self) -> np.ndarray:
         """Fold angle of each passive knee, leg order, rad."""
