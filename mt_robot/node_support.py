@@ -86,12 +86,17 @@ def declare_parameters(node: Node, specs: tuple[ParamSpec, ...]) -> dict[str, An
         try:
             values[spec.name] = node.declare_parameter(
                 spec.name, spec.default, spec.descriptor()).value
-        except (InvalidParameterValueException, InvalidParameterTypeException):
+        except (InvalidParameterValueException, InvalidParameterTypeException) as err:
             # rclpy's exceptions do not carry the rejected value; the override table does.
             override = node._parameter_overrides.get(spec.name)
             value = override.value if override is not None else spec.default
+            hint = ""
+            if isinstance(err, InvalidParameterTypeException) and isinstance(spec.default,
+                                                                             float) \
+                    and isinstance(value, int) and not isinstance(value, bool):
+                hint = f" (a double parameter: write {float(value)!r}, not {value})"
             raise StartupError(f"parameter {spec.name} = {value!r} is not allowed; expected "
-                               f"{spec.allowed()}") from None
+                               f"{spec.allowed()}{hint}") from None
     return values
 
 

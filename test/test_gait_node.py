@@ -136,6 +136,8 @@ def test_good_live_change_is_published(gait, ros_node):
                               "from 1 to 16"),
     (["-p", "direction:=0"], "parameter direction = 0 is not allowed; expected one of [-1, 1]"),
     (["-p", "duty_factor:=fast"], "parameter duty_factor = 'fast' is not allowed"),
+    (["-p", "period:=2"], "parameter period = 2 is not allowed; expected a number from 0.2 to "
+                          "20.0 s (a double parameter: write 2.0, not 2)"),
     (["-p", "lift_amplitude:=1.4"], "lift_amplitude: 1.4 rad exceeds the lift joint limit"),
     (["-p", "robot_config:=/nonexistent.yaml"], "cannot read /nonexistent.yaml"),
 ])
