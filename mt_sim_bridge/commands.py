@@ -91,7 +91,7 @@ class CommandFilter:
             raise BadCommand(f"{positions.size} positions for {indices.size} names")
         if velocities.size and velocities.shape != indices.shape:
             raise BadCommand(f"{velocities.size} velocities for {indices.size} names")
-        if not (np.isfinite(positions).all() and np.isfinite(velocities).all()):
+        if not all_finite(positions, velocities):
             raise BadCommand("a position or velocity is not finite")
         return indices, positions, velocities if velocities.size else 0.0
 
@@ -111,6 +111,12 @@ class CommandFilter:
         self._names = names
         self._indices = np.array([self._index[name] for name in names])
         return self._indices
+
+
+def all_finite(*arrays: np.ndarray) -> bool:
+    """True if every value of the float ``arrays`` is finite (for the few dozen values of a
+    command, plain floats are quicker than numpy's reductions)."""
+    return all(math.isfinite(value) for array in arrays for value in array.tolist())
 
 
 class LockstepSchedule:

@@ -43,6 +43,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from mt_robot.description import RobotDescription
+from mt_sim_bridge.commands import all_finite
 from mt_sim_bridge.servo import ServoLaw, StableServo
 from mt_sim_bridge.terrain import SettingError, Terrain
 
@@ -255,7 +256,7 @@ class World:
         velocities = self._no_velocity if velocities is None \
             else np.asarray(velocities, dtype=float)
         if positions.shape != (n,) or velocities.shape != (n,) \
-                or not (np.isfinite(positions).all() and np.isfinite(velocities).all()):
+                or not all_finite(positions, velocities):
             raise ValueError(f"expected {n} finite positions and velocities")
         self._servo = None
         self._p.setJointMotorControlArray(
