@@ -93,7 +93,7 @@ class CommandFilter:
             raise BadCommand(f"{velocities.size} velocities for {indices.size} names")
         if not all_finite(positions, velocities):
             raise BadCommand("a position or velocity is not finite")
-        return indices, positions, velocities if velocities.size else 0.0
+        return indices, positions, (velocities if velocities.size else 0.0)
 
     def _indices_of(self, names) -> np.ndarray:
         """The description indices of ``names``; :class:`BadCommand` unless each is a joint
