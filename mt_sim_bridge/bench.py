@@ -191,9 +191,11 @@ def print_row(n, raw, bridge, lockstep) -> None:
 def print_verdict(rows) -> None:
     ratios = [bridge[0] / raw[0] for _, raw, bridge, _ in rows]
     cpu_ratios = [bridge[1] / raw[1] for _, raw, bridge, _ in rows]
+    short = [n for (n, *_), ratio in zip(rows, ratios) if ratio < TARGET_RATIO]
     print(f"bridge/raw: median {statistics.median(ratios):.2f} (per CPU s "
-          f"{statistics.median(cpu_ratios):.2f}; target >= {TARGET_RATIO}): "
-          f"{'met' if min(ratios) >= TARGET_RATIO else 'NOT met'}")
+          f"{statistics.median(cpu_ratios):.2f}; target >= {TARGET_RATIO} for every N): "
+          + ("met" if not short else
+             f"NOT met for N = {', '.join(map(str, short))}"))
     for n, _, bridge, _ in rows:
         if n == 8:
             rtf = bridge[0] / STEPS_PER_SECOND
