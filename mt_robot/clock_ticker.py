@@ -10,8 +10,14 @@ services and parameters. The ticker keeps rcl timers' semantics:
   the first tick is the first grid point after the ticker was created, as an rcl timer's;
 * a late tick runs as soon as possible (at the clock's time then) and missed ticks are
   skipped, never bunched;
-* on sim time it wakes on every ``/clock`` update (a clock jump callback), on system time
-  it sleeps until the next grid point.
+* on sim time it wakes on every ``/clock`` message, on system time it sleeps until the
+  next grid point.
+
+On sim time the ticker takes ``/clock`` itself, from a subscription of its own that it waits
+on in its thread (an rcl wait set, as ``rclpy.wait_for_message`` does): through the node's
+executor a ``/clock`` message reaches the ticker about 0.7 ms after it arrives, which a
+lock-step simulator waits for at every command. The node's clock is still set by its time
+source as usual; the ticker ticks at the newest of the two.
 
 On system time the loop reads ``time.time_ns()`` (what the ROS clock reads when no sim time
 is active) and sleeps with ``time.sleep``: an rclpy ``Clock.now()`` and an ``Event.wait`` with
@@ -23,12 +29,30 @@ import threading
 import time
 from typing import Callable
 
-from rclpy.clock import JumpThreshold
-from rclpy.duration import Duration
+from rclpy.callback_groups import CallbackGroup
+from rclpy.guard_condition import GuardCondition
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from mt_robot.wire import ClockFrame
 
 #: Longest wait between two looks at the clock (s): bounds the reaction to a shutdown.
 MAX_WAIT = 0.1
+
+
+class _TakenByTheTicker(CallbackGroup):
+    """A callback group no executor runs: the ticker takes its messages itself."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
 
 
 class ClockTicker:
@@ -38,17 +62,20 @@ class ClockTicker:
 
     def __init__(self, node: Node, period_ns: int, tick: Callable[[int], None],
                  on_error: Callable[[BaseException], None]):
+        self._node = node
         self._clock = node.get_clock()
         self._context = node.context
         self._period = period_ns
         self._tick = tick
         self._on_error = on_error
-        self._moved = threading.Event()
         self._stopped = threading.Event()
-        self._jump = self._clock.create_jump_callback(
-            JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=None,
-                          on_clock_change=True),
-            post_callback=lambda _jump: self._moved.set())
+        # /clock as rclpy's time source subscribes it: best effort, the newest only
+        self._clock_sub = node.create_subscription(
+            Clock, "/clock", _no_callback, QoSProfile(depth=1,
+                                                      reliability=ReliabilityPolicy.BEST_EFFORT),
+            callback_group=_TakenByTheTicker(), raw=True)
+        self._wake = GuardCondition(None, None, context=node.context)   # wakes a stop
+        self._sim_ns = 0   # the newest /clock value taken
         created = self._clock.now().nanoseconds
         # The grid starts at creation: looking first at a later clock (the first /clock of a
         # lock-step simulator may already be past the first grid point) must not skip it.
@@ -58,18 +85,15 @@ class ClockTicker:
 
     def _run(self) -> None:
         next_tick = self._first_tick
+        wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, self._context.handle)
         while not self._stopped.is_set() and self._context.ok():
             sim_time = self._clock.ros_time_is_active
-            if sim_time:
-                self._moved.clear()  # before reading the clock: no update can be missed
-                now = self._clock.now().nanoseconds
-            else:
-                now = time.time_ns()
+            now = self._sim_now() if sim_time else time.time_ns()
             if now - next_tick >= self._period:  # more than a period late: skip missed ticks
                 next_tick = now - now % self._period
             if now < next_tick:
                 if sim_time:
-                    self._moved.wait(MAX_WAIT)
+                    self._wait_for_clock(wait_set)
                 else:
                     time.sleep(min((next_tick - now) * 1e-9, MAX_WAIT))
                 continue
@@ -81,10 +105,36 @@ class ClockTicker:
                 return
             next_tick += self._period
 
+    def _sim_now(self) -> int:
+        """The sim time: the newest /clock value taken or the node clock's, if later."""
+        while True:
+            with self._clock_sub.handle:
+                taken = self._clock_sub.handle.take_message(Clock, True)
+            if taken is None:
+                break
+            try:
+                self._sim_ns = max(self._sim_ns, ClockFrame.unpack(taken[0]))
+            except ValueError:
+                pass   # not a Clock: the node's time source ignores nothing we could use
+        return max(self._sim_ns, self._clock.now().nanoseconds)
+
+    def _wait_for_clock(self, wait_set) -> None:
+        """Block until a /clock message arrives, :meth:`stop` is called, or MAX_WAIT."""
+        with self._clock_sub.handle, self._wake.handle:
+            wait_set.clear_entities()
+            wait_set.add_subscription(self._clock_sub.handle)
+            wait_set.add_guard_condition(self._wake.handle)
+            wait_set.wait(round(MAX_WAIT * 1e9))
+
     def stop(self) -> None:
         """End the thread (after the tick in progress, or within ``MAX_WAIT``) and release
-        the clock callback."""
+        the clock subscription."""
         self._stopped.set()
-        self._moved.set()
+        self._wake.trigger()
         self._thread.join()
-        self._jump.unregister()
+        self._node.destroy_subscription(self._clock_sub)
+        self._wake.destroy()
+
+
+def _no_callback(_msg) -> None:
+    """The callback of the subscription the ticker takes from (never called)."""

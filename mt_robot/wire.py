@@ -80,6 +80,16 @@ class ClockFrame:
         """The serialized Clock for ``time_ns`` (integer nanoseconds)."""
         return ENCAPSULATION + struct.pack("<iI", *divmod(time_ns, 10**9))
 
+    @staticmethod
+    def unpack(data: bytes) -> int:
+        """The time of a serialized Clock in integer nanoseconds; :class:`ValueError` if
+        ``data`` is not one."""
+        order = BYTE_ORDERS.get(bytes(data[:2]))
+        if order is None or len(data) < 12:
+            raise ValueError(f"not a CDR Clock: {bytes(data[:12]).hex()!r}")
+        sec, nanosec = struct.unpack_from(order + "iI", data, 4)
+        return sec * 10**9 + nanosec
+
 
 class OdometryFrame:
     """nav_msgs/Odometry messages in ``frame_id`` of ``child_frame_id``, covariances 0

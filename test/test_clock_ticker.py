@@ -61,3 +61,28 @@ def test_ticks_follow_the_grid_of_the_sim_clock(ticking):
     publish(110_000_000)
     wait_until(lambda: len(ticks) == len(expected) + 2, 10, "the next grid tick")
     assert ticks[-2:] == [100_000_000, 110_000_000]
+
+
+def test_the_ticker_takes_clock_itself_without_the_executor():
+    """A lock-step bridge waits for the tick at every command: the ticker reads /clock from
+    its own subscription, so it ticks even while the node's executor is busy (here: not
+    spinning at all), and stop() wakes it at once."""
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("ticker_alone", context=context, parameter_overrides=[
+            Parameter("use_sim_time", value=True)])
+        ticks = []
+        ticker = ClockTicker(node, PERIOD_NS, ticks.append, on_error=pytest.fail)
+        clock = node.create_publisher(Clock, "/clock", 10)
+        wait_until(lambda: clock.get_subscription_count() >= 2, 10, "the /clock readers")
+        for k, now in enumerate([12_500_000, 20_833_333, 33_333_333], start=1):
+            clock.publish(Clock(clock=Time(sec=0, nanosec=now)))
+            wait_until(lambda: len(ticks) == k, 10, f"the tick at {now}")
+        assert ticks == [12_500_000, 20_833_333, 33_333_333]
+        assert node.get_clock().now().nanoseconds == 0   # nobody ran the time source
+        ticker.stop()
+        assert node.count_subscribers("/clock") == 1     # the time source's, not the ticker's
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)

@@ -79,6 +79,17 @@ def test_clock_frame_is_exact_cdr(stamp_ns):
     assert data == bytes(STORE.serialize_cdr(exact, "rosgraph_msgs/msg/Clock"))
     clock = deserialize_message(data, Clock).clock
     assert clock.sec * 10**9 + clock.nanosec == stamp_ns
+    assert ClockFrame.unpack(serialize_message(deserialize_message(data, Clock))) == stamp_ns
+    big_endian = bytes(STORE.serialize_cdr(exact, "rosgraph_msgs/msg/Clock",
+                                           little_endian=False))
+    assert ClockFrame.unpack(big_endian) == stamp_ns
+
+
+def test_a_clock_that_is_not_one_is_refused():
+    data = ClockFrame().pack(5)
+    for bad in (data[:11], b"\x07\x07" + data[2:]):
+        with pytest.raises(ValueError, match="not a CDR Clock"):
+            ClockFrame.unpack(bad)
 
 
 @pytest.mark.parametrize("frames", [("odom", "base_link"), ("", "b"), ("map_frame", "")])
