@@ -14,10 +14,11 @@ services and parameters. The ticker keeps rcl timers' semantics:
   next grid point.
 
 On sim time the ticker takes ``/clock`` itself, from a subscription of its own that it waits
-on in its thread (an rcl wait set, as ``rclpy.wait_for_message`` does): through the node's
-executor a ``/clock`` message reaches the ticker about 0.7 ms after it arrives, which a
-lock-step simulator waits for at every command. The node's clock is still set by its time
-source as usual; the ticker ticks at the newest of the two.
+on in its thread (an rcl wait set, as ``rclpy.wait_for_message`` does). Through the node's
+executor and a clock jump callback, the command for a ``/clock`` message went out 0.81 ms
+after the message (median round trip), and a lock-step simulator waits for that at every
+command; this way it is 0.48 ms. The node's clock is still set by its time source; the
+ticker ticks at the newer of the two times.
 
 On system time the loop reads ``time.time_ns()`` (what the ROS clock reads when no sim time
 is active) and sleeps with ``time.sleep``: an rclpy ``Clock.now()`` and an ``Event.wait`` with
@@ -115,7 +116,7 @@ class ClockTicker:
             try:
                 self._sim_ns = max(self._sim_ns, ClockFrame.unpack(taken[0]))
             except ValueError:
-                pass   # not a Clock: the node's time source ignores nothing we could use
+                pass   # a malformed message: the next one brings the time
         return max(self._sim_ns, self._clock.now().nanoseconds)
 
     def _wait_for_clock(self, wait_set) -> None:
