@@ -14,7 +14,7 @@ services and parameters. The ticker keeps rcl timers' semantics:
   next grid point.
 
 On sim time the ticker takes ``/clock`` itself, from a subscription of its own that it waits
-on in its thread (an rcl wait set, as ``rclpy.wait_for_message`` does). Through the node's
+on in its thread (:mod:`mt_robot.direct_take`). Through the node's
 executor and a clock jump callback, the command for a ``/clock`` message went out 0.81 ms
 after the message (median round trip), and a lock-step simulator waits for that at every
 command; this way it is 0.48 ms. The node's clock is still set by its time source; the
@@ -30,30 +30,15 @@ import threading
 import time
 from typing import Callable
 
-from rclpy.callback_groups import CallbackGroup
-from rclpy.guard_condition import GuardCondition
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
+from mt_robot.direct_take import MessageWaiter, TakenByOwner, no_callback, take_serialized
 from mt_robot.wire import ClockFrame
 
 #: Longest wait between two looks at the clock (s): bounds the reaction to a shutdown.
 MAX_WAIT = 0.1
-
-
-class _TakenByTheTicker(CallbackGroup):
-    """A callback group no executor runs: the ticker takes its messages itself."""
-
-    def can_execute(self, entity) -> bool:
-        return False
-
-    def beginning_execution(self, entity) -> bool:
-        return False
-
-    def ending_execution(self, entity) -> None:
-        pass
 
 
 class ClockTicker:
@@ -72,11 +57,11 @@ class ClockTicker:
         self._stopped = threading.Event()
         # /clock as rclpy's time source subscribes it: best effort, the newest only
         self._clock_sub = node.create_subscription(
-            Clock, "/clock", _no_callback, QoSProfile(depth=1,
-                                                      reliability=ReliabilityPolicy.BEST_EFFORT),
-            callback_group=_TakenByTheTicker(), raw=True)
-        self._wake = GuardCondition(None, None, context=node.context)   # wakes a stop
-        self._sim_ns = 0   # the newest /clock value taken
+            Clock, "/clock", no_callback, QoSProfile(depth=1,
+                                                     reliability=ReliabilityPolicy.BEST_EFFORT),
+            callback_group=TakenByOwner(), raw=True)
+        self._waiter = MessageWaiter(node, self._clock_sub)
+        self._sim_ns = 0   # the time of the last /clock message taken
         created = self._clock.now().nanoseconds
         # The grid starts at creation: looking first at a later clock (the first /clock of a
         # lock-step simulator may already be past the first grid point) must not skip it.
@@ -86,7 +71,6 @@ class ClockTicker:
 
     def _run(self) -> None:
         next_tick = self._first_tick
-        wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, self._context.handle)
         while not self._stopped.is_set() and self._context.ok():
             sim_time = self._clock.ros_time_is_active
             now = self._sim_now() if sim_time else time.time_ns()
@@ -94,7 +78,7 @@ class ClockTicker:
                 next_tick = now - now % self._period
             if now < next_tick:
                 if sim_time:
-                    self._wait_for_clock(wait_set)
+                    self._waiter.wait(MAX_WAIT)   # until the next /clock message
                 else:
                     time.sleep(min((next_tick - now) * 1e-9, MAX_WAIT))
                 continue
@@ -107,35 +91,19 @@ class ClockTicker:
             next_tick += self._period
 
     def _sim_now(self) -> int:
-        """The sim time: the newest /clock value taken or the node clock's, if later."""
-        while True:
-            with self._clock_sub.handle:
-                taken = self._clock_sub.handle.take_message(Clock, True)
-            if taken is None:
-                break
+        """The sim time: the last /clock message's or the node clock's, if later."""
+        while (data := take_serialized(self._clock_sub)) is not None:
             try:
-                self._sim_ns = max(self._sim_ns, ClockFrame.unpack(taken[0]))
+                self._sim_ns = ClockFrame.unpack(data)   # in order: best effort, depth 1
             except ValueError:
                 pass   # a malformed message: the next one brings the time
         return max(self._sim_ns, self._clock.now().nanoseconds)
-
-    def _wait_for_clock(self, wait_set) -> None:
-        """Block until a /clock message arrives, :meth:`stop` is called, or MAX_WAIT."""
-        with self._clock_sub.handle, self._wake.handle:
-            wait_set.clear_entities()
-            wait_set.add_subscription(self._clock_sub.handle)
-            wait_set.add_guard_condition(self._wake.handle)
-            wait_set.wait(round(MAX_WAIT * 1e9))
 
     def stop(self) -> None:
         """End the thread (after the tick in progress, or within ``MAX_WAIT``) and release
         the clock subscription."""
         self._stopped.set()
-        self._wake.trigger()
+        self._waiter.wake()
         self._thread.join()
         self._node.destroy_subscription(self._clock_sub)
-        self._wake.destroy()
-
-
-def _no_callback(_msg) -> None:
-    """The callback of the subscription the ticker takes from (never called)."""
+        self._waiter.destroy()

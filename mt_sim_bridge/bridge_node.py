@@ -32,7 +32,6 @@ from dataclasses import replace  # noqa: E402
 import rclpy  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rcl_interfaces.msg import SetParametersResult  # noqa: E402
-from rclpy.callback_groups import CallbackGroup  # noqa: E402
 from rclpy.duration import Duration  # noqa: E402
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
@@ -44,6 +43,7 @@ from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from mt_robot.description import load_robot  # noqa: E402
+from mt_robot.direct_take import MessageWaiter, TakenByOwner, no_callback, take_serialized  # noqa: E402,E501
 from mt_robot.wire import ClockFrame, JointStateFrames, OdometryFrame  # noqa: E402
 from mt_robot.node_support import (ParamSpec, StartupError, declare_parameters,  # noqa: E402
                                    robot_parameters)
@@ -57,9 +57,6 @@ LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
 #: Wall seconds between re-publications of /clock while the clock stands still (paused,
 #: or lock-step waiting), so a node that joins late still learns the time.
 CLOCK_REPEAT = 0.05
-#: Wall seconds between two looks for a command while the clock waits for one: from the
-#: first to the last as the wait grows (a tenth of the time waited so far).
-COMMAND_POLL = (0.0001, 0.005)
 #: Wall seconds a joint_commands publisher must have been seen before a bridge that waits
 #: for its commander leaves sim time 0: the commander then surely saw the clock at 0, so
 #: its tick grid starts there whether it takes its origin at creation or at its first
@@ -84,19 +81,6 @@ PARAMETERS = (
 )
 SETTING_NAMES = tuple(s.name for s in SETTINGS)
 IMMEDIATE = tuple(s.name for s in SETTINGS if s.applies == "now")
-
-
-class _TakenByTheLoop(CallbackGroup):
-    """A callback group no executor runs: the physics loop takes its messages itself."""
-
-    def can_execute(self, entity) -> bool:
-        return False
-
-    def beginning_execution(self, entity) -> bool:
-        return False
-
-    def ending_execution(self, entity) -> None:
-        pass
 
 
 class SimBridgeNode(Node):
@@ -134,8 +118,9 @@ class SimBridgeNode(Node):
         self.create_publisher(String, "robot_description", LATCHED).publish(
             String(data=self.robot.to_urdf()))
         self.publish_settings()
-        self._commands = self.create_subscription(JointState, "joint_commands", _no_callback,
-                                                  10, callback_group=_TakenByTheLoop())
+        self._commands = self.create_subscription(JointState, "joint_commands", no_callback,
+                                                  10, callback_group=TakenByOwner(), raw=True)
+        self.command_waiter = MessageWaiter(self, self._commands)   # physics thread only
         self.create_subscription(String, "gait_parameters", self._on_gait_parameters, LATCHED)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(Trigger, "~/pause", self._on_pause)
@@ -163,7 +148,7 @@ class SimBridgeNode(Node):
         request = {"done": done, "message": ""}
         with self.wake:
             self.reset_requests.append(request)
-            self.wake.notify_all()
+            self._wake_loop()
         response.success = done.wait(RESET_TIMEOUT) and request.get("ok", False)
         response.message = request["message"] or "the simulation is not running"
         return response
@@ -171,7 +156,7 @@ class SimBridgeNode(Node):
     def _on_pause(self, _request, response):
         with self.wake:
             response.success, self.paused = not self.paused, True
-            self.wake.notify_all()
+            self._wake_loop()
         response.message = f"paused at t = {self.session.time:.6f} s" if response.success \
             else "already paused"
         return response
@@ -179,7 +164,7 @@ class SimBridgeNode(Node):
     def _on_resume(self, _request, response):
         with self.wake:
             response.success, self.paused = self.paused, False
-            self.wake.notify_all()
+            self._wake_loop()
         response.message = "resumed" if response.success else "not paused"
         return response
 
@@ -201,7 +186,16 @@ class SimBridgeNode(Node):
             self._values, self._next_config = values, config
             now = {name: getattr(config, name) for name in IMMEDIATE}
             self.session.config = replace(self.session.config, **now)
-            self.wake.notify_all()
+            self._wake_loop()
+
+    def destroy_node(self) -> None:
+        self.command_waiter.destroy()
+        super().destroy_node()
+
+    def _wake_loop(self) -> None:
+        """Wake the physics loop wherever it waits: paused, or for a command."""
+        self.wake.notify_all()
+        self.command_waiter.wake()
 
     # -- physics thread -------------------------------------------------------------------
 
@@ -223,13 +217,9 @@ class SimBridgeNode(Node):
         """Merge every joint command that arrived into the command in force; a bad one is
         counted and warned about (throttled), and changes nothing. Taken serialized and
         decoded by the filter: rclpy's conversion to a message costs more."""
-        while True:
-            with self._commands.handle:
-                taken = self._commands.handle.take_message(JointState, True)
-            if taken is None:
-                return
+        while (data := take_serialized(self._commands)) is not None:
             try:
-                self.filter.accept_serialized(taken[0])
+                self.filter.accept_serialized(data)
             except BadCommand as err:
                 if self._warn.ready():
                     self.get_logger().warning(
@@ -359,12 +349,14 @@ def run_loop(node: SimBridgeNode) -> None:
             wall = time.monotonic()
             wait_began = wait_began or wall
             waited = wall - wait_began
-            time.sleep(min(max(waited / 10, COMMAND_POLL[0]), COMMAND_POLL[1]))
             if wall - repeated > CLOCK_REPEAT and node.context.ok():
                 out.publish_clock(session.time_ns)
                 repeated = wall
                 if waited > LOCKSTEP_PATIENCE:
                     node.warn_waiting(waited)
+            # until a command arrives, a service or parameter change wakes the loop, or the
+            # clock is due again
+            node.command_waiter.wait(repeated + CLOCK_REPEAT - time.monotonic())
             continue
         wait_began = None
         if config.pacing == "realtime":
@@ -415,10 +407,6 @@ def _pace_realtime(anchor: tuple[float, float] | None, sim_time: float):
     if target > now:
         time.sleep(target - now)
     return anchor
-
-
-def _no_callback(_msg) -> None:
-    """The callback of the subscription the physics loop takes from (never called)."""
 
 
 def _in_body_frame(quaternion: list[float], vector: list[float]) -> tuple[float, ...]:

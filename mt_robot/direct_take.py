@@ -1,0 +1,68 @@
+"""Subscriptions that a thread of the node takes from itself, not through the executor.
+
+rclpy's Python executor spends a few hundred microseconds of CPU per message on this class
+of machine (it rebuilds its wait set and runs a coroutine per callback), as much as a light
+robot's physics step. The two hot paths of the stack therefore take their messages
+themselves: the bridge's physics loop its ``joint_commands`` and gait_node's tick thread
+its ``/clock``. Such a subscription is created with ``callback_group=TakenByOwner()`` (no
+executor runs it, its callback is :func:`no_callback`), its owner takes messages with
+:func:`take_serialized` and blocks until one arrives with a :class:`MessageWaiter`, an rcl
+wait set as ``rclpy.wait_for_message`` uses.
+"""
+from __future__ import annotations
+
+from rclpy.callback_groups import CallbackGroup
+from rclpy.guard_condition import GuardCondition
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.subscription import Subscription
+
+
+class TakenByOwner(CallbackGroup):
+    """A callback group no executor runs: the subscription's owner takes the messages."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+def no_callback(_msg) -> None:
+    """The callback of a subscription its owner takes from (never called)."""
+
+
+def take_serialized(subscription: Subscription) -> bytes | None:
+    """The next message of ``subscription`` as serialized CDR, or None if none is waiting."""
+    with subscription.handle:
+        taken = subscription.handle.take_message(subscription.msg_type, True)
+    return None if taken is None else taken[0]
+
+
+class MessageWaiter:
+    """Blocks one thread until ``subscription`` has a message, :meth:`wake` is called from
+    another thread, or a timeout passes. Use it from one thread only."""
+
+    def __init__(self, node: Node, subscription: Subscription):
+        self._subscription = subscription
+        self._wake = GuardCondition(None, None, context=node.context)
+        self._wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, node.context.handle)
+
+    def wait(self, timeout: float) -> None:
+        """Return when a message is waiting (at once if one already is), after
+        :meth:`wake`, or after ``timeout`` seconds."""
+        with self._subscription.handle, self._wake.handle:
+            self._wait_set.clear_entities()
+            self._wait_set.add_subscription(self._subscription.handle)
+            self._wait_set.add_guard_condition(self._wake.handle)
+            self._wait_set.wait(max(0, round(timeout * 1e9)))
+
+    def wake(self) -> None:
+        """End the current (or the next) :meth:`wait` now; safe from any thread."""
+        self._wake.trigger()
+
+    def destroy(self) -> None:
+        self._wake.destroy()
