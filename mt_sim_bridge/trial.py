@@ -70,7 +70,7 @@ class TrialMeter:
 
     def sample(self, t: float, x: float, y: float) -> None:
         """The head was at ``(x, y)`` at sim time ``t``."""
-        if self._steady_x is None and t >= self.steady_from:
+        if self.needs_sample(t):
             self._steady_x = (t, x)
         self._last = (t, x, y)
 

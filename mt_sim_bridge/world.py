@@ -259,9 +259,10 @@ class World:
                 or not all_finite(positions, velocities):
             raise ValueError(f"expected {n} finite positions and velocities")
         self._servo = None
+        clamped = np.minimum(np.maximum(positions, self._lower), self._upper)  # np.clip: 2x
         self._p.setJointMotorControlArray(
             self._body, self._actuated, self._p.POSITION_CONTROL,
-            targetPositions=np.minimum(np.maximum(positions, self._lower), self._upper).tolist(),
+            targetPositions=clamped.tolist(),
             targetVelocities=velocities.tolist(), forces=self._efforts,
             positionGains=self._position_gains, velocityGains=self._velocity_gains,
             physicsClientId=self._client)
