@@ -259,7 +259,8 @@ class World:
                 or not all_finite(positions, velocities):
             raise ValueError(f"expected {n} finite positions and velocities")
         self._servo = None
-        clamped = np.minimum(np.maximum(positions, self._lower), self._upper)  # np.clip: 2x
+        # to the joint limits; np.clip costs twice as much per call for a few dozen values
+        clamped = np.minimum(np.maximum(positions, self._lower), self._upper)
         self._p.setJointMotorControlArray(
             self._body, self._actuated, self._p.POSITION_CONTROL,
             targetPositions=clamped.tolist(),
