@@ -19,6 +19,11 @@ SCENARIO = textwrap.dedent('''
     emulator = subprocess.Popen([python, "-m", "mt_robot.can.emulator_cli", "--params", params,
                                  "--plant", plant],
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # The driver probes its actuators for probe_timeout after it starts: start it once the
+    # emulator serves (the world plant takes seconds to build on a loaded machine).
+    emulator_log = ""
+    while "actuator_emulator: " not in emulator_log and emulator.poll() is None:
+        emulator_log += emulator.stdout.readline()
     driver = subprocess.Popen([python, "-m", "mt_robot.can.driver_node", "--ros-args",
                                "--params-file", params],
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -41,6 +46,7 @@ SCENARIO = textwrap.dedent('''
     for name, process in (("driver", driver), ("emulator", emulator)):
         process.send_signal(signal.SIGINT)
         result[name] = {"code": process.wait(timeout=20), "log": process.stdout.read()}
+    result["emulator"]["log"] = emulator_log + result["emulator"]["log"]
     print(json.dumps(result))
 ''')
 
