@@ -84,11 +84,7 @@ class ClockFrame:
     def unpack(data: bytes) -> int:
         """The time of a serialized Clock in integer nanoseconds; :class:`ValueError` if
         ``data`` is not one."""
-        order = BYTE_ORDERS.get(bytes(data[:2]))
-        if order is None or len(data) < 12:
-            raise ValueError(f"not a CDR Clock: {bytes(data[:12]).hex()!r}")
-        sec, nanosec = struct.unpack_from(order + "iI", data, 4)
-        return sec * 10**9 + nanosec
+        return _read_stamp(data, 12)[1]
 
 
 class OdometryFrame:
@@ -144,15 +140,9 @@ class JointStateReader:
     def read(self, data: bytes) -> JointStateView:
         """The fields of ``data``; :class:`ValueError` saying what is wrong if it is not a
         complete CDR JointState."""
-        order = BYTE_ORDERS.get(bytes(data[:2]))
-        if order is None or len(data) < 4:
-            raise ValueError(f"not a CDR message: encapsulation header {data[:4].hex()!r}")
-        if len(data) < 16:
-            raise ValueError(f"truncated: {len(data)} bytes")
-        sec, nanosec = struct.unpack_from(order + "iI", data, 4)
+        order, stamp_ns = _read_stamp(data, 16)   # header.stamp and a frame_id length
         frame_id, offset = _string_at(data, 12, order)
         if offset == self._names_at and data.startswith(self._names_bytes, offset):
-            names = self._names
             offset += len(self._names_bytes)
         else:
             start = offset
@@ -161,17 +151,28 @@ class JointStateReader:
             for _ in range(count):
                 name, offset = _string_at(data, offset, order)
                 names.append(name)
-            self._names_at, self._names = start, tuple(names)
-            self._names_bytes, names = data[start:offset], self._names
+            self._names_at, self._names_bytes = start, data[start:offset]
+            self._names = tuple(names)
         position, offset = _doubles_at(data, offset, order)
         velocity, offset = _doubles_at(data, offset, order)
         effort, offset = _doubles_at(data, offset, order)
-        return JointStateView(sec * 10**9 + nanosec, frame_id, names, position, velocity,
-                              effort)
+        return JointStateView(stamp_ns, frame_id, self._names, position, velocity, effort)
 
 
 _EMPTY = np.empty(0)
 _EMPTY.flags.writeable = False
+
+
+def _read_stamp(data: bytes, size: int) -> tuple[str, int]:
+    """The byte order of a message of at least ``size`` bytes and the stamp (int32 sec,
+    uint32 nanosec) that begins its body, in integer nanoseconds."""
+    order = BYTE_ORDERS.get(bytes(data[:2]))
+    if order is None:
+        raise ValueError(f"not a CDR message: encapsulation header {bytes(data[:4]).hex()!r}")
+    if len(data) < size:
+        raise ValueError(f"truncated: {len(data)} bytes")
+    sec, nanosec = struct.unpack_from(order + "iI", data, 4)
+    return order, sec * 10**9 + nanosec
 
 
 def _count_at(data: bytes, offset: int, order: str, element_size: int) -> tuple[int, int]:

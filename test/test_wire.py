@@ -87,9 +87,10 @@ def test_clock_frame_is_exact_cdr(stamp_ns):
 
 def test_a_clock_that_is_not_one_is_refused():
     data = ClockFrame().pack(5)
-    for bad in (data[:11], b"\x07\x07" + data[2:]):
-        with pytest.raises(ValueError, match="not a CDR Clock"):
-            ClockFrame.unpack(bad)
+    with pytest.raises(ValueError, match="truncated: 11 bytes"):
+        ClockFrame.unpack(data[:11])
+    with pytest.raises(ValueError, match="encapsulation header '07070000'"):
+        ClockFrame.unpack(b"\x07\x07" + data[2:])
 
 
 @pytest.mark.parametrize("frames", [("odom", "base_link"), ("", "b"), ("map_frame", "")])
