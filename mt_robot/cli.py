@@ -18,6 +18,11 @@ COMMANDS = {
     "sim": ("mt_sim_bridge.cli", "simulator tools: calibrate the thrust, drag and v_open"),
     "bag": ("mt_robot.bag.cli", "inspect and recover recorded MCAP bags"),
     "analyze": ("mt_robot.analysis.cli", "extract the bacs of a bag and compare with the model"),
+    "experiment": {
+        "run": ("mt_sim_bridge.experiment.run_cli", "run a sweep of simulated trials from a spec"),
+        "report": ("mt_sim_bridge.experiment.report_cli",
+                   "figures and tables of a sweep beside the transport model"),
+    },
     "bench": {
         "gait": ("mt_gait.bench", "gait node timing beside a bare sleep loop"),
         "model": ("mt_gait.model.bench", "Monte Carlo model throughput beside a Python loop"),
@@ -25,6 +30,8 @@ COMMANDS = {
         "can": ("mt_robot.can.bench", "CAN codec and driver cycle beside raw python-can"),
         "record": ("mt_robot.bag.bench_record", "recorder throughput beside a bare writer"),
         "analyze": ("mt_robot.analysis.bench", "analysis throughput beside raw decoding"),
+        "experiment": ("mt_sim_bridge.experiment.bench",
+                       "in-process trial rate beside raw stepping, 1 and 2 jobs"),
     },
 }
 

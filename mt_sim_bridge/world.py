@@ -213,6 +213,9 @@ class World:
                    for j in range(self._call("getNumJoints", self._body))}
         self._actuated = [indices[name] for name in robot.joint_names]
         self._knees = [indices[name] for name in robot.knee_joint_names]
+        # a link's index is that of the joint it hangs from; module_0 hangs from base_joint
+        self._module_links = [indices["base_joint"]] + [
+            indices[name] for name in robot.body_joint_names]
         self._foot_link_leg = {indices[name]: leg for leg, name in
                                enumerate(robot.knee_joint_names)}  # knee child = foot
         for link in [-1, *indices.values()]:
@@ -362,6 +365,13 @@ class World:
         """Horizontal position of ``base_link`` in the world frame, m (cheap)."""
         position = self._call("getBasePositionAndOrientation", self._body)[0]
         return position[0], position[1]
+
+    def module_up_z(self) -> list[float]:
+        """World z component of each module's up axis (body z), head to tail: 1 upright,
+        0 on its side, below 0 upside down."""
+        states = self._call("getLinkStates", self._body, self._module_links)
+        # the third row of the rotation matrix of quaternion (x, y, z, w): 1 - 2 (x^2 + y^2)
+        return [1.0 - 2.0 * (q[0] * q[0] + q[1] * q[1]) for q in (s[5] for s in states)]
 
     def base_state(self) -> BaseState:
         """Pose and velocity of ``base_link`` in the world frame."""
