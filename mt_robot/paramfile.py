@@ -7,6 +7,8 @@ The stack keeps its configuration in ``config/*.yaml`` in the format ``ros2 run 
 from __future__ import annotations
 
 import fnmatch
+import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -46,6 +48,92 @@ def node_parameters(path: str | Path, node_name: str = "") -> dict[str, Any]:
             raise ConfigError(f"{path}: section '{section}' has no 'ros__parameters' mapping")
         _deep_merge(merged, body["ros__parameters"] or {})
     return merged
+
+
+#: Section keys (without slashes) that apply to every node.
+SHARED_SECTIONS = ("**", "*")
+
+
+def is_shared_section(section: Any) -> bool:
+    """Whether a params-file section applies to every node (``/**``)."""
+    return str(section).strip("/") in SHARED_SECTIONS
+
+
+def section_node_name(section: Any) -> str:
+    """The node-name part of a section key: ``/robot1/gait_node`` -> ``gait_node``."""
+    return str(section).rstrip("/").rsplit("/", 1)[-1]
+
+
+def params_sections(path: str | Path) -> dict[str, dict[str, Any]]:
+    """Every section of a params file with its flattened ``ros__parameters``."""
+    document = read_yaml(path)
+    if not isinstance(document, Mapping):
+        raise ConfigError(f"{path}: expected a mapping of node names to ros__parameters")
+    sections = {}
+    for section, body in document.items():
+        if not isinstance(body, Mapping) or "ros__parameters" not in body:
+            raise ConfigError(f"{path}: section '{section}' has no 'ros__parameters' mapping")
+        sections[str(section)] = flatten(body["ros__parameters"] or {})
+    return sections
+
+
+def shared_parameter_names(path: str | Path) -> set[str]:
+    """The (dotted) parameter names of a params file's ``/**`` sections."""
+    return {name for section, params in params_sections(path).items()
+            if is_shared_section(section) for name in params}
+
+
+@dataclass(frozen=True)
+class RosArguments:
+    """The parameter sources in a process's ROS arguments: ``--params-file`` paths and
+    ``-p`` rules (``name:=value`` or ``node:name:=value``), in the order given."""
+
+    params_files: tuple[str, ...] = ()
+    param_rules: tuple[str, ...] = ()
+
+    def check_files(self) -> None:
+        """Raise :class:`ConfigError` for a params file that cannot be read (rcl's own
+        error names neither the reason nor the file alone)."""
+        for path in self.params_files:
+            if not os.access(path, os.R_OK) or not os.path.isfile(path):
+                raise ConfigError(f"--params-file {path}: no such readable file")
+            params_sections(path)
+
+    def own_parameter_names(self, node_name: str, namespace: str = "/") -> set[str]:
+        """Names given to this node by name: in a params-file section that is not ``/**``
+        and matches the node, or by a ``-p`` rule (a plain one applies to every node of the
+        process, which is the one being started)."""
+        full_name = f"{namespace.rstrip('/')}/{node_name}".lstrip("/")
+        names = set()
+        for path in self.params_files:
+            for section, params in params_sections(path).items():
+                pattern = section.strip("/").replace("**", "*")
+                if not is_shared_section(section) and (
+                        fnmatch.fnmatchcase(full_name, pattern)
+                        or fnmatch.fnmatchcase(node_name, pattern)):
+                    names.update(params)
+        for rule in self.param_rules:
+            target, _, name = rule.split(":=", 1)[0].rpartition(":")
+            if target in ("", node_name, full_name, "/" + full_name):
+                names.add(name)
+        return names
+
+
+def parse_ros_arguments(argv: list[str]) -> RosArguments:
+    """The :class:`RosArguments` of a command line (``--ros-args ... [--]`` blocks)."""
+    files, rules = [], []
+    inside = False
+    tokens = iter(argv)
+    for token in tokens:
+        if token == "--ros-args":
+            inside = True
+        elif token == "--":
+            inside = False
+        elif inside and token == "--params-file":
+            files.append(next(tokens, ""))
+        elif inside and token in ("-p", "--param"):
+            rules.append(next(tokens, ""))
+    return RosArguments(tuple(files), tuple(rules))
 
 
 def flatten(params: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -36,7 +36,8 @@ from mt_robot.bag.qos import QosProfile, QosTime
 from mt_robot.bag.selection import TopicSelection
 from mt_robot.bag.topic import installed_topic
 from mt_robot.bag.writer import CHUNK_SIZE, BagWriter
-from mt_robot.node_support import ParamSpec, StartupError, declare_parameters, run_node
+from mt_robot.node_support import (ParamSpec, StartupError, declare_parameters,
+                                   refuse_unknown_parameters, run_node)
 
 NODE_NAME = "recorder_node"
 #: Messages one callback takes from its subscription before yielding to the executor, so
@@ -133,6 +134,7 @@ class RecorderNode(Node):
     def __init__(self):
         super().__init__(NODE_NAME)
         values = declare_parameters(self, PARAMETERS)
+        refuse_unknown_parameters(self)  # before the bag folder is made
         try:
             self.selection = TopicSelection.from_parameters(
                 values["include"], values["exclude"], values["include_hidden"])
@@ -144,7 +146,11 @@ class RecorderNode(Node):
                                "folder that does not exist yet")
         self._depth = values["queue_depth"]
         self._sim_time = self.get_parameter("use_sim_time").value
-        self.writer = BagWriter(output, chunk_size=values["chunk_size"])
+        try:
+            self.writer = BagWriter(output, chunk_size=values["chunk_size"])
+        except OSError as err:
+            raise StartupError(f"parameter output = '{output}' is not allowed: cannot create "
+                               f"the bag there ({err.strerror})") from None
         self._channels: dict[str, _Channel] = {}
         self._passed_over: set[str] = set()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
