@@ -44,13 +44,15 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from mt_robot.description import load_robot  # noqa: E402
 from mt_robot.direct_take import MessageWaiter, TakenByOwner, no_callback, take_serialized  # noqa: E402,E501
-from mt_robot.wire import ClockFrame, JointStateFrames, OdometryFrame  # noqa: E402
 from mt_robot.node_support import (ParamSpec, StartupError, declare_parameters,  # noqa: E402
                                    robot_parameters)
 from mt_robot.paramfile import ConfigError  # noqa: E402
 from mt_sim_bridge.commands import BadCommand, CommandFilter, Throttle  # noqa: E402
 from mt_sim_bridge.config import NODE_NAME, SETTINGS, config_from_values  # noqa: E402
 from mt_sim_bridge.session import SimSession  # noqa: E402
+from mt_sim_bridge.state_frames import StateFrames, settings_document  # noqa: E402
+# re-exported for test/test_sim_bridge_node.py until it imports state_frames.in_body_frame
+from mt_sim_bridge.state_frames import in_body_frame as _in_body_frame  # noqa: E402,F401
 
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
@@ -252,10 +254,8 @@ class SimBridgeNode(Node):
             publisher.wait_for_all_acked(Duration(seconds=FLUSH_TIMEOUT))
 
     def publish_settings(self) -> None:
-        settings = self.session.config.settings(self.session.terrain)
-        settings.update(n_modules=self.robot.n_modules, joint_names=self.robot.joint_names,
-                        leg_names=self.robot.leg_names, body_length=self.robot.body_length)
-        self._settings_pub.publish(String(data=json.dumps(settings)))
+        self._settings_pub.publish(String(data=settings_document(
+            self.session.config, self.session.terrain, self.robot)))
 
     def warn_waiting(self, waited: float) -> None:
         if self._warn.ready():
@@ -281,37 +281,24 @@ class SimBridgeNode(Node):
 
 
 class Publisher:
-    """Publishes the bridge's measurements, each message type pre-serialized
-    (:mod:`mt_robot.wire`): rclpy's conversion of a message costs as much as a light robot's
-    physics step."""
+    """Publishes the bridge's measurements, each message pre-serialized
+    (:class:`mt_sim_bridge.state_frames.StateFrames`)."""
 
     def __init__(self, node: SimBridgeNode):
         self.node = node
-        robot = node.robot
-        self.clock = ClockFrame()
-        self.joints = JointStateFrames(robot.joint_names, ("position", "velocity", "effort"))
-        self.contacts = JointStateFrames(robot.leg_names, ("position", "effort"))
-        self.odom = OdometryFrame("odom", "base_link")
+        self.frames = StateFrames(node.robot)
         self.stamp_ns = 0   # the last /clock value, the stamp of the state
 
     def publish_clock(self, time_ns: int) -> None:
         self.stamp_ns = time_ns
-        self.node.clock_pub.publish(self.clock.pack(time_ns))
+        self.node.clock_pub.publish(self.frames.clock_message(time_ns))
 
     def publish_state(self) -> None:
-        world, stamp_ns = self.node.session.world, self.stamp_ns
-        joints = world.joint_sample()
-        self.node.joint_pub.publish(self.joints.pack(stamp_ns, joints.position,
-                                                     joints.velocity, joints.effort))
-        contacts = world.contact_sample()
-        self.node.contact_pub.publish(self.contacts.pack(stamp_ns, contacts.in_contact,
-                                                         contacts.normal_force))
-        base = world.base_state()
-        orientation = base.orientation.tolist()
-        self.node.odom_pub.publish(self.odom.pack(
-            stamp_ns, base.position.tolist(), orientation,
-            _in_body_frame(orientation, base.linear_velocity.tolist()),
-            _in_body_frame(orientation, base.angular_velocity.tolist())))
+        joints, contacts, odom = self.frames.state_messages(self.node.session.world,
+                                                            self.stamp_ns)
+        self.node.joint_pub.publish(joints)
+        self.node.contact_pub.publish(contacts)
+        self.node.odom_pub.publish(odom)
 
 
 def run_loop(node: SimBridgeNode) -> None:
@@ -407,17 +394,6 @@ def _pace_realtime(anchor: tuple[float, float] | None, sim_time: float):
     if target > now:
         time.sleep(target - now)
     return anchor
-
-
-def _in_body_frame(quaternion: list[float], vector: list[float]) -> tuple[float, ...]:
-    """World-frame ``vector`` in the frame of orientation ``quaternion`` (x, y, z, w, unit):
-    the transposed rotation matrix times the vector (plain floats: numpy's per-call cost is
-    larger than the arithmetic)."""
-    x, y, z, w = quaternion
-    a, b, c = vector
-    return ((1 - 2 * (y * y + z * z)) * a + 2 * (x * y + z * w) * b + 2 * (x * z - y * w) * c,
-            2 * (x * y - z * w) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z + x * w) * c,
-            2 * (x * z + y * w) * a + 2 * (y * z - x * w) * b + (1 - 2 * (x * x + y * y)) * c)
 
 
 def main(args: list[str] | None = None) -> int:
