@@ -1,0 +1,519 @@
+"""The figures' data and the tables of a sweep's results folder (pure: no rclpy, no plots).
+
+Reads what ``matter-transport experiment run`` wrote (docs/experiments.md; the columns are
+the results contract of the engine): ``trials.csv`` (one row per finished trial),
+``trials.jsonl`` (the same rows with the list-valued fields), ``v_open.json`` and
+``spec.yaml``. It then groups the trials by (gait, N, R_g) and summarises the transport time
+T_[D] in gait periods.
+
+**Trials that did not reach D are never dropped.** A trial that ended (stalled at the
+period cap, rolled over, left the terrain) before its head travelled D took longer than
+the periods it ran, so its T_[D] is *right-censored*: it enters every statistic at the
+periods it ran (the cap, for a stalled trial), and every statistic that a censored value
+can move is flagged: the mean and the quantiles are then lower bounds of the true ones,
+and the standard deviation is that of the censored sample. The tables count the reached
+trials and each way of not reaching.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from mt_robot.analysis import stats
+
+OUTCOMES = ("reached", "stalled", "rolled_over", "left_terrain")
+#: The distance of the headline transport time T_[D] (m): the paper's D = 60 cm.
+HEADLINE_DISTANCE = 0.6
+PERIODS_PREFIX = "periods_to_"
+
+
+class ResultsError(ValueError):
+    """A results folder that cannot be reported on; the message names the file."""
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One finished trial: the scalar columns of trials.csv and the lists of trials.jsonl.
+
+    ``periods_to`` maps each distance D (m) to the gait periods the head needed to travel
+    it, or None when it did not. ``v_over_v_open`` is per cycle, ``tau_u_ratio`` per bac.
+    """
+
+    trial_id: str
+    gait: str
+    n_modules: int
+    rugosity: float
+    seed: int
+    outcome: str
+    periods_run: float
+    distance: float
+    periods_to: dict[float, float | None]
+    b_hat: float | None
+    tau_u_ratio_mean: float | None
+    v_open: float | None
+    v_over_v_open_mean: float | None
+    bag: str
+    v_over_v_open: tuple[float, ...] = ()
+    tau_u_ratio: tuple[float, ...] = ()
+
+    @property
+    def group(self) -> tuple[str, float, int]:
+        """(gait, R_g, N): the cell of the sweep this trial belongs to."""
+        return self.gait, self.rugosity, self.n_modules
+
+
+@dataclass
+class Results:
+    """A results folder: its trials (last row per trial id), v_open.json and spec.yaml."""
+
+    folder: Path
+    trials: list[Trial]
+    distances: tuple[float, ...]
+    v_open: dict = field(default_factory=dict)
+    spec: dict = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def groups(self) -> dict[tuple[str, float, int], list[Trial]]:
+        """Trials by (gait, R_g, N), in sorted order of the keys."""
+        order = {gait: index for index, gait in enumerate(self.gaits)}
+        cells: dict[tuple[str, float, int], list[Trial]] = {}
+        for trial in sorted(self.trials, key=lambda t: (order[t.gait], t.group, t.seed)):
+            cells.setdefault(trial.group, []).append(trial)
+        return cells
+
+    @property
+    def gaits(self) -> list[str]:
+        """Gait names, the baseline first: gaits without overrides in the spec (the params
+        file's gait as it is), then the others, each set by name (spec.yaml is canonical,
+        its keys sorted, so the spec's own order is not kept)."""
+        overrides = self.spec.get("gaits") or {}
+        return sorted({t.gait for t in self.trials},
+                      key=lambda gait: (bool(overrides.get(gait)), gait))
+
+    @property
+    def rugosities(self) -> list[float]:
+        return sorted({t.rugosity for t in self.trials})
+
+    @property
+    def sizes(self) -> list[int]:
+        return sorted({t.n_modules for t in self.trials})
+
+
+def _number(text: str | None) -> float | None:
+    """A CSV cell as a float; None when empty."""
+    if text is None or text.strip() == "":
+        return None
+    return float(text)
+
+
+def distance_of(column: str) -> float:
+    """``periods_to_60cm`` -> 0.6 (m)."""
+    return float(column[len(PERIODS_PREFIX):-2]) / 100.0
+
+
+def read_trials_csv(path: Path) -> tuple[list[dict], tuple[float, ...]]:
+    """The rows of trials.csv (last row per trial id) and the distances D of its columns."""
+    try:
+        with open(path, newline="", encoding="utf-8") as stream:
+            reader = csv.DictReader(stream)
+            rows = {row["trial_id"]: row for row in reader}
+            columns = reader.fieldnames or []
+    except OSError as error:
+        raise ResultsError(f"{path}: cannot be read ({error.strerror or error})") from None
+    except KeyError:
+        raise ResultsError(f"{path}: no trial_id column") from None
+    distances = tuple(sorted(distance_of(c) for c in columns
+                             if c.startswith(PERIODS_PREFIX) and c.endswith("cm")))
+    return list(rows.values()), distances
+
+
+def read_jsonl(path: Path) -> dict[str, dict]:
+    """trials.jsonl by trial id (last line per id); empty when the file is absent."""
+    if not path.exists():
+        return {}
+    records = {}
+    for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            raise ResultsError(f"{path}: line {number} is not JSON") from None
+        records[record.get("trial_id")] = record
+    return records
+
+
+def _trial(row: dict, lists: dict, distances: tuple[float, ...], path: Path) -> Trial:
+    try:
+        periods_to = {d: _number(row[f"{PERIODS_PREFIX}{d * 100:g}cm"]) for d in distances}
+        return Trial(
+            trial_id=row["trial_id"], gait=row["gait"], n_modules=int(row["n_modules"]),
+            rugosity=float(row["rugosity"]), seed=int(row["seed"]), outcome=row["outcome"],
+            periods_run=float(row["periods_run"]), distance=float(row["distance"]),
+            periods_to=periods_to, b_hat=_number(row.get("b_hat")),
+            tau_u_ratio_mean=_number(row.get("tau_u_ratio_mean")),
+            v_open=_number(row.get("v_open")),
+            v_over_v_open_mean=_number(row.get("v_over_v_open_mean")), bag=row.get("bag", ""),
+            v_over_v_open=tuple(float(v) for v in lists.get("v_over_v_open") or ()),
+            tau_u_ratio=tuple(float(v) for v in lists.get("tau_u_ratio") or ()))
+    except (KeyError, TypeError, ValueError) as error:
+        raise ResultsError(f"{path}: trial {row.get('trial_id')!r}: bad or missing value "
+                           f"({error})") from None
+
+
+def load_results(folder) -> Results:
+    """Read a results folder; raises :class:`ResultsError` naming what is unusable."""
+    folder = Path(folder)
+    csv_path = folder / "trials.csv"
+    if not csv_path.exists():
+        raise ResultsError(f"{csv_path}: no such file (is {folder} the --out folder of "
+                           f"`matter-transport experiment run`?)")
+    rows, distances = read_trials_csv(csv_path)
+    if not rows:
+        raise ResultsError(f"{csv_path}: no finished trial yet")
+    hashes = sorted({row.get("spec_hash", "") for row in rows})
+    if len(hashes) > 1:
+        raise ResultsError(f"{csv_path}: holds trials of {len(hashes)} specs "
+                           f"({', '.join(hashes)}); report one spec per folder")
+    lists = read_jsonl(folder / "trials.jsonl")
+    notes = []
+    without = sorted(row["trial_id"] for row in rows if row["trial_id"] not in lists)
+    if without:
+        notes.append(f"{len(without)} trial(s) of trials.csv are not in trials.jsonl: their "
+                     f"per-cycle and per-bac lists are missing ({', '.join(without[:5])}"
+                     f"{', ...' if len(without) > 5 else ''})")
+    trials = [_trial(row, lists.get(row["trial_id"], {}), distances, csv_path) for row in rows]
+    odd = sorted({t.outcome for t in trials} - set(OUTCOMES))
+    if odd:
+        raise ResultsError(f"{csv_path}: unknown outcome(s) {', '.join(odd)}; expected one of "
+                           f"{', '.join(OUTCOMES)}")
+    return Results(folder, trials, distances, _read_json(folder / "v_open.json"),
+                   _read_yaml(folder / "spec.yaml"), notes)
+
+
+def _read_json(path: Path) -> dict:
+    if not path.exists():
+        return {}
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as error:
+        raise ResultsError(f"{path}: not valid JSON ({error.msg})") from None
+
+
+def _read_yaml(path: Path) -> dict:
+    if not path.exists():
+        return {}
+    try:
+        document = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as error:
+        raise ResultsError(f"{path}: not valid YAML ({' '.join(str(error).split())})") from None
+    return document if isinstance(document, dict) else {}
+
+
+# ---------------------------------------------------------------- censored statistics
+
+
+@dataclass(frozen=True)
+class Quantity:
+    """A statistic and whether censored values move it (then it is a lower bound, or for a
+    standard deviation, that of the censored sample)."""
+
+    value: float | None
+    censored: bool = False
+
+    def text(self, digits: int = 3) -> str:
+        if self.value is None:
+            return "–"
+        return ("≥ " if self.censored else "") + f"{self.value:.{digits}g}"
+
+
+@dataclass(frozen=True)
+class TransportTimes:
+    """T_[D] of a set of trials, not-reached ones censored at the periods they ran."""
+
+    n: int
+    reached: int
+    mean: Quantity
+    sd: Quantity
+    median: Quantity
+    q25: Quantity
+    q75: Quantity
+    outcomes: dict[str, int]
+
+    @property
+    def censored(self) -> int:
+        return self.n - self.reached
+
+    @property
+    def iqr(self) -> Quantity:
+        """q75 - q25: a lower bound when only q75 is censored; unknown (None) when q25 is
+        too, since both may rise by any amount."""
+        if self.q25.value is None or self.q25.censored:
+            return Quantity(None)
+        return Quantity(self.q75.value - self.q25.value, self.q75.censored)
+
+
+def _quantile(values: np.ndarray, first_censored: int, q: float) -> Quantity:
+    """numpy's linear quantile of sorted ``values``; censored when its upper neighbour is at
+    or after the first censored value (the true values there are larger, so the order
+    statistics from that index on can only rise)."""
+    position = (len(values) - 1) * q
+    upper = math.ceil(position)
+    return Quantity(float(np.quantile(values, q)), upper >= first_censored)
+
+
+def transport_times(times: list[float | None], caps: list[float],
+                    outcomes: list[str] | None = None) -> TransportTimes:
+    """Statistics of T_[D]: ``times[i]`` the periods trial i needed (None: not reached),
+    ``caps[i]`` the periods it ran (where a not-reached trial is censored)."""
+    n = len(times)
+    counts = Counter(outcomes or ())
+    if n == 0:
+        none = Quantity(None)
+        return TransportTimes(0, 0, none, none, none, none, none, dict(counts))
+    values = np.array([cap if t is None else t for t, cap in zip(times, caps)], dtype=float)
+    censored = np.array([t is None for t in times])
+    # sort by value, a censored value after a reached one of the same value
+    order = np.lexsort((censored, values))
+    values, censored = values[order], censored[order]
+    first = int(np.argmax(censored)) if censored.any() else n
+    any_censored = bool(censored.any())
+    sd = float(values.std(ddof=1)) if n > 1 else 0.0
+    return TransportTimes(
+        n, int(n - censored.sum()), Quantity(float(values.mean()), any_censored),
+        Quantity(sd, any_censored), _quantile(values, first, 0.5),
+        _quantile(values, first, 0.25), _quantile(values, first, 0.75), dict(counts))
+
+
+def trial_times(trials: list[Trial], distance: float) -> TransportTimes:
+    """T_[distance] of simulated trials."""
+    return transport_times([t.periods_to.get(distance) for t in trials],
+                           [t.periods_run for t in trials], [t.outcome for t in trials])
+
+
+# ---------------------------------------------------------------- loss rate and speeds
+
+
+@dataclass(frozen=True)
+class Loss:
+    """b-hat of a (gait, R_g) pooled over its trials' bacs, with the analysis' interval and
+    the KS test of the non-lost tau_u / tau against U(0, 1)."""
+
+    gait: str
+    rugosity: float
+    trials: int
+    rate: stats.LossRate | None
+    fit: stats.FitTest | None
+    ratios: np.ndarray
+
+
+def pooled_loss(trials: list[Trial], confidence: float = 0.95) -> Loss:
+    """b-hat over every bac of ``trials`` (from the per-bac tau_u / tau lists)."""
+    ratios = np.array([r for t in trials for r in t.tau_u_ratio], dtype=float)
+    rate = stats.loss_rate(int(np.count_nonzero(ratios == 0.0)), len(ratios), confidence)
+    return Loss(trials[0].gait, trials[0].rugosity, len(trials), rate,
+                stats.duration_fit(ratios), ratios)
+
+
+def losses(results: Results) -> dict[tuple[str, float], Loss]:
+    """Pooled b-hat per (gait, R_g), over every N and seed (the model's b is a property of
+    the terrain and the gait's contacts, not of N)."""
+    cells: dict[tuple[str, float], list[Trial]] = {}
+    for (gait, rugosity, _), trials in results.groups().items():
+        cells.setdefault((gait, rugosity), []).extend(trials)
+    return {key: pooled_loss(trials) for key, trials in cells.items()}
+
+
+def speed_ratios(trials: list[Trial]) -> np.ndarray:
+    """Every cycle's v / v_open over ``trials``."""
+    return np.array([v for t in trials for v in t.v_over_v_open], dtype=float)
+
+
+# ---------------------------------------------------------------- tables
+
+
+def format_range(low: Quantity, high: Quantity) -> str:
+    if low.value is None:
+        return "–"
+    return f"[{low.text()}, {high.text()}]"
+
+
+def outcome_text(times: TransportTimes) -> str:
+    """e.g. ``2 stalled, 1 rolled over`` (empty when every trial reached)."""
+    parts = [f"{times.outcomes[o]} {o.replace('_', ' ')}" for o in OUTCOMES[1:]
+             if times.outcomes.get(o)]
+    return ", ".join(parts)
+
+
+def markdown_table(header: list[str], rows: list[list[str]]) -> str:
+    """A GitHub-flavoured markdown table."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(cell) for cell in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+TIME_COLUMNS = ["gait", "rugosity", "N", "trials", "reached", "stalled", "rolled_over",
+                "left_terrain", "mean", "sd", "median", "q25", "q75", "iqr",
+                "mean_is_lower_bound", "median_is_lower_bound"]
+
+
+def time_rows(results: Results, distance: float) -> list[list]:
+    """The T_[D] table as CSV rows (TIME_COLUMNS)."""
+    rows = []
+    for (gait, rugosity, n), trials in results.groups().items():
+        t = trial_times(trials, distance)
+        rows.append([gait, rugosity, n, t.n, t.reached] + [t.outcomes.get(o, 0)
+                                                           for o in OUTCOMES[1:]]
+                    + [q.value for q in (t.mean, t.sd, t.median, t.q25, t.q75, t.iqr)]
+                    + [int(t.mean.censored), int(t.median.censored)])
+    return rows
+
+
+def time_table(results: Results, distance: float) -> str:
+    """The markdown table of T_[D] per gait, R_g and N."""
+    rows = []
+    for (gait, rugosity, n), trials in results.groups().items():
+        t = trial_times(trials, distance)
+        rows.append([gait, f"{rugosity:g}", n, f"{t.reached}/{t.n}", outcome_text(t) or "–",
+                     t.mean.text(), t.sd.text(), t.median.text(),
+                     f"{t.iqr.text()} {format_range(t.q25, t.q75)}"])
+    return markdown_table(["gait", "R_g", "N", "reached", "not reached", "mean", "sd",
+                           "median", "IQR [q25, q75]"], rows)
+
+
+def loss_table(cells: dict[tuple[str, float], Loss]) -> str:
+    rows = []
+    for (gait, rugosity), loss in cells.items():
+        rate, fit = loss.rate, loss.fit
+        rows.append([gait, f"{rugosity:g}", loss.trials,
+                     "–" if rate is None else f"{rate.lost}/{rate.n}",
+                     "–" if rate is None else f"{rate.b_hat:.3f}",
+                     "–" if rate is None else f"[{rate.low:.3f}, {rate.high:.3f}]",
+                     "–" if fit is None else f"{fit.p_value:.3g} (n = {fit.n})"])
+    return markdown_table(["gait", "R_g", "trials", "lost bacs", "b-hat", "95 % CI",
+                           "KS p, non-lost tau_u/tau vs U(0, 1)"], rows)
+
+
+def v_open_table(results: Results) -> str:
+    rows = []
+    for key in sorted(results.v_open, key=lambda k: (k.split("/")[0], int(k.split("/")[1]))):
+        entry = results.v_open[key]
+        gait, n = key.split("/")
+        rows.append([gait, n, _fmt(entry.get("v_open"), 4), _fmt(entry.get("v_open_bl"), 4),
+                     _fmt(entry.get("tau_u_ratio"), 3)])
+    return markdown_table(["gait", "N", "v_open (m per cycle)", "v_open (body lengths per "
+                           "cycle)", "mean tau_u/tau"], rows)
+
+
+def _fmt(value, digits: int) -> str:
+    return "–" if value is None else f"{value:.{digits}g}"
+
+
+# ---------------------------------------------------------------- cycles from the bags
+
+
+@dataclass(frozen=True)
+class CyclePoint:
+    """One gait cycle of a trial: the mean tau_u / tau of its observed bacs (a lost bac
+    counts 0) and its speed over v_open."""
+
+    gait: str
+    rugosity: float
+    n_modules: int
+    trial_id: str
+    cycle: int
+    tau_u_ratio: float
+    v_over_v_open: float
+
+
+def bag_path(results: Results, trial: Trial) -> Path | None:
+    """The trial's bag folder (relative paths are relative to the results folder), or None
+    when the trial has none or it is missing."""
+    if not trial.bag:
+        return None
+    path = Path(trial.bag)
+    path = path if path.is_absolute() else results.folder / path
+    return path if (path / "metadata.yaml").exists() else None
+
+
+def cycle_points(bag: Path, trial: Trial) -> list[CyclePoint]:
+    """Every cycle of the trial's bag with an observed bac, by the bac analysis
+    (``mt_robot.analysis``, the definitions of ``matter-transport analyze``)."""
+    from mt_robot.analysis.report import analyze
+    from mt_robot.analysis.run import load_run
+    report = analyze(load_run(bag))
+    if not report.period or not trial.v_open:
+        return []
+    v_open = trial.v_open / (report.period / 1e9)   # m per cycle -> m/s
+    by_cycle: dict[int, list[float]] = {}
+    for bac in report.observed:
+        by_cycle.setdefault(bac.cycle, []).append(bac.ratio)
+    return [CyclePoint(trial.gait, trial.rugosity, trial.n_modules, trial.trial_id, c.index,
+                       float(np.mean(by_cycle[c.index])), c.velocity / v_open)
+            for c in report.cycles if c.index in by_cycle]
+
+
+# ---------------------------------------------------------------- files
+
+
+def write_rows(path: Path, header: list[str], rows: list[list]) -> Path:
+    """A CSV table, numbers in full precision (the model figures' writer)."""
+    from mt_gait.model.figures import write_csv
+    write_csv(path, header, rows)
+    return path
+
+
+LOSS_COLUMNS = ["gait", "rugosity", "trials", "bacs", "lost", "b_hat", "b_hat_low",
+                "b_hat_high", "ks_statistic", "ks_p_value"]
+
+
+def loss_rows(cells: dict[tuple[str, float], Loss]) -> list[list]:
+    rows = []
+    for (gait, rugosity), loss in cells.items():
+        rate, fit = loss.rate, loss.fit
+        rows.append([gait, rugosity, loss.trials, len(loss.ratios)]
+                    + (["", "", "", ""] if rate is None
+                       else [rate.lost, rate.b_hat, rate.low, rate.high])
+                    + (["", ""] if fit is None else [fit.statistic, fit.p_value]))
+    return rows
+
+
+def overview(results: Results, distance: float) -> str:
+    """What the sweep holds: its axes, trial count and outcomes."""
+    spec = results.spec
+    outcomes = Counter(t.outcome for t in results.trials)
+    lines = [
+        f"Results folder `{results.folder}`, spec `{spec.get('name', 'unknown')}`: "
+        f"{len(results.trials)} trials; gaits {', '.join(results.gaits)}; "
+        f"N = {', '.join(map(str, results.sizes))}; "
+        f"R_g = {', '.join(f'{r:g}' for r in results.rugosities)}; "
+        f"D = {', '.join(f'{d:g}' for d in results.distances)} m; "
+        f"period cap {spec.get('period_cap', 'unknown')} gait periods.",
+        "",
+        "Outcomes: " + ", ".join(f"{outcomes.get(o, 0)} {o.replace('_', ' ')}"
+                                 for o in OUTCOMES) + ".",
+    ]
+    return "\n".join(lines)
+
+
+CENSORING_NOTE = (
+    "T_[D] is in gait periods from the gait's start. A trial that did not reach D (stalled at "
+    "the period cap, rolled over, left the terrain) is counted under *not reached* and enters "
+    "the statistics at the periods it ran (censored there): a figure marked ≥ is then a "
+    "lower bound of the true one, and an sd marked ≥ is that of the censored sample.")
+
+
+def write_summary(path: Path, title: str, sections: list[tuple[str, str]]) -> Path:
+    """``summary.md``: a title and (heading, markdown body) sections."""
+    parts = [f"# {title}", ""]
+    for heading, body in sections:
+        parts += [f"## {heading}", "", body.rstrip(), ""]
+    path.write_text("\n".join(parts), encoding="utf-8")
+    return path

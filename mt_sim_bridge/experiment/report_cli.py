@@ -1,0 +1,200 @@
+"""``matter-transport experiment report DIR``: the figures and tables of a sweep.
+
+Writes into ``--out`` (default ``DIR/report``) Fig. 4B, 4C, 4D, 4E and S5 as PNG with a CSV
+beside each, the tables as CSV (``transport_times.csv``, ``b_hat.csv``,
+``model_comparison.csv``, ``calibration.csv``) and ``summary.md``; calibrations of the
+model are cached in ``DIR/calibration/``. docs/experiments.md says what each shows. Bad
+input: one line naming the option or file, the value and what is allowed, exit code 2.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mt_sim_bridge.experiment import report
+
+#: Bags analysed per (gait, R_g, N) for Fig. 4B unless --bags-per-cell says otherwise.
+DEFAULT_BAGS_PER_CELL = 3
+
+
+def _int_from(low: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = low - 1
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected an integer "
+                                             f">= {low}")
+        return value
+    return parse
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected a positive "
+                                         "number (m)")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from mt_robot.paths import config_file
+    from mt_sim_bridge.experiment.prediction import DEFAULT_TRIALS
+    parser.add_argument("folder", metavar="DIR", type=Path,
+                        help="results folder of `matter-transport experiment run`")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="folder for the figures and tables (default DIR/report)")
+    parser.add_argument("--distance", type=_positive, default=report.HEADLINE_DISTANCE,
+                        help="D of the T_[D] tables and Fig. 4E, m; one of the spec's "
+                             f"distances (default {report.HEADLINE_DISTANCE:g})")
+    parser.add_argument("--no-model", action="store_true",
+                        help="leave the model out (no calibration, no comparison)")
+    parser.add_argument("--model-trials", type=_int_from(1), default=DEFAULT_TRIALS,
+                        help=f"Monte Carlo trials per (gait, R_g, N) (default {DEFAULT_TRIALS})")
+    parser.add_argument("--seed", type=_int_from(0), default=0,
+                        help="Monte Carlo seed (default 0)")
+    parser.add_argument("--calibration-periods", type=_int_from(1), default=2,
+                        help="gait periods averaged per calibration measurement (default 2)")
+    parser.add_argument("--params", type=Path, default=config_file("matter_transport.yaml"),
+                        help="the params file the sweep ran with, for the calibration "
+                             "(default: the installed config/matter_transport.yaml)")
+    parser.add_argument("--bags-per-cell", type=_int_from(0), default=DEFAULT_BAGS_PER_CELL,
+                        help="bags analysed per (gait, R_g, N) for Fig. 4B, 0 for none "
+                             f"(default {DEFAULT_BAGS_PER_CELL})")
+
+
+def _fail(message: str) -> int:
+    print(f"matter-transport experiment report: {message}", file=sys.stderr)
+    return 2
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        results = report.load_results(args.folder)
+    except report.ResultsError as error:
+        return _fail(str(error))
+    if args.distance not in results.distances:
+        shown = ", ".join(f"{d:g}" for d in results.distances) or "none"
+        return _fail(f"--distance {args.distance:g} is not allowed; the sweep measured "
+                     f"T_[D] for D = {shown} m")
+    out = args.out if args.out is not None else args.folder / "report"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        made = make_report(results, out, args)
+    except (OSError, ValueError) as error:
+        return _fail(str(error))
+    for path in made.files:
+        print(path)
+    for note in results.notes + made.notes:
+        print(f"note: {note}", file=sys.stderr)
+    return 0
+
+
+@dataclass
+class Made:
+    """What a report wrote, and what it could not do."""
+
+    files: list[Path] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+
+def make_report(results: report.Results, out: Path, args: argparse.Namespace) -> Made:
+    """Compute everything and write the files; returns their paths."""
+    from mt_sim_bridge.experiment import figures, prediction
+    made = Made()
+    distance = args.distance
+    losses = report.losses(results)
+    predictions, calibrations = {}, []
+    if not args.no_model:
+        predictions, calibrations, notes = prediction.predict_sweep(
+            results, losses, args.params, args.calibration_periods, args.model_trials,
+            args.seed, progress=_progress)
+        made.notes += notes
+    points, bag_notes = _cycle_points(results, args.bags_per_cell)
+    made.notes += bag_notes
+    made.files += figures.fig4b(points, results, out)
+    made.files += figures.fig4c(results, predictions, out)
+    made.files += figures.fig4d(results, out)
+    made.files += figures.fig4e(results, distance, predictions, out)
+    made.files += figures.figS5(results, losses, out)
+    made.files.append(report.write_rows(out / "transport_times.csv", report.TIME_COLUMNS,
+                                        report.time_rows(results, distance)))
+    made.files.append(report.write_rows(out / "b_hat.csv", report.LOSS_COLUMNS,
+                                        report.loss_rows(losses)))
+    comparisons = [prediction.compare(key, report.trial_times(trials, distance),
+                                      predictions[key], distance)
+                   for key, trials in results.groups().items() if key in predictions]
+    if not args.no_model:
+        made.files.append(report.write_rows(out / "calibration.csv",
+                                            prediction.CALIBRATION_COLUMNS,
+                                            [r.row() for r in calibrations]))
+        made.files.append(report.write_rows(out / "model_comparison.csv",
+                                            prediction.COMPARISON_COLUMNS,
+                                            [c.row() for c in comparisons]))
+    sections = _sections(results, distance, losses, calibrations, comparisons,
+                         args.no_model, results.notes + made.notes, made.files)
+    made.files.append(report.write_summary(out / "summary.md",
+                                           f"Sweep report: {results.spec.get('name', '')}",
+                                           sections))
+    return made
+
+
+def _sections(results, distance, losses, calibrations, comparisons, no_model, notes,
+              files) -> list[tuple[str, str]]:
+    """The sections of summary.md."""
+    from mt_sim_bridge.experiment import prediction
+    label = f"{distance * 100:g} cm"
+    sections = [
+        ("Sweep", report.overview(results, distance)),
+        (f"Transport time T_[D = {label}] per gait, R_g and N (gait periods)",
+         report.CENSORING_NOTE + "\n\n" + report.time_table(results, distance)),
+        ("Loss rate b-hat per gait and R_g (pooled over N and seeds)",
+         report.loss_table(losses)),
+        ("Open-loop speed v_open (flat ground, v_open.json)", report.v_open_table(results)),
+    ]
+    if no_model:
+        sections.append(("Model against simulation", "Left out (`--no-model`)."))
+    else:
+        sections.append(("Calibration of the model per gait and N (DIR/calibration/)",
+                         prediction.calibration_table(calibrations)))
+        sections.append((f"Model against simulation: T_[D = {label}] (gait periods)",
+                         prediction.COMPARISON_NOTE + "\n\n"
+                         + prediction.comparison_table(comparisons)))
+    sections.append(("Files", "\n".join(f"- `{path.name}`" for path in files)))
+    if notes:
+        sections.append(("Notes", "\n".join(f"- {note}" for note in notes)))
+    return sections
+
+
+def _progress(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+def _cycle_points(results: report.Results, per_cell: int
+                  ) -> tuple[list[report.CyclePoint], list[str]]:
+    """Cycles of up to ``per_cell`` bags per (gait, R_g, N), for Fig. 4B."""
+    points, missing, started = [], 0, time.monotonic()
+    for trials in results.groups().values():
+        taken = 0
+        for trial in trials:
+            if taken == per_cell:
+                break
+            bag = report.bag_path(results, trial)
+            if bag is None:
+                missing += 1
+                continue
+            points += report.cycle_points(bag, trial)
+            taken += 1
+    notes = [f"Fig. 4B: {missing} trial(s) without a complete bag were skipped"] \
+        if missing else []
+    if points:
+        _progress(f"Fig. 4B: {len(points)} cycles from the bags in "
+                  f"{time.monotonic() - started:.1f} s")
+    return points, notes

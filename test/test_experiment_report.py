@@ -1,0 +1,299 @@
+"""``matter-transport experiment report``: reading a results folder, censored statistics,
+the tables and every output file, on a hand-made results folder of the schema.
+
+The expected numbers are worked out by hand from the fixture below, not by the code.
+"""
+import argparse
+import csv
+import json
+
+import matplotlib.image
+import numpy as np
+import pytest
+import yaml
+
+from mt_sim_bridge.experiment import figures, report, report_cli
+
+DISTANCES = (0.2, 0.6)
+COLUMNS = (["spec_hash", "trial_id", "gait", "n_modules", "rugosity", "seed", "distribution",
+            "outcome", "periods_run", "distance"]
+           + [f"periods_to_{d * 100:g}cm" for d in DISTANCES]
+           + ["b_hat", "b_hat_low", "b_hat_high", "tau_u_ratio_mean", "v_open",
+              "speed_bl_per_cycle", "v_over_v_open_mean", "lateral_drift", "heading_change",
+              "wall_s", "cpu_s", "bag"])
+SPEC = {"name": "fixture", "n_modules": [2, 4], "rugosity": [0.1, 0.3], "seeds": [0, 1, 2, 3],
+        "gaits": {"default": {}, "cm": {"vertical_amplitude": 0.2}},
+        "distances": list(DISTANCES), "period_cap": 50, "distribution": "uniform",
+        "reference_periods": 6}
+
+#: (gait, N, R_g) -> one (outcome, periods_run, periods to 0.2 m, to 0.6 m) per seed
+CELLS = {
+    ("default", 2, 0.1): [("reached", 10, 4, 10), ("reached", 12, 5, 12),
+                          ("reached", 14, 6, 14)],
+    ("default", 2, 0.3): [("reached", 20, 7, 20), ("reached", 30, 9, 30),
+                          ("stalled", 50, 15, None), ("rolled_over", 12, None, None)],
+    ("default", 4, 0.1): [("reached", 8, 3, 8), ("reached", 9, 3, 9)],
+    ("default", 4, 0.3): [("reached", 16, 5, 16), ("left_terrain", 7, 6, None)],
+    ("cm", 2, 0.1): [("reached", 11, 4, 11), ("reached", 13, 5, 13)],
+    ("cm", 2, 0.3): [("reached", 22, 8, 22), ("stalled", 50, 20, None)],
+    ("cm", 4, 0.1): [("reached", 9, 3, 9), ("reached", 10, 4, 10)],
+    ("cm", 4, 0.3): [("reached", 17, 6, 17), ("reached", 19, 6, 19)],
+}
+#: per-bac tau_u / tau of each trial: lost bacs (0) on R_g = 0.3 only
+RATIOS = {0.1: [0.9, 0.8, 1.0, 0.7], 0.3: [0.0, 0.5, 0.25, 0.75, 0.0]}
+V_RATIOS = {0.1: [0.95, 1.0, 0.9], 0.3: [0.6, 0.8, 0.7]}
+
+
+def trial_rows():
+    rows, lists = [], []
+    for (gait, n, rugosity), trials in CELLS.items():
+        for seed, (outcome, run, to20, to60) in enumerate(trials):
+            trial_id = f"{gait}-N{n}-R{rugosity:g}-s{seed}"
+            row = {c: "" for c in COLUMNS}
+            row.update(spec_hash="abc123", trial_id=trial_id, gait=gait, n_modules=n,
+                       rugosity=rugosity, seed=seed, distribution="uniform", outcome=outcome,
+                       periods_run=run, distance=0.7 if to60 else 0.3,
+                       periods_to_20cm="" if to20 is None else to20,
+                       periods_to_60cm="" if to60 is None else to60, v_open=0.14,
+                       bag=f"bags/{trial_id}")
+            rows.append(row)
+            lists.append({**row, "v_over_v_open": V_RATIOS[rugosity],
+                          "tau_u_ratio": RATIOS[rugosity],
+                          "periods_to": {"0.2": to20, "0.6": to60}})
+    return rows, lists
+
+
+def write_results(folder, rows=None, lists=None):
+    folder.mkdir(parents=True, exist_ok=True)
+    default_rows, default_lists = trial_rows()
+    rows = default_rows if rows is None else rows
+    lists = default_lists if lists is None else lists
+    with open(folder / "trials.csv", "w", newline="") as stream:
+        writer = csv.DictWriter(stream, COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    (folder / "trials.jsonl").write_text("".join(json.dumps(r) + "\n" for r in lists))
+    (folder / "v_open.json").write_text(json.dumps(
+        {f"{g}/{n}": {"v_open": 0.14, "v_open_bl": 0.7 if n == 2 else 0.35,
+                      "tau_u_ratio": 0.98} for g in ("default", "cm") for n in (2, 4)}))
+    (folder / "spec.yaml").write_text(yaml.safe_dump(SPEC, sort_keys=True))
+    return folder
+
+
+@pytest.fixture
+def results_dir(tmp_path):
+    return write_results(tmp_path / "sweep")
+
+
+def parse(argv):
+    parser = argparse.ArgumentParser(prog="matter-transport experiment report")
+    report_cli.add_arguments(parser)
+    return parser.parse_args(argv)
+
+
+def read_csv(path):
+    with open(path, newline="") as stream:
+        return list(csv.DictReader(stream))
+
+
+# ---------------------------------------------------------------- reading
+
+
+def test_load_results_reads_every_trial_and_its_lists(results_dir):
+    results = report.load_results(results_dir)
+    assert len(results.trials) == 19
+    assert results.distances == DISTANCES
+    assert results.gaits == ["default", "cm"]        # the gait without overrides first
+    assert results.sizes == [2, 4] and results.rugosities == [0.1, 0.3]
+    trial = next(t for t in results.trials if t.trial_id == "default-N2-R0.3-s3")
+    assert trial.outcome == "rolled_over" and trial.periods_to == {0.2: None, 0.6: None}
+    assert trial.tau_u_ratio == tuple(RATIOS[0.3]) and trial.periods_run == 12
+
+
+def test_a_retried_trial_counts_once_with_its_last_row(results_dir):
+    rows, lists = trial_rows()
+    again = dict(rows[0], periods_to_60cm=11)
+    write_results(results_dir, rows + [again], lists)
+    results = report.load_results(results_dir)
+    assert len(results.trials) == 19
+    assert next(t for t in results.trials
+                if t.trial_id == rows[0]["trial_id"]).periods_to[0.6] == 11
+
+
+@pytest.mark.parametrize("damage, message", [
+    ("missing", "trials.csv: no such file"),
+    ("two_specs", "holds trials of 2 specs"),
+    ("outcome", "unknown outcome(s) exploded"),
+    ("number", "bad or missing value"),
+])
+def test_unusable_folders_are_named(tmp_path, damage, message):
+    rows, lists = trial_rows()
+    folder = tmp_path / "bad"
+    if damage == "two_specs":
+        rows[1]["spec_hash"] = "other"
+    elif damage == "outcome":
+        rows[2]["outcome"] = "exploded"
+    elif damage == "number":
+        rows[3]["periods_run"] = "many"
+    if damage != "missing":
+        write_results(folder, rows, lists)
+    with pytest.raises(report.ResultsError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        report.load_results(folder)
+
+
+def test_trials_missing_from_the_jsonl_are_noted(results_dir):
+    rows, lists = trial_rows()
+    write_results(results_dir, rows, lists[1:])
+    results = report.load_results(results_dir)
+    assert len(results.trials) == 19
+    assert "1 trial(s) of trials.csv are not in trials.jsonl" in results.notes[0]
+
+
+# ---------------------------------------------------------------- censored statistics
+
+
+def test_all_reached_gives_plain_statistics():
+    times = report.transport_times([10, 12, 14], [10, 12, 14])
+    assert (times.n, times.reached, times.censored) == (3, 3, 0)
+    assert times.mean.value == 12 and times.sd.value == pytest.approx(2.0)
+    assert (times.median.value, times.q25.value, times.q75.value) == (12, 11, 13)
+    assert not any(q.censored for q in (times.mean, times.sd, times.median, times.q25,
+                                        times.q75))
+
+
+def test_not_reached_trials_are_censored_where_they_stopped():
+    # 20 and 30 reached; one stalled at the cap 50; one rolled over after 12 periods.
+    times = report.transport_times([20, 30, None, None], [20, 30, 50, 12],
+                                   ["reached", "reached", "stalled", "rolled_over"])
+    assert (times.n, times.reached, times.censored) == (4, 2, 2)
+    assert times.outcomes == {"reached": 2, "stalled": 1, "rolled_over": 1}
+    # values 12 (censored), 20, 30, 50 (censored): mean 28, sd sqrt(808 / 3)
+    assert times.mean.value == pytest.approx(28.0) and times.mean.censored
+    assert times.sd.value == pytest.approx(np.sqrt(808 / 3)) and times.sd.censored
+    # the censored 12 sorts first, so every quantile may rise: all are lower bounds
+    assert times.median.value == pytest.approx(25.0) and times.median.censored
+    assert times.q25.censored and times.q75.censored
+    assert times.mean.text() == "≥ 28"
+
+
+def test_a_quantile_below_every_censored_value_is_exact():
+    # 1..7 reached, one stalled at 50: q25 (position 1.75, neighbours 2 and 3) is exact,
+    # q75 (position 5.25, neighbours 6 and 7) too, the max-side ones would not be
+    times = report.transport_times([1, 2, 3, 4, 5, 6, 7, None], [1, 2, 3, 4, 5, 6, 7, 50])
+    assert times.q25.value == pytest.approx(2.75) and not times.q25.censored
+    assert times.median.value == pytest.approx(4.5) and not times.median.censored
+    assert times.q75.value == pytest.approx(6.25) and not times.q75.censored
+    assert times.mean.censored
+    upper = report.transport_times([1, 2, None], [1, 2, 50])
+    assert upper.median.value == 2 and not upper.median.censored
+    assert upper.q75.censored       # position 1.5: its upper neighbour is the censored 50
+
+
+def test_empty_cell_has_no_statistics():
+    times = report.transport_times([], [])
+    assert times.n == 0 and times.mean.value is None and times.mean.text() == "–"
+
+
+def test_pooled_loss_counts_every_lost_bac(results_dir):
+    results = report.load_results(results_dir)
+    losses = report.losses(results)
+    # default on R_g = 0.3: 4 + 2 trials, 5 bacs each, 2 lost each -> 12 of 30
+    loss = losses[("default", 0.3)]
+    assert (loss.trials, loss.rate.lost, loss.rate.n) == (6, 12, 30)
+    assert loss.rate.b_hat == pytest.approx(0.4)
+    assert loss.rate.low < 0.4 < loss.rate.high
+    assert losses[("cm", 0.1)].rate.lost == 0 and losses[("cm", 0.1)].rate.n == 16
+
+
+# ---------------------------------------------------------------- the command
+
+
+def test_report_without_model_writes_every_file(results_dir, capsys):
+    assert report_cli.run(parse([str(results_dir), "--no-model"])) == 0
+    out = results_dir / "report"
+    for figure in ("fig4b", "fig4c", "fig4d", "fig4e", "figS5"):
+        image = matplotlib.image.imread(out / f"{figure}.png")
+        assert image.ndim == 3 and image.shape[0] > 100
+        assert (out / f"{figure}.csv").exists()
+    printed = capsys.readouterr()
+    assert str(out / "summary.md") in printed.out
+    # the fixture's bags do not exist: said, not hidden
+    assert "Fig. 4B: 19 trial(s) without a complete bag were skipped" in printed.err
+    assert not (out / "model_comparison.csv").exists()
+
+
+def test_transport_time_table_counts_censored_trials(results_dir):
+    report_cli.run(parse([str(results_dir), "--no-model"]))
+    rows = {(r["gait"], float(r["rugosity"]), int(r["N"])): r
+            for r in read_csv(results_dir / "report" / "transport_times.csv")}
+    assert len(rows) == 8
+    cell = rows[("default", 0.3, 2)]
+    assert (cell["trials"], cell["reached"], cell["stalled"], cell["rolled_over"],
+            cell["left_terrain"]) == ("4", "2", "1", "1", "0")
+    assert float(cell["mean"]) == pytest.approx(28.0) and cell["mean_is_lower_bound"] == "1"
+    plain = rows[("default", 0.1, 2)]
+    assert (float(plain["mean"]), float(plain["sd"]), float(plain["median"]),
+            float(plain["iqr"])) == pytest.approx((12.0, 2.0, 12.0, 2.0))
+    assert plain["mean_is_lower_bound"] == "0"
+    edge = rows[("default", 0.3, 4)]
+    assert (edge["reached"], edge["left_terrain"]) == ("1", "1")
+    # the left_terrain trial enters at its 7 periods: mean (16 + 7) / 2
+    assert float(edge["mean"]) == pytest.approx(11.5)
+
+
+def test_summary_has_the_tables_with_the_counts(results_dir):
+    report_cli.run(parse([str(results_dir), "--no-model"]))
+    text = (results_dir / "report" / "summary.md").read_text()
+    assert "## Transport time T_[D = 60 cm] per gait, R_g and N (gait periods)" in text
+    assert "| default | 0.3 | 2 | 2/4 | 1 stalled, 1 rolled over | ≥ 28 |" in text
+    assert "| default | 0.1 | 2 | 3/3 | – | 12 | 2 | 12 | 2 [11, 13] |" in text
+    assert "| default | 0.3 | 6 | 12/30 | 0.400 |" in text
+    assert "19 trials" in text
+    assert "Outcomes: 15 reached, 2 stalled, 1 rolled over, 1 left terrain." in text
+    assert "Left out (`--no-model`)." in text
+
+
+def test_figure_csvs_hold_the_plotted_data(results_dir):
+    report_cli.run(parse([str(results_dir), "--no-model", "--distance", "0.2"]))
+    out = results_dir / "report"
+    boxes = read_csv(out / "fig4e.csv")
+    assert len(boxes) == 8 and {r["source"] for r in boxes} == {"simulation"}
+    assert {r["D"] for r in boxes} == {"0.2"}
+    cell = next(r for r in boxes if (r["gait"], r["rugosity"], r["N"]) == ("default", "0.3", "2"))
+    assert (cell["trials"], cell["reached"]) == ("4", "3")
+    lines = read_csv(out / "fig4c.csv")
+    # first gait only, N = 2 and 4, both R_g, both D
+    assert len(lines) == 8 and {r["gait"] for r in lines} == {"default"}
+    speeds = read_csv(out / "fig4d.csv")
+    assert len(speeds) == 8
+    cell = next(r for r in speeds if (r["gait"], r["rugosity"], r["N"]) == ("cm", "0.3", "2"))
+    assert cell["cycles"] == "6" and float(cell["median"]) == pytest.approx(0.7)
+    cdf = read_csv(out / "figS5.csv")
+    assert len(cdf) == 4 * len(figures.S5_GRID)       # 2 gaits x 2 R_g
+    at_zero = next(r for r in cdf if (r["gait"], r["rugosity"], r["tau_u_ratio"])
+                   == ("default", "0.3", "0"))
+    # two of five bacs lost: the empirical CDF at 0 is 0.4, as is G(0) = b-hat
+    assert float(at_zero["empirical_cdf"]) == pytest.approx(0.4)
+    assert float(at_zero["model_G"]) == pytest.approx(0.4)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--distance", "0.5"], "--distance 0.5 is not allowed; the sweep measured T_[D] for "
+                            "D = 0.2, 0.6 m"),
+    (["--model-trials", "0"], None),
+])
+def test_bad_options_exit_2_with_one_line(results_dir, capsys, argv, message):
+    if message is None:
+        with pytest.raises(SystemExit) as stop:
+            parse([str(results_dir)] + argv)
+        assert stop.value.code == 2
+        assert "'0' is not allowed" in capsys.readouterr().err
+        return
+    assert report_cli.run(parse([str(results_dir), "--no-model"] + argv)) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"matter-transport experiment report: {message}"
+
+
+def test_a_folder_without_results_exits_2(tmp_path, capsys):
+    assert report_cli.run(parse([str(tmp_path), "--no-model"])) == 2
+    assert "trials.csv: no such file" in capsys.readouterr().err
