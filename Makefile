@@ -16,6 +16,9 @@ $(STAMP): requirements.txt setup.py package.xml
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -r requirements.txt
 	$(PY) -m pip install -q --no-deps -e . --config-settings editable_mode=compat
+# ros2 and ros2 launch are not on PyPI: installed from ../shared/ros-tools where it exists
+# (CI's read-only copy beside the clone); elsewhere the tests that need them are skipped
+	if [ -d ../shared/ros-tools ]; then ../shared/ros-tools/install $(VENV); fi
 	touch $@
 
 venv: $(STAMP)

@@ -2,49 +2,18 @@
 install space (lib/matter_transport/<exe>, where ``ros2 run`` looks)."""
 import importlib.metadata
 import os
-import shutil
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
+from test_support.colcon import install, install_env  # noqa: F401 (install: a fixture)
 from test_support.processes import NodeProcess
 from test_support.ros import wait_until
 
-REPO = Path(__file__).resolve().parents[1]
-COLCON = Path(sys.executable).parent / "colcon"
 EXECUTABLES = sorted(ep.name for ep in
                      importlib.metadata.distribution("matter_transport").entry_points
                      if ep.group == "console_scripts")
 NODES = [name for name in EXECUTABLES if name.endswith("_node")]
-
-
-@pytest.fixture(scope="module")
-def install(tmp_path_factory):
-    """colcon build of a copy of the tracked sources in a fresh workspace."""
-    workspace = tmp_path_factory.mktemp("ws")
-    source = workspace / "src" / "matter_transport"
-    tracked = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=REPO,
-                             check=True, capture_output=True, text=True).stdout.split()
-    for name in tracked:
-        if (REPO / name).is_file():
-            (source / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(REPO / name, source / name)
-    listed = subprocess.run([str(COLCON), "list", "--base-paths", "src"], cwd=workspace,
-                            capture_output=True, text=True, check=True).stdout
-    assert "(ros.ament_python)" in listed, listed
-    build = subprocess.run([str(COLCON), "build", "--base-paths", "src"], cwd=workspace,
-                           capture_output=True, text=True)
-    assert build.returncode == 0, build.stdout + build.stderr
-    return workspace / "install" / "matter_transport"
-
-
-def install_env(prefix: Path) -> dict[str, str]:
-    """What ``source install/setup.bash`` would set for this package."""
-    site = next(prefix.glob("lib/python3*/site-packages"))
-    return {"PYTHONPATH": os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")]),
-            "AMENT_PREFIX_PATH": os.pathsep.join([str(prefix), sys.prefix])}
 
 
 def test_share_directory(install):
