@@ -5,12 +5,20 @@ launch system: every node gets the same params file, its output is shown with a
 ``[node]`` prefix (as ``ros2 launch`` does) and saved to ``<log dir>/<node>.log``; Ctrl-C
 and SIGTERM are forwarded; when any node ends, the others are stopped in reverse start
 order (the recorder last, so it sees everything) and the exit code says whether every node
-ended cleanly.
+ended cleanly (2 when a node refused its configuration).
+
+Before anything starts, the params file is checked against the nodes of the stack: a
+section for no node of the stack, a key a node does not declare, or a ``/**`` key none of
+the started nodes declares is refused with the closest known name. Bring-up's own settings
+(``use_sim_time``, ``--n-modules``, ``--periods``, ``--record``, ``--can``) go into a params
+file of its own in the log folder, passed after the user's with sections keyed by each
+node's full name, so they win over anything in the user's file.
 """
 from __future__ import annotations
 
 import argparse
 import datetime
+import difflib
 import importlib.metadata
 import os
 import signal
@@ -21,19 +29,29 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mt_robot.paramfile import ConfigError, node_parameters
+import yaml
+
+from mt_robot.description import MAX_MODULES, MIN_MODULES
+from mt_robot.paramfile import (ConfigError, is_shared_section, node_parameters,
+                                params_sections, section_node_name)
 from mt_robot.paths import PACKAGE, config_file
 
 #: How long a node may take to stop after SIGINT before it gets SIGTERM, then SIGKILL.
 STOP_TIMEOUT = 10.0
+#: The params file bring-up writes into the log folder (its own settings).
+OVERRIDES_FILE = "bringup_overrides.yaml"
+#: Exit codes of nodes bring-up stopped itself: a clean stop, not a failure.
+STOPPED_CODES = (0, -signal.SIGINT, -signal.SIGTERM)
 
 
 @dataclass
 class NodeLaunch:
-    """One node to start: executable name and the ROS arguments it gets."""
+    """One node to start: executable name, the ROS arguments it gets, and bring-up's own
+    parameter values for it (written to :data:`OVERRIDES_FILE`)."""
 
     name: str
     ros_args: list[str] = field(default_factory=list)
+    overrides: dict = field(default_factory=dict)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -49,8 +67,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also record every topic to the bag directory DIR")
     parser.add_argument("--periods", type=_positive_int, metavar="N",
                         help="with --sim: end the trial after N gait periods of sim time")
-    parser.add_argument("--n-modules", type=_positive_int, metavar="N",
-                        help="override n_modules for every node")
+    parser.add_argument("--n-modules", type=_n_modules, metavar="N",
+                        help=f"override n_modules for every node that loads the robot "
+                             f"({MIN_MODULES}..{MAX_MODULES})")
     parser.add_argument("--namespace", default="", help="ROS namespace of every node")
     parser.add_argument("--log-dir", type=Path,
                         help="where node logs go (default: $ROS_LOG_DIR or ~/.ros/log, in "
@@ -61,20 +80,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     params = args.params or config_file("matter_transport.yaml")
+    log_dir = args.log_dir or default_log_dir()
     try:
         launches = plan_launches(params, sim=args.sim, can=args.can, record=args.record,
                                  periods=args.periods, n_modules=args.n_modules,
                                  namespace=args.namespace)
+        check_params_file(params, [launch.name for launch in launches])
+        prepare_log_dir(log_dir, launches, args.namespace)
     except ConfigError as err:
         print(f"bringup: {err}", file=sys.stderr)
         return 2
-    log_dir = args.log_dir or default_log_dir()
     return Supervisor(launches, log_dir, echo=not args.quiet).run()
 
 
 def plan_launches(params: Path, sim: bool, record: Path | None, periods: int | None,
                   n_modules: int | None, namespace: str, can: bool = False) -> list[NodeLaunch]:
-    """The nodes to start, in start order, with their ROS arguments."""
+    """The nodes to start, in start order, with their ROS arguments and bring-up's own
+    parameter values for each (only those the node declares)."""
     if periods is not None and not sim:
         raise ConfigError("--periods needs --sim: only the simulator can end a trial")
     if sim and can:
@@ -82,34 +104,123 @@ def plan_launches(params: Path, sim: bool, record: Path | None, periods: int | N
                           "actuators")
     common = ["--params-file", str(params)]
     if namespace:
-        common += ["-r", f"__ns:=/{namespace.strip('/')}"]
-    if sim:
-        common += ["-p", "use_sim_time:=true"]
-    if n_modules is not None:
-        common += ["-p", f"n_modules:={n_modules}"]
+        common += ["-r", f"__ns:={check_namespace(namespace)}"]
     launches = []
     if record is not None:
-        launches.append(NodeLaunch("recorder_node", ["-p", f"output:={record}"]))
+        launches.append(NodeLaunch("recorder_node", overrides={"output": str(record)}))
     if sim:
         bridge = NodeLaunch("sim_bridge_node")
         if periods is not None:
-            bridge.ros_args += ["-p", f"max_sim_time:={trial_duration(params, periods)}"]
+            bridge.overrides["max_sim_time"] = trial_duration(params, periods)
         launches.append(bridge)
     if can:
-        launches.append(NodeLaunch("can_driver_node", ["-p", "can_driver_node:autostart:=true"]))
+        launches.append(NodeLaunch("can_driver_node", overrides={"autostart": True}))
     launches.append(NodeLaunch("gait_node"))
     for launch in launches:
+        if sim:
+            launch.overrides["use_sim_time"] = True
+        if n_modules is not None and launch.name != "recorder_node":
+            launch.overrides["n_modules"] = n_modules
         launch.ros_args = ["--ros-args", *common, *launch.ros_args]
     return launches
 
 
+def check_namespace(namespace: str) -> str:
+    """The absolute form of ``namespace``, or :class:`ConfigError` if ROS refuses it."""
+    from rclpy.exceptions import InvalidNamespaceException
+    from rclpy.validate_namespace import validate_namespace
+    absolute = "/" + namespace.strip("/")
+    try:
+        validate_namespace(absolute)
+    except InvalidNamespaceException as err:
+        reason = str(err).splitlines()[0].split(": ", 1)[-1]
+        raise ConfigError(f"--namespace {namespace!r} is not allowed: {reason}") from None
+    return absolute
+
+
+def check_params_file(params: Path, started: list[str]) -> None:
+    """Refuse (:class:`ConfigError`) a section of ``params`` for no node of the stack, a key
+    its node does not declare, and a ``/**`` key no node in ``started`` declares.
+
+    Sections of stack nodes that are not started are checked too but allowed: one file
+    configures every mode (the stack's own has a can_driver_node section used with
+    ``--can`` only)."""
+    from mt_robot.node_support import unknown_parameter_error
+    from mt_robot.stack import NODE_NAMES, node_parameter_names
+    sections = params_sections(params)
+    robot = _robot_of(params)
+    shared = set()
+    for section, values in sections.items():
+        if is_shared_section(section):
+            shared.update(values)
+            continue
+        node = section_node_name(section)
+        if node not in NODE_NAMES:
+            close = difflib.get_close_matches(node, NODE_NAMES, n=1)
+            raise ConfigError(f"{params}: section '{section}' is for no node of the stack "
+                              f"({', '.join(NODE_NAMES)})"
+                              + (f"; did you mean '{close[0]}'?" if close else ""))
+        known = node_parameter_names(node, robot)
+        error = unknown_parameter_error(node, set(values) - known, known,
+                                        f"section '{section}' of {params}")
+        if error:
+            raise ConfigError(error)
+    known = set().union(*(node_parameter_names(node, robot) for node in started))
+    error = unknown_parameter_error(" or ".join(started), shared - known, known,
+                                    f"section '/**' of {params}")
+    if error:
+        raise ConfigError(error)
+
+
+def _robot_of(params: Path):
+    """The robot the file's ``/**`` section selects (the CAN driver's bus parameters)."""
+    from mt_robot.description import load_robot
+    from mt_robot.stack import DEFAULT_MODULES
+    shared = node_parameters(params, "")
+    n_modules = shared.get("n_modules", DEFAULT_MODULES)
+    if isinstance(n_modules, bool) or not isinstance(n_modules, int) \
+            or not MIN_MODULES <= n_modules <= MAX_MODULES:
+        n_modules = DEFAULT_MODULES  # the node itself refuses it, naming the value
+    return load_robot(n_modules, shared.get("robot_config") or None)
+
+
+def prepare_log_dir(log_dir: Path, launches: list[NodeLaunch], namespace: str) -> None:
+    """Create the log folder and write bring-up's own params file into it, keyed by each
+    node's full name and passed after the user's file, so its values win."""
+    try:
+        log_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"--log-dir {log_dir} is not allowed: {err.strerror}") from None
+    prefix = check_namespace(namespace) if namespace else ""
+    document = {f"{prefix}/{launch.name}": {"ros__parameters": launch.overrides}
+                for launch in launches if launch.overrides}
+    if not document:
+        return
+    path = log_dir / OVERRIDES_FILE
+    path.write_text("# Written by matter-transport bringup: its own settings, which win over "
+                    "the params file.\n" + yaml.safe_dump(document, sort_keys=False))
+    for launch in launches:
+        if launch.overrides:
+            launch.ros_args += ["--params-file", str(path)]
+
+
 def trial_duration(params: Path, periods: int) -> float:
-    """Sim seconds for ``periods`` gait periods after the start ramp, from the params file."""
+    """Sim seconds for ``periods`` gait periods after the start ramp, from the params file;
+    :class:`ConfigError` past the bridge's longest trial (its ``max_sim_time`` range)."""
     from mt_gait.gait import GaitParams
+    from mt_robot.stack import node_parameters as stack_parameters
     gait = node_parameters(params, "gait_node")
     period = float(gait.get("period", GaitParams.period))
     ramp = float(gait.get("ramp_time", GaitParams.ramp_time))
-    return round(ramp + periods * period, 6)
+    duration = round(ramp + periods * period, 6)
+    longest = next(spec.high for spec in stack_parameters("sim_bridge_node")
+                   if spec.name == "max_sim_time")
+    if duration > longest:
+        raise ConfigError(f"--periods {periods} is not allowed: {periods} periods of "
+                          f"{period} s after a {ramp} s ramp make {duration:g} s of sim time; "
+                          f"expected at most {int((longest - ramp) // period)} periods "
+                          f"({longest:g} s)")
+    return duration
 
 
 def default_log_dir() -> Path:
@@ -191,14 +302,20 @@ class Supervisor:
         return codes
 
     def _report(self, first: tuple[str, int] | None, codes: dict[str, int]) -> int:
+        """Print how the run ended; the exit code: 0 clean, 2 a node refused its
+        configuration (its own line says why), 1 another failure."""
         if first is not None:
             print(f"bringup: {first[0]} exited with code {first[1]}; stopped the others",
                   flush=True)
-        failed = {name: code for name, code in codes.items() if code != 0}
+        stopped_by_us = {name for name, _ in self.processes} - {first[0] if first else None}
+        failed = {name: code for name, code in codes.items()
+                  if code not in (STOPPED_CODES if name in stopped_by_us else (0,))}
         for name, code in failed.items():
             print(f"bringup: {name} failed with code {code}; see {self.log_dir}/{name}.log",
                   file=sys.stderr, flush=True)
-        return 1 if failed else 0
+        if not failed:
+            return 0
+        return 2 if 2 in failed.values() else 1
 
 
 def stop_process(process: subprocess.Popen) -> int:
@@ -213,6 +330,17 @@ def stop_process(process: subprocess.Popen) -> int:
         except subprocess.TimeoutExpired:
             continue
     return process.wait()
+
+
+def _n_modules(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not MIN_MODULES <= value <= MAX_MODULES:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected an integer from "
+                                         f"{MIN_MODULES} to {MAX_MODULES}")
+    return value
 
 
 def _positive_int(text: str) -> int:

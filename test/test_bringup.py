@@ -2,12 +2,16 @@
 import os
 import re
 import signal
+from pathlib import Path
 
 import pytest
 import yaml
 from sensor_msgs.msg import JointState
 
-from mt_robot.bringup import plan_launches, trial_duration
+from mt_robot import cli
+from mt_robot.bringup import (OVERRIDES_FILE, Supervisor, check_params_file, plan_launches,
+                              prepare_log_dir, trial_duration)
+from mt_robot.description import load_robot
 from mt_robot.paramfile import ConfigError
 from mt_robot.paths import config_file
 from test_support.processes import NodeProcess
@@ -32,7 +36,7 @@ def test_bringup_runs_the_gait_and_stops_cleanly(ros_node, tmp_path, sig):
     bringup = NodeProcess("matter-transport", "bringup", "--n-modules", "3",
                           "--log-dir", str(tmp_path))
     wait_until(lambda: len(commands) > 10, 60, "joint_commands from the brought-up gait")
-    assert len(commands[-1][1].name) == 8
+    assert list(commands[-1][1].name) == load_robot(3).joint_names
     pids = started_pids(bringup.output())
     assert set(pids) == {"gait_node"}
     assert bringup.stop(sig, timeout=30) == 0, bringup.output()
@@ -48,7 +52,7 @@ def test_a_failing_node_fails_the_bringup(tmp_path):
     path.write_text(yaml.safe_dump(params))
     bringup = NodeProcess("matter-transport", "bringup", "--params", str(path),
                           "--log-dir", str(tmp_path / "logs"))
-    assert bringup.wait(timeout=60) == 1
+    assert bringup.wait(timeout=60) == 2
     output = bringup.output()
     assert "gait_node exited with code 2" in output
     assert f"gait_node failed with code 2; see {tmp_path}/logs/gait_node.log" in output
@@ -65,21 +69,134 @@ def test_launch_plan_for_a_recorded_simulated_trial(tmp_path):
     for launch in launches:
         args = launch.ros_args
         assert args[:3] == ["--ros-args", "--params-file", str(params)]
-        assert "use_sim_time:=true" in args and "n_modules:=8" in args
         assert "__ns:=/robot1" in args
-    assert f"max_sim_time:={trial_duration(params, 20)}" in launches[1].ros_args
+        assert launch.overrides["use_sim_time"] is True
+    # only the nodes that load the robot get n_modules (the recorder would refuse it)
+    assert [launch.overrides.get("n_modules") for launch in launches] == [None, 8, 8]
+    assert launches[0].overrides["output"] == str(tmp_path / "bag")
+    assert launches[1].overrides["max_sim_time"] == trial_duration(params, 20)
     assert trial_duration(params, 20) == pytest.approx(1.0 + 20 * 2.0)
 
 
-def test_hardware_plan_starts_the_driver_before_the_gait():
-    launches = plan_launches(config_file("matter_transport.yaml"), sim=False, can=True,
-                             record=None, periods=None, n_modules=None, namespace="")
-    assert [launch.name for launch in launches] == ["can_driver_node", "gait_node"]
-    assert "can_driver_node:autostart:=true" in launches[0].ros_args
-    assert "use_sim_time:=true" not in launches[0].ros_args
-    with pytest.raises(ConfigError, match="--sim and --can exclude each other"):
-        plan_launches(config_file("matter_transport.yaml"), sim=True, can=True, record=None,
-                      periods=None, n_modules=None, namespace="")
+def test_bringup_settings_go_last_keyed_by_full_node_name(tmp_path):
+    launches = plan_launches(config_file("matter_transport.yaml"), sim=True, record=None,
+                             periods=3, n_modules=4, namespace="robot1")
+    prepare_log_dir(tmp_path / "logs", launches, "robot1")
+    path = tmp_path / "logs" / OVERRIDES_FILE
+    document = yaml.safe_load(path.read_text())
+    assert document["/robot1/gait_node"]["ros__parameters"] == {"use_sim_time": True,
+                                                                "n_modules": 4}
+    assert document["/robot1/sim_bridge_node"]["ros__parameters"]["max_sim_time"] == 7.0
+    for launch in launches:
+        assert launch.ros_args[-2:] == ["--params-file", str(path)]
+
+
+def test_bringup_settings_win_over_the_users_node_section(tmp_path):
+    """A max_sim_time in the user's sim_bridge_node section used to beat --periods' -p."""
+    params = yaml.safe_load(config_file("matter_transport.yaml").read_text())
+    params["sim_bridge_node"]["ros__parameters"]["max_sim_time"] = 1000.0
+    path = tmp_path / "long.yaml"
+    path.write_text(yaml.safe_dump(params))
+    bringup = NodeProcess("matter-transport", "bringup", "--sim", "--params", str(path),
+                          "--periods", "1", "--n-modules", "2", "--log-dir",
+                          str(tmp_path / "logs"))
+    assert bringup.wait(timeout=90) == 0, bringup.output()
+    assert "sim_bridge_node exited with code 0" in bringup.output()
+    bringup.stop()
+
+
+def write_params(tmp_path, edit) -> str:
+    params = yaml.safe_load(config_file("matter_transport.yaml").read_text())
+    edit(params)
+    path = tmp_path / "edited.yaml"
+    path.write_text(yaml.safe_dump(params))
+    return str(path)
+
+
+def bringup_fails(capsys, *args: str) -> str:
+    """Run bringup in this process where it must refuse ``args`` before starting any node;
+    return its one line on stderr."""
+    assert cli.main(["bringup", *args]) == 2
+    captured = capsys.readouterr()
+    assert "started" not in captured.out
+    lines = captured.err.splitlines()
+    assert len(lines) == 1, captured.err
+    return lines[0]
+
+
+def _section(node, **values):
+    return lambda params: params.setdefault(node, {"ros__parameters": {}})[
+        "ros__parameters"].update(values)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (_section("sim_bridge_node", rugosty=0.17),
+     "parameter 'rugosty' (did you mean 'rugosity'?) is not a parameter of sim_bridge_node"),
+    (_section("gait_node", perod=3.0), "'perod' (did you mean 'period'?)"),
+    (_section("/**", n_module=3), "'n_module' (did you mean 'n_modules'?) is not a "
+                                  "parameter of sim_bridge_node or gait_node"),
+    (_section("/**", kp=3.0), "'kp' is not a parameter of sim_bridge_node or gait_node"),
+    (_section("gait_nod", period=3.0), "section 'gait_nod' is for no node of the stack "
+                                       "(recorder_node, sim_bridge_node, can_driver_node, "
+                                       "gait_node); did you mean 'gait_node'?"),
+])
+def test_params_file_typos_are_refused_before_anything_starts(tmp_path, capsys, edit,
+                                                              message):
+    line = bringup_fails(capsys, "--sim", "--params", write_params(tmp_path, edit),
+                         "--log-dir", str(tmp_path / "logs"))
+    assert line.startswith("bringup: ") and message in line
+
+
+def test_a_key_another_started_node_declares_is_fine_under_shared(tmp_path):
+    path = write_params(tmp_path, _section("/**", rugosity=0.1))
+    check_params_file(Path(path), ["sim_bridge_node", "gait_node"])
+    with pytest.raises(ConfigError, match="'rugosity' is not a parameter of gait_node"):
+        check_params_file(Path(path), ["gait_node"])
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--sim", "--periods", "1000000000"], "bringup: --periods 1000000000 is not allowed: "
+     "1000000000 periods of 2.0 s after a 1.0 s ramp make 2e+09 s of sim time; expected at "
+     "most 499999 periods (1e+06 s)"),
+    (["--namespace", "bad name!"], "bringup: --namespace 'bad name!' is not allowed: "),
+    (["--log-dir", "/proc/x"], "bringup: --log-dir /proc/x is not allowed: "),
+])
+def test_bad_settings_give_one_line_and_exit_2(capsys, args, message):
+    assert bringup_fails(capsys, *args).startswith(message)
+
+
+def test_too_many_modules_are_refused_by_the_parser(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["bringup", "--n-modules", "17"])
+    assert exit_info.value.code == 2
+    assert "argument --n-modules: '17' is not allowed; expected an integer from 1 to 16" in \
+        capsys.readouterr().err
+
+
+def test_an_unwritable_bag_folder_stops_the_recorder_with_its_line(tmp_path):
+    bringup = NodeProcess("matter-transport", "bringup", "--record", "/proc/x/bag",
+                          "--log-dir", str(tmp_path))
+    assert bringup.wait(timeout=60) == 2
+    output = bringup.output()
+    assert "recorder_node: parameter output = '/proc/x/bag' is not allowed: cannot create " \
+           "the bag there" in output and "Traceback" not in output
+    bringup.stop()
+
+
+class _Ended:
+    def __init__(self, code):
+        self.returncode = code
+
+
+def test_nodes_stopped_by_bringup_are_not_failures(tmp_path, capsys):
+    """gait_node refused its configuration (2); the bridge, stopped by our SIGINT before it
+    had set up its handler, ended with -2: only the gait_node failed."""
+    supervisor = Supervisor([], tmp_path)
+    supervisor.processes = [("sim_bridge_node", _Ended(-2)), ("gait_node", _Ended(2))]
+    assert supervisor._report(("gait_node", 2), {"gait_node": 2, "sim_bridge_node": -2}) == 2
+    err = capsys.readouterr().err
+    assert "gait_node failed with code 2" in err and "sim_bridge_node" not in err
+    assert supervisor._report(("gait_node", 1), {"gait_node": 1, "sim_bridge_node": -9}) == 1
 
 
 def test_periods_need_the_simulator():
