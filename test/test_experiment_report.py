@@ -22,7 +22,7 @@ COLUMNS = (["spec_hash", "trial_id", "gait", "n_modules", "rugosity", "seed", "d
               "speed_bl_per_cycle", "v_over_v_open_mean", "lateral_drift", "heading_change",
               "wall_s", "cpu_s", "bag"])
 SPEC = {"name": "fixture", "n_modules": [2, 4], "rugosity": [0.1, 0.3], "seeds": [0, 1, 2, 3],
-        "gaits": {"default": {}, "cm": {"vertical_amplitude": 0.2}},
+        "gaits": {"default": {}, "cm": {"lift_amplitude": 0.6}},
         "distances": list(DISTANCES), "period_cap": 50, "distribution": "uniform",
         "reference_periods": 6}
 
