@@ -20,7 +20,9 @@ setup(
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
     ],
+    package_data={"mt_sim_bridge.experiment": ["specs/*.yaml"]},
     install_requires=["setuptools"],
+    extras_require={"ray": ["ray"]},   # `experiment run --executor ray`; pinned in requirements.txt
     zip_safe=True,
     maintainer="matter_transport developers",
     maintainer_email="maintainers@matter-transport.example.com",

@@ -1,0 +1,89 @@
+"""Where a sweep's trials run: worker processes on this machine, or a Ray cluster.
+
+Both take jobs ``(trial, out, v_open)`` for :func:`~mt_sim_bridge.experiment.measure.run_job`
+and yield ``(trial, fields, error)`` as each job ends, in the order they end. Each trial
+is deterministic from its :class:`~mt_sim_bridge.experiment.trial.TrialSpec`, so the
+results do not depend on the executor, the number of jobs or the order.
+
+* :class:`LocalExecutor`: a pool of ``jobs`` worker processes (one trial at a time each).
+* :class:`RayExecutor`: one Ray task per trial (1 CPU each) on the cluster at ``address``,
+  or on a local Ray instance of ``jobs`` CPUs without one. Workers write bags straight to
+  ``out``, which must therefore be the same path on every node (a shared filesystem); the
+  rows come back to the driver, which alone writes the tables.
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+from typing import Iterable, Iterator
+
+from mt_sim_bridge.experiment.measure import run_job
+from mt_sim_bridge.experiment.trial import TrialSpec
+
+Job = tuple[TrialSpec, str, "float | None"]
+Result = tuple[TrialSpec, "dict | None", "BaseException | None"]
+
+
+class LocalExecutor:
+    """``jobs`` worker processes on this machine."""
+
+    def __init__(self, jobs: int):
+        # pybullet prints a banner when imported: once here, not in every forked worker
+        import pybullet  # noqa: F401
+        self.jobs = jobs
+        # fork: a worker starts in milliseconds and the parent holds no pybullet client
+        self._pool = concurrent.futures.ProcessPoolExecutor(
+            max_workers=jobs, mp_context=multiprocessing.get_context("fork"))
+
+    def run(self, jobs: Iterable[Job]) -> Iterator[Result]:
+        futures = {self._pool.submit(run_job, *job): job[0] for job in jobs}
+        for future in concurrent.futures.as_completed(futures):
+            error = future.exception()
+            yield futures[future], (None if error else future.result()), error
+
+    def close(self, abandon: bool = False) -> None:
+        """Stop the workers, after the trials in flight unless ``abandon`` (after Ctrl-C,
+        which the workers got too: their bags stay partial)."""
+        self._pool.shutdown(wait=not abandon, cancel_futures=True)
+
+
+class RayExecutor:
+    """Ray tasks on the cluster at ``address`` (None: a local instance of ``jobs`` CPUs,
+    on this machine only, without the dashboard)."""
+
+    def __init__(self, address: str | None, jobs: int):
+        import ray
+        self._ray = ray
+        if address is None:
+            ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False,
+                     configure_logging=False)
+        else:
+            ray.init(address=address, log_to_driver=False, configure_logging=False)
+        self._task = ray.remote(num_cpus=1, max_retries=0)(run_job)
+        self._pending: dict = {}
+
+    def run(self, jobs: Iterable[Job]) -> Iterator[Result]:
+        ray = self._ray
+        self._pending = pending = {self._task.remote(*job): job[0] for job in jobs}
+        while pending:
+            (ref,), _ = ray.wait(list(pending), num_returns=1)
+            trial = pending.pop(ref)
+            try:
+                yield trial, ray.get(ref), None
+            except ray.exceptions.RayTaskError as err:
+                yield trial, None, err.cause if err.cause is not None else err
+
+    def close(self, abandon: bool = False) -> None:
+        """Disconnect from Ray (a local instance stops); ``abandon`` cancels the tasks not
+        finished first."""
+        if abandon:
+            for ref in self._pending:
+                self._ray.cancel(ref, force=True)
+        self._ray.shutdown()
+
+
+def make_executor(kind: str, jobs: int, address: str | None = None):
+    """The executor ``kind`` (``local`` or ``ray``)."""
+    if kind == "ray":
+        return RayExecutor(address, jobs)
+    return LocalExecutor(jobs)

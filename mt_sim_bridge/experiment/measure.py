@@ -1,0 +1,112 @@
+"""A trial's figures from its bag, by the definitions of ``matter-transport analyze``
+(pure), and the job a worker runs: simulate, measure, keep the bag.
+
+Every figure of a results row (docs: the results schema in README.md, "Experiments") is
+computed from the bag the trial wrote, read back by :func:`mt_robot.analysis.run.load_run`
+and analysed by :func:`mt_robot.analysis.report.analyze`: the bacs, b-hat, tau_u / tau,
+the cycles and v / v_open, the transport times T_[D]. Positions at the gait's start are the
+odometry interpolated at its start time, as the analysis takes them.
+"""
+from __future__ import annotations
+
+import math
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mt_robot.analysis.report import Options, Report, analyze
+from mt_robot.analysis.run import load_run
+from mt_sim_bridge.experiment.trial import SimResult, TrialSpec, build_stack, simulate
+
+NS = 1_000_000_000
+BAGS = "bags"
+
+
+def partial_dir(out: Path, trial_id: str) -> Path:
+    """Where a trial's bag is written until it is complete."""
+    return out / BAGS / f".{trial_id}.partial"
+
+
+def bag_dir(out: Path, trial_id: str) -> Path:
+    return out / BAGS / trial_id
+
+
+def run_job(trial: TrialSpec, out: str, v_open: float | None) -> dict:
+    """Simulate ``trial``, measure it and move its bag into place under ``out``; returns the
+    measured fields (a results row without the spec hash for a trial, the v_open reference
+    for a reference trial). ``v_open`` (m per cycle) is the reference of the trial's gait
+    and N (None for a reference trial)."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    out = Path(out)
+    partial, final = partial_dir(out, trial.trial_id), bag_dir(out, trial.trial_id)
+    shutil.rmtree(partial, ignore_errors=True)
+    stack = build_stack(trial)
+    result = simulate(trial, stack, partial)
+    report = analyze(load_run(partial), Options(
+        v_open=None if v_open is None else v_open / stack.gait.period,
+        distances=trial.distances))
+    period = stack.gait.period
+    fields = reference_fields(report, period, stack.robot.body_length) if trial.reference \
+        else trial_fields(trial, result, report, period, v_open)
+    shutil.rmtree(final, ignore_errors=True)   # a bag of a trial whose row was lost
+    partial.rename(final)
+    fields["wall_s"] = time.perf_counter() - wall
+    fields["cpu_s"] = time.process_time() - cpu
+    fields["bag"] = f"{BAGS}/{trial.trial_id}"
+    return fields
+
+
+def reference_fields(report: Report, period: float, body_length: float) -> dict:
+    """The flat-ground reference: ``v_open`` (m per cycle: the analysis's measured v_open,
+    the median velocity of the clean cycles, times the period), in body lengths per cycle,
+    and the mean tau_u / tau."""
+    v_open = report.v_open * period if report.v_open else None
+    return {"v_open": v_open, "v_open_bl": None if v_open is None else v_open / body_length,
+            "tau_u_ratio": _mean(report.ratios)}
+
+
+def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: float,
+                 v_open: float | None) -> dict:
+    """The measured columns of a trial's row (see README.md, "Experiments")."""
+    odom = report.run.odom
+    t0 = report.t0
+    x0, y0 = (float(np.interp(t0, odom.stamps, series)) for series in (odom.x, odom.y))
+    yaw = np.unwrap(odom.yaw)
+    periods_to = {d: (None if t is None else t / period) for d, t in report.transport_times}
+    loss = report.loss
+    fields = {
+        "trial_id": trial.trial_id, "gait": trial.gait, "n_modules": trial.n_modules,
+        "rugosity": trial.rugosity, "seed": trial.seed, "distribution": trial.distribution,
+        "outcome": result.outcome, "periods_run": (result.end_ns - t0) / (period * NS),
+        "distance": float(odom.x[-1]) - x0,
+    }
+    for distance in trial.distances:
+        fields[periods_to_column(distance)] = periods_to[distance]
+    fields.update({
+        "b_hat": loss and loss.b_hat, "b_hat_low": loss and loss.low,
+        "b_hat_high": loss and loss.high, "tau_u_ratio_mean": _mean(report.ratios),
+        "v_open": v_open, "speed_bl_per_cycle": result.summary.bl_per_cycle,
+        "v_over_v_open_mean": _mean(report.velocity_ratios),
+        "lateral_drift": float(odom.y[-1]) - y0,
+        "heading_change": wrap_angle(float(yaw[-1]) - float(np.interp(t0, odom.stamps, yaw))),
+        "v_over_v_open": report.velocity_ratios.tolist(),
+        "tau_u_ratio": report.ratios.tolist(),
+        "periods_to": {f"{d:g}": periods_to[d] for d in trial.distances},
+    })
+    return fields
+
+
+def periods_to_column(distance: float) -> str:
+    """``periods_to_<D in cm>cm``, e.g. ``periods_to_60cm`` for 0.6 m."""
+    return f"periods_to_{round(distance * 100, 6):g}cm"
+
+
+def wrap_angle(angle: float) -> float:
+    """``angle`` wrapped to (-pi, pi]."""
+    return math.pi - (math.pi - angle) % (2 * math.pi)
+
+
+def _mean(values: np.ndarray) -> float | None:
+    return float(np.mean(values)) if len(values) else None

@@ -1,0 +1,236 @@
+"""Experiment specs: a YAML sweep, validated, with defaults, canonical text and hash (pure).
+
+A spec is a YAML mapping (README.md, "Experiments"):
+
+=====================  ============================================  ==================
+key                    meaning                                       default
+=====================  ============================================  ==================
+``name``               a label                                       ``custom``
+``n_modules``          list of robot sizes N                         required
+``rugosity``           list of terrain rugosities R_g                required
+``seeds``              list of terrain seeds                         ``[0]``
+``gaits``              mapping gait name -> gait parameter overrides ``{default: {}}``
+``distances``          list of transport distances D, m (along +x)   ``[0.6]``
+``period_cap``         gait periods after the start ramp before a    ``30``
+                       trial is ``stalled``
+``distribution``       terrain height distribution                   ``uniform``
+``reference_periods``  periods of the flat-ground v_open reference   ``6``
+=====================  ============================================  ==================
+
+A gait's overrides apply on top of ``gait_node``'s section of the stack's params file
+(``config/matter_transport.yaml``), with ``gait_node``'s own parameter ranges. Every error
+is one line naming the key, the value and what is allowed (:class:`SpecError`).
+
+The spec in force is the mapping with every default filled in; :meth:`Spec.canonical`
+is its YAML text (sorted keys) and :meth:`Spec.hash` the first 12 hex digits of its
+SHA-256, which tells one sweep's results from another's.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import re
+from dataclasses import dataclass, fields
+from importlib import resources
+from itertools import product
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from mt_gait.gait import GaitParams
+from mt_robot.description import MAX_MODULES, MIN_MODULES
+from mt_sim_bridge.config import SETTING
+from mt_sim_bridge.terrain import DISTRIBUTIONS
+
+BUILT_IN = ("fig4", "fig4-quick")
+GAIT_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+GAIT_FIELDS = tuple(f.name for f in fields(GaitParams))
+#: Gait parameters a spec may not change: experiments measure transport along +x.
+FIXED_GAIT_FIELDS = ("direction",)
+MAX_DISTANCE = 100.0     # m
+MAX_PERIOD_CAP = 10000
+
+
+class SpecError(ValueError):
+    """A spec is invalid; the message is one line naming the key and what is allowed."""
+
+
+@dataclass(frozen=True)
+class Spec:
+    """A validated sweep; lists keep the order they were given in."""
+
+    name: str
+    n_modules: tuple[int, ...]
+    rugosity: tuple[float, ...]
+    seeds: tuple[int, ...]
+    gaits: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...]   # (name, sorted overrides)
+    distances: tuple[float, ...]
+    period_cap: int
+    distribution: str
+    reference_periods: int
+
+    def as_dict(self) -> dict[str, Any]:
+        """The spec in force as plain YAML/JSON data."""
+        return {"name": self.name, "n_modules": list(self.n_modules),
+                "rugosity": list(self.rugosity), "seeds": list(self.seeds),
+                "gaits": {name: dict(overrides) for name, overrides in self.gaits},
+                "distances": list(self.distances), "period_cap": self.period_cap,
+                "distribution": self.distribution,
+                "reference_periods": self.reference_periods}
+
+    def canonical(self) -> str:
+        """YAML text of the spec in force, keys sorted: what ``DIR/spec.yaml`` holds."""
+        return yaml.safe_dump(self.as_dict(), sort_keys=True, default_flow_style=None)
+
+    def hash(self) -> str:
+        """First 12 hex digits of the SHA-256 of :meth:`canonical`."""
+        return hashlib.sha256(self.canonical().encode("utf-8")).hexdigest()[:12]
+
+    def grid(self) -> list[tuple[str, int, float, int]]:
+        """Every trial's ``(gait, N, R_g, seed)``, gait-major in the spec's order."""
+        return list(product([name for name, _ in self.gaits], self.n_modules, self.rugosity,
+                            self.seeds))
+
+    def overrides(self, gait: str) -> dict[str, Any]:
+        """The gait parameter overrides of gait ``gait``."""
+        return dict(dict(self.gaits)[gait])
+
+
+def load_spec(source: str) -> Spec:
+    """The spec of a built-in name (:data:`BUILT_IN`) or a YAML file path; raises
+    :class:`SpecError`."""
+    if source in BUILT_IN:
+        text = resources.files(__package__).joinpath("specs", f"{source}.yaml").read_text(
+            encoding="utf-8")
+        where = f"built-in spec {source}"
+    else:
+        path = Path(source)
+        if not path.is_file():
+            raise SpecError(f"spec {source!r} is neither a file nor a built-in spec "
+                            f"({', '.join(BUILT_IN)})")
+        text, where = path.read_text(encoding="utf-8"), str(path)
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise SpecError(f"{where}: not valid YAML: {' '.join(str(err).split())}") from None
+    try:
+        return parse_spec(document)
+    except SpecError as err:
+        raise SpecError(f"{where}: {err}") from None
+
+
+def parse_spec(document: Any) -> Spec:
+    """Validate a spec mapping (defaults for missing keys); raises :class:`SpecError`."""
+    if not isinstance(document, dict):
+        raise SpecError(f"expected a mapping of spec keys, got {_show(document)}")
+    known = ("name", "n_modules", "rugosity", "seeds", "gaits", "distances", "period_cap",
+             "distribution", "reference_periods")
+    unknown = [key for key in document if key not in known]
+    if unknown:
+        raise SpecError(f"key {unknown[0]!r} is unknown; known keys: {', '.join(known)}")
+    for key in ("n_modules", "rugosity"):
+        if key not in document:
+            raise SpecError(f"key {key!r} is missing; it is required")
+    get = document.get
+    rugosity, seed = SETTING["rugosity"], SETTING["terrain_seed"]
+    name = get("name", "custom")
+    if not isinstance(name, str) or not name:
+        raise SpecError(f"name = {_show(name)} is not allowed; expected a non-empty string")
+    distribution = get("distribution", "uniform")
+    if distribution not in DISTRIBUTIONS:
+        raise SpecError(f"distribution = {_show(distribution)} is not allowed; expected one "
+                        f"of {list(DISTRIBUTIONS)}")
+    return Spec(
+        name=name,
+        n_modules=_integers("n_modules", document["n_modules"], MIN_MODULES, MAX_MODULES),
+        rugosity=_numbers("rugosity", document["rugosity"], rugosity.low, rugosity.high),
+        seeds=_integers("seeds", get("seeds", [0]), int(seed.low), int(seed.high)),
+        gaits=_gaits(get("gaits", {"default": {}})),
+        distances=_numbers("distances", get("distances", [0.6]), 0.0, MAX_DISTANCE,
+                           low_open=True),
+        period_cap=_integer("period_cap", get("period_cap", 30), 1, MAX_PERIOD_CAP),
+        distribution=distribution,
+        reference_periods=_integer("reference_periods", get("reference_periods", 6), 2,
+                                   MAX_PERIOD_CAP))
+
+
+def gait_ranges() -> dict[str, Any]:
+    """``gait_node``'s parameter specs by name (ranges and types of the gait parameters)."""
+    from mt_gait.gait_node import PARAMETERS   # rclpy is imported, not initialised
+    return {spec.name: spec for spec in PARAMETERS}
+
+
+def _gaits(value: Any) -> tuple[tuple[str, tuple[tuple[str, Any], ...]], ...]:
+    if not isinstance(value, dict) or not value:
+        raise SpecError(f"gaits = {_show(value)} is not allowed; expected a mapping of gait "
+                        "names to mappings of gait parameters, e.g. {default: {}}")
+    ranges = gait_ranges()
+    gaits = []
+    for name, overrides in value.items():
+        if not isinstance(name, str) or not GAIT_NAME.fullmatch(name):
+            raise SpecError(f"gaits: name {_show(name)} is not allowed; expected a letter "
+                            "then letters, digits or _")
+        if overrides is None:
+            overrides = {}
+        if not isinstance(overrides, dict):
+            raise SpecError(f"gaits.{name} = {_show(overrides)} is not allowed; expected a "
+                            "mapping of gait parameters")
+        checked = {}
+        for key, item in overrides.items():
+            where = f"gaits.{name}.{key}"
+            if key not in GAIT_FIELDS or key in FIXED_GAIT_FIELDS:
+                allowed = [f for f in GAIT_FIELDS if f not in FIXED_GAIT_FIELDS]
+                raise SpecError(f"{where} is not a gait parameter a spec may set; allowed: "
+                                f"{', '.join(allowed)}")
+            spec = ranges[key]
+            if isinstance(spec.default, float):
+                checked[key] = _number(where, item, spec.low, spec.high)
+            else:
+                checked[key] = _integer(where, item, int(spec.low), int(spec.high))
+        gaits.append((name, tuple(sorted(checked.items()))))
+    return tuple(gaits)
+
+
+def _integers(key: str, value: Any, low: int, high: int) -> tuple[int, ...]:
+    items = _list(key, value, f"integers from {low} to {high}")
+    return tuple(_integer(f"{key}[{k}]", item, low, high) for k, item in enumerate(items))
+
+
+def _numbers(key: str, value: Any, low: float, high: float,
+             low_open: bool = False) -> tuple[float, ...]:
+    items = _list(key, value, f"numbers from {low} to {high}")
+    return tuple(_number(f"{key}[{k}]", item, low, high, low_open)
+                 for k, item in enumerate(items))
+
+
+def _list(key: str, value: Any, allowed: str) -> list:
+    if not isinstance(value, list) or not value:
+        raise SpecError(f"{key} = {_show(value)} is not allowed; expected a non-empty list "
+                        f"of {allowed}")
+    if len(set(map(repr, value))) != len(value):
+        raise SpecError(f"{key} = {_show(value)} repeats a value; each must be given once")
+    return value
+
+
+def _integer(key: str, value: Any, low: int, high: int) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
+        raise SpecError(f"{key} = {_show(value)} is not allowed; expected an integer from "
+                        f"{low} to {high}")
+    return value
+
+
+def _number(key: str, value: Any, low: float, high: float, low_open: bool = False) -> float:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) \
+        and math.isfinite(value) and (low < value if low_open else low <= value) \
+        and value <= high
+    if not ok:
+        bound = "above" if low_open else "from"
+        raise SpecError(f"{key} = {_show(value)} is not allowed; expected a number {bound} "
+                        f"{low:g} to {high:g}")
+    return float(value)
+
+
+def _show(value: Any) -> str:
+    return repr(value) if not isinstance(value, (dict, list)) else \
+        " ".join(yaml.safe_dump(value, default_flow_style=True).split())

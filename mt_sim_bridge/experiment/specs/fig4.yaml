@@ -1,0 +1,15 @@
+# Fig. 4 of Chong et al. (Science 2023): transport time T_[D = 60 cm] of robots of N = 3..8
+# leg pairs on block terrain of rugosity R_g = 0, 0.17 and 0.32, 10 terrain seeds each,
+# with the default open-loop gait and the contact-modulation (CM) gait.
+# `matter-transport experiment run fig4 --out DIR`; README.md, "Experiments".
+name: fig4
+n_modules: [3, 4, 5, 6, 7, 8]
+rugosity: [0.0, 0.17, 0.32]
+seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+gaits:
+  default: {}
+  CM: {vertical_amplitude: 0.3}   # the vertical body wave of the CM gait (docs/sim.md)
+distances: [0.6]
+period_cap: 30
+distribution: uniform
+reference_periods: 6

@@ -1,0 +1,102 @@
+"""A sweep: the flat-ground references, then every trial of a spec not done yet.
+
+The v_open reference of each (gait, N) is a trial on flat ground (R_g = 0, seed 0) over
+``reference_periods`` periods; its measured v_open, in m per cycle, goes to ``v_open.json``
+and into every row of that gait and N (each trial's v / v_open is against it). Then every
+trial of the grid without a row runs, and its row is appended the moment it ends. Failed
+jobs are reported and leave no row, so running the sweep again retries them.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+from mt_robot.paramfile import ConfigError
+from mt_sim_bridge.experiment.results import ResultsDir, v_open_key
+from mt_sim_bridge.experiment.spec import Spec
+from mt_sim_bridge.experiment.trial import TrialSpec, build_stack
+
+#: What v_open.json keeps of a reference (its bag stays in bags/v_open-<gait>-N<n>/).
+REFERENCE_FIELDS = ("v_open", "v_open_bl", "tau_u_ratio")
+
+
+def trials_of(spec: Spec) -> list[TrialSpec]:
+    """Every trial of the spec's grid."""
+    return [TrialSpec(gait, tuple(sorted(spec.overrides(gait).items())), n, rugosity, seed,
+                      spec.distribution, spec.distances, spec.period_cap)
+            for gait, n, rugosity, seed in spec.grid()]
+
+
+def references_of(spec: Spec) -> list[TrialSpec]:
+    """The flat-ground v_open reference of each (gait, N)."""
+    return [TrialSpec(gait, tuple(sorted(spec.overrides(gait).items())), n, 0.0, 0,
+                      spec.distribution, spec.distances, spec.reference_periods,
+                      reference=True)
+            for gait, _ in spec.gaits for n in spec.n_modules]
+
+
+def check_stacks(spec: Spec) -> None:
+    """Build the stack of every (gait, N) once, so a gait the robot cannot follow is refused
+    before anything runs; raises ConfigError naming it."""
+    for trial in references_of(spec):
+        build_stack(trial)
+
+
+@dataclass
+class SweepSummary:
+    """What a sweep did: trials run now, already done before, failed (id and error)."""
+
+    total: int
+    ran: int = 0
+    skipped: int = 0
+    failed: list[tuple[str, str]] = field(default_factory=list)
+    wall: float = 0.0
+
+
+def run_sweep(spec: Spec, results: ResultsDir, executor,
+              progress: Callable[[int], Callable[[], None]] | None = None) -> SweepSummary:
+    """Run what is missing of ``spec`` into ``results`` with ``executor``.
+    ``progress(jobs)`` is called with the number of jobs to run and returns what to call
+    as each of them ends."""
+    start = time.perf_counter()
+    done = results.prepare()
+    trials = trials_of(spec)
+    references = {v_open_key(t.gait, t.n_modules): t for t in references_of(spec)}
+    measured = results.v_open()
+    todo_refs = [t for key, t in references.items() if key not in measured]
+    todo = [t for t in trials if t.trial_id not in done]
+    summary = SweepSummary(total=len(trials), skipped=len(trials) - len(todo))
+    tick = progress(len(todo_refs) + len(todo)) if progress else _nothing
+    for trial, fields, error in executor.run((t, str(results.out), None) for t in todo_refs):
+        if error is None:
+            results.save_v_open(trial.gait, trial.n_modules,
+                                {key: fields[key] for key in REFERENCE_FIELDS})
+        else:
+            summary.failed.append((trial.trial_id, _describe(error)))
+        tick()
+    measured = results.v_open()
+    runnable = [t for t in todo if v_open_key(t.gait, t.n_modules) in measured]
+    for trial in todo:
+        if trial not in runnable:
+            summary.failed.append((trial.trial_id, "its v_open reference failed"))
+    jobs = ((t, str(results.out), measured[v_open_key(t.gait, t.n_modules)]["v_open"])
+            for t in runnable)
+    for trial, fields, error in executor.run(jobs):
+        if error is None:
+            results.append(fields)
+            summary.ran += 1
+        else:
+            summary.failed.append((trial.trial_id, _describe(error)))
+        tick()
+    summary.wall = time.perf_counter() - start
+    return summary
+
+
+def _nothing() -> None:
+    pass
+
+
+def _describe(error: BaseException) -> str:
+    text = " ".join(str(error).split())
+    return f"{type(error).__name__}: {text}" if not isinstance(error, ConfigError) else text

@@ -1,0 +1,302 @@
+"""One simulated trial in this process, as the nodes would run it, into a bag (pure: no rclpy).
+
+:func:`simulate` runs the same pure code that ``gait_node`` and ``sim_bridge_node`` wrap
+(:class:`~mt_gait.gait.GaitRunner`, :class:`~mt_sim_bridge.session.SimSession`) in the
+order lock-step pacing imposes on them, so a trial gives the odometry of
+``matter-transport bringup --sim`` with the same settings bit for bit:
+
+* sim time starts at 0; the bridge publishes ``/clock`` and the state at 0, then steps with
+  the initial command (every joint at 0) until a tick of gait_node's ``rate_hz`` grid falls
+  due (:class:`~mt_sim_bridge.commands.LockstepSchedule`);
+* at each control step where a tick falls due the bridge publishes ``/clock`` and waits;
+  gait_node ticks at that clock value (its ticker's grid, late by less than a control step),
+  starts the gait at its first tick with t > 0 (``autostart``), and publishes the setpoints
+  stamped with it; the bridge merges them (:class:`~mt_sim_bridge.commands.CommandFilter`,
+  from the serialized bytes, as it takes them) and steps on;
+* every ``publish_rate`` the bridge publishes ``joint_states``, ``contacts/measured`` and
+  ``odom`` (:class:`~mt_sim_bridge.state_frames.StateFrames`); at ``max_sim_time`` the gait
+  ticks once more at the last clock value and the bridge publishes the state again.
+
+The bag holds what ``recorder_node`` records of those topics on sim time: the same message
+types, CDR bytes, QoS metadata (one offered profile per publisher, as the graph reports
+it) and publisher sequence numbers; log time and publish time are the sim time of the
+publication (the recorder logs its node's sim clock at reception, a little later, and the
+source timestamp of a live publisher is wall time). Unlike a live recording it also holds
+the state at sim time 0, which the bridge publishes before any recorder subscribes.
+
+The trial ends at ``max_sim_time`` (``period_cap`` gait periods after the start ramp, as
+``bringup --periods``) or earlier, at the first state sample where the
+:class:`~mt_sim_bridge.outcome.OutcomeMonitor` decides (reached the largest distance,
+rolled over, left the terrain).
+"""
+from __future__ import annotations
+
+import os
+
+# numpy's OpenBLAS threads busy-wait on the other core after a BLAS call; a trial never
+# needs them, and the jobs of a sweep share the machine. Before numpy is imported.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import json  # noqa: E402
+import struct  # noqa: E402
+from dataclasses import dataclass, replace  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from mt_gait.gait import GaitParams, GaitRunner, check_gait_params  # noqa: E402
+from mt_robot.bag.qos import QosProfile  # noqa: E402
+from mt_robot.bag.topic import installed_topic  # noqa: E402
+from mt_robot.bag.writer import BagWriter  # noqa: E402
+from mt_robot.description import RobotDescription, load_robot  # noqa: E402
+from mt_robot.paramfile import ConfigError, node_parameters  # noqa: E402
+from mt_robot.paths import config_file  # noqa: E402
+from mt_robot.wire import ENCAPSULATION, JointStateFrames  # noqa: E402
+from mt_sim_bridge.commands import CommandFilter  # noqa: E402
+from mt_sim_bridge.config import SimConfig, read_params_file  # noqa: E402
+from mt_sim_bridge.outcome import STALLED, OutcomeMonitor  # noqa: E402
+from mt_sim_bridge.session import SimSession  # noqa: E402
+from mt_sim_bridge.state_frames import StateFrames, settings_document  # noqa: E402
+from mt_sim_bridge.trial import TrialSummary  # noqa: E402
+
+GAIT_NODE, BRIDGE = "gait_node", "sim_bridge_node"
+VOLATILE = QosProfile()
+LATCHED = QosProfile(durability="transient_local")
+#: topic -> (type, publishing nodes, offered QoS): what the recorder sees of the stack.
+TOPICS = {
+    "/clock": ("rosgraph_msgs/msg/Clock", (BRIDGE,), VOLATILE),
+    "/robot_description": ("std_msgs/msg/String", (GAIT_NODE, BRIDGE), LATCHED),
+    "/gait_parameters": ("std_msgs/msg/String", (GAIT_NODE,), LATCHED),
+    "/sim_settings": ("std_msgs/msg/String", (BRIDGE,), LATCHED),
+    "/joint_commands": ("sensor_msgs/msg/JointState", (GAIT_NODE,), VOLATILE),
+    "/contacts/intended": ("sensor_msgs/msg/JointState", (GAIT_NODE,), VOLATILE),
+    "/joint_states": ("sensor_msgs/msg/JointState", (BRIDGE,), VOLATILE),
+    "/contacts/measured": ("sensor_msgs/msg/JointState", (BRIDGE,), VOLATILE),
+    "/odom": ("nav_msgs/msg/Odometry", (BRIDGE,), VOLATILE),
+}
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """Everything that determines one trial (picklable: it travels to worker processes).
+
+    ``gait_overrides`` apply to gait_node's section of the stack's params file; the terrain
+    is ``rugosity``, ``seed`` and ``distribution`` over the bridge's other settings.
+    ``distances`` (m): the largest one ends the trial as ``reached`` (none for a
+    ``reference`` trial, which measures v_open on flat ground over all its periods).
+    """
+
+    gait: str
+    gait_overrides: tuple[tuple[str, Any], ...]
+    n_modules: int
+    rugosity: float
+    seed: int
+    distribution: str
+    distances: tuple[float, ...]
+    period_cap: int
+    reference: bool = False
+
+    @property
+    def trial_id(self) -> str:
+        """``<gait>-N<n>-R<R_g>-s<seed>``, or ``v_open-<gait>-N<n>`` for a reference."""
+        if self.reference:
+            return f"v_open-{self.gait}-N{self.n_modules}"
+        return f"{self.gait}-N{self.n_modules}-R{self.rugosity:g}-s{self.seed}"
+
+
+@dataclass(frozen=True)
+class Stack:
+    """The robot, gait and simulator settings a trial runs with."""
+
+    robot: RobotDescription
+    gait: GaitParams
+    rate_hz: float
+    config: SimConfig
+
+    @property
+    def max_sim_time_ns(self) -> int:
+        return round(self.config.max_sim_time * 1e9)
+
+
+def build_stack(trial: TrialSpec, params: str | Path | None = None) -> Stack:
+    """The stack of ``trial`` over the params file ``params`` (default: the installed
+    ``config/matter_transport.yaml``), bridge pacing lock-step; raises ConfigError naming
+    the setting."""
+    params = params or config_file("matter_transport.yaml")
+    values = node_parameters(params, GAIT_NODE)
+    gait = GaitParams(**{name: values[name] for name in GaitParams.__dataclass_fields__
+                         if name in values})
+    gait = replace(gait, **dict(trial.gait_overrides))
+    robot = load_robot(trial.n_modules, values.get("robot_config") or None)
+    try:
+        check_gait_params(gait, robot)
+    except ValueError as err:
+        raise ConfigError(f"gait {trial.gait}, N = {trial.n_modules}: {err}") from None
+    rate_hz = float(values.get("rate_hz", 100.0))
+    _, _, config = read_params_file(params)
+    terrain = replace(config.terrain, rugosity=trial.rugosity, seed=trial.seed,
+                      distribution=trial.distribution).validate()
+    duration = round(gait.ramp_time + trial.period_cap * gait.period, 6)  # bringup --periods
+    config = replace(config, terrain=terrain, terrain_file="", pacing="lockstep",
+                     command_rate=rate_hz, max_sim_time=duration)
+    return Stack(robot, gait, rate_hz, config)
+
+
+def gait_parameters_document(runner: GaitRunner, robot: RobotDescription) -> str:
+    """The JSON text gait_node latches on ``gait_parameters`` (the same fields)."""
+    return json.dumps({**runner.params.as_dict(), "n_modules": robot.n_modules,
+                       "phase_lag_effective": runner.gait.phase_lag,
+                       "bac_duration": runner.gait.bac_duration,
+                       "running": runner.running, "start_time": runner.start_time,
+                       "joint_names": robot.joint_names, "leg_names": robot.leg_names})
+
+
+def string_message(text: str) -> bytes:
+    """A serialized std_msgs/String, padded with zeros to a multiple of 4 bytes as rclpy's
+    serializer pads it."""
+    data = text.encode("utf-8") + b"\x00"
+    message = ENCAPSULATION + struct.pack("<I", len(data)) + data
+    return message + bytes(-len(message) % 4)
+
+
+class TrialBag:
+    """The bag of one trial: a channel per topic of :data:`TOPICS` and a sequence number per
+    publisher, as the recorder writes them."""
+
+    def __init__(self, directory: Path):
+        self.writer = BagWriter(directory)
+        self._channels = {}
+        for name, (type_name, publishers, qos) in TOPICS.items():
+            topic = installed_topic(name, type_name, tuple(qos for _ in publishers))
+            self._channels[name] = self.writer.add_topic(topic)
+        self._sequence: dict[tuple[str, str], int] = {}
+
+    def write(self, name: str, data: bytes, time_ns: int, publisher: str | None = None) -> None:
+        """Message ``data`` on topic ``name`` published at sim time ``time_ns`` by
+        ``publisher`` (default: the topic's only publisher)."""
+        key = (name, publisher or TOPICS[name][1][0])
+        self._sequence[key] = sequence = self._sequence.get(key, 0) + 1
+        self.writer.write(self._channels[name], data, time_ns, time_ns, sequence)
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """How a simulation went: outcome, gait start and last sim time (ns), the bridge's
+    trial summary."""
+
+    outcome: str
+    start_ns: int
+    end_ns: int
+    summary: TrialSummary
+
+
+class _Gait:
+    """gait_node's ticks: the runner, its autostart and its two per-tick messages."""
+
+    def __init__(self, stack: Stack, bag: TrialBag):
+        self.robot, self.bag = stack.robot, bag
+        self.runner = GaitRunner(stack.robot, stack.gait)
+        self.commands = JointStateFrames(stack.robot.joint_names, ("position", "velocity"))
+        self.contacts = JointStateFrames(stack.robot.leg_names, ("position",))
+        self.start_ns: int | None = None
+
+    def publish_parameters(self, time_ns: int) -> None:
+        self.bag.write("/gait_parameters",
+                       string_message(gait_parameters_document(self.runner, self.robot)),
+                       time_ns)
+
+    def tick(self, now_ns: int) -> bytes:
+        """One tick at clock value ``now_ns``; returns the serialized joint command."""
+        if self.start_ns is None and now_ns > 0:   # autostart at the first tick with t > 0
+            self.start_ns = now_ns
+            self.runner.start(now_ns * 1e-9)
+            self.publish_parameters(now_ns)
+        sample = self.runner.sample(now_ns * 1e-9)
+        command = self.commands.pack(now_ns, sample.positions, sample.velocities)
+        self.bag.write("/joint_commands", command, now_ns)
+        self.bag.write("/contacts/intended", self.contacts.pack(now_ns, sample.contacts),
+                       now_ns)
+        return command
+
+
+def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
+    """Run ``trial`` with ``stack`` and write its bag to ``bag_dir`` (created)."""
+    robot, config = stack.robot, stack.config
+    bag = TrialBag(bag_dir)
+    session = SimSession(robot, config, config.load_terrain())
+    try:
+        frames, commands = StateFrames(robot), CommandFilter(robot.joint_names)
+        gait = _Gait(stack, bag)
+        urdf = string_message(robot.to_urdf())
+        for node in (GAIT_NODE, BRIDGE):
+            bag.write("/robot_description", urdf, 0, node)
+        gait.publish_parameters(0)
+        bag.write("/sim_settings", string_message(
+            settings_document(config, session.terrain, robot)), 0)
+        watch = _Watch(trial, stack, session)
+
+        def publish_state() -> None:
+            for name, data in zip(("/joint_states", "/contacts/measured", "/odom"),
+                                  frames.state_messages(session.world, session.time_ns)):
+                bag.write(name, data, session.time_ns)
+
+        bag.write("/clock", frames.clock_message(0), 0)
+        publish_state()
+        while not session.finished():
+            if session.command_due():   # the bridge holds the clock until the tick's command
+                commands.accept_serialized(gait.tick(session.time_ns))
+                if watch.start_ns is None and gait.start_ns is not None:
+                    watch.gait_started(gait.start_ns)
+            publish = session.advance(commands.command)
+            if publish or session.command_due():
+                bag.write("/clock", frames.clock_message(session.time_ns), session.time_ns)
+            if publish:
+                publish_state()
+                if watch.sample(session):
+                    break
+        if session.command_due():   # gait_node sees the last clock value too
+            gait.tick(session.time_ns)
+        if session.finished():      # the bridge's end of trial: the state once more
+            publish_state()
+        summary = session.summary(stack.gait.period)
+        return SimResult(watch.outcome or STALLED, gait.start_ns or 0, session.time_ns,
+                         summary)
+    finally:
+        session.close()
+        bag.close()
+
+
+class _Watch:
+    """Feeds the outcome monitor from the gait's start, with the start position the
+    analysis takes (odometry interpolated at the gait's start time)."""
+
+    def __init__(self, trial: TrialSpec, stack: Stack, session: SimSession):
+        self.extent = stack.config.terrain.extent
+        self.distance = None if trial.reference else max(trial.distances)
+        self.ramp = stack.gait.ramp_time
+        self.start_ns: int | None = None
+        self.monitor: OutcomeMonitor | None = None
+        self.outcome: str | None = None
+        self._previous = (session.time_ns, session.world.base_xy()[0])
+
+    def gait_started(self, start_ns: int) -> None:
+        self.start_ns = start_ns
+
+    def sample(self, session: SimSession) -> bool:
+        """Feed a state sample; True once the trial has an outcome."""
+        x, y = session.world.base_xy()
+        now = session.time_ns
+        if self.start_ns is None:
+            self._previous = (now, x)
+            return False
+        if self.monitor is None:
+            session.trial.set_steady_from(self.start_ns * 1e-9 + self.ramp)
+            x0 = float(np.interp(self.start_ns, [self._previous[0], now],
+                                 [self._previous[1], x]))
+            self.monitor = OutcomeMonitor(self.extent, self.distance, None, x0)
+        self.outcome = self.monitor.update(now * 1e-9, x, y, session.world.module_up_z())
+        return self.outcome is not None
