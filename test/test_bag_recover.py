@@ -116,3 +116,58 @@ def test_cli_info_and_recover(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.startswith(f"bag {command}: ") and "not an MCAP file" in err
         assert err.count("\n") == 1
+
+
+def _write_and_hold(directory: str, ready) -> None:
+    """Child process: write and flush 100 messages, say so, then keep the bag open."""
+    writer = BagWriter(directory)
+    chatter = writer.add_topic(installed_topic("/chatter", "std_msgs/msg/String"))
+    for k in range(100):
+        writer.write(chatter, _string(k), k)
+    writer.flush()
+    ready.set()
+    signal.pause()
+
+
+def test_a_bag_still_being_written_is_refused_and_left_alone(tmp_path):
+    bag = tmp_path / "live"
+    context = multiprocessing.get_context("fork")
+    ready = context.Event()
+    child = context.Process(target=_write_and_hold, args=(str(bag), ready))
+    child.start()
+    try:
+        assert ready.wait(timeout=60)
+        before = (bag / "live_0.mcap").read_bytes()
+        with pytest.raises(BagError, match=f"{bag} is still being written \\(by process "
+                                           f"{child.pid}\\); stop the recorder first"):
+            recover(bag)
+        assert (bag / "live_0.mcap").read_bytes() == before
+        assert sorted(p.name for p in bag.iterdir()) == ["live_0.mcap", "recording.lock"]
+        info = bag_info(bag)
+        assert info.being_written and "State:             being written" in format_info(info)
+    finally:
+        os.kill(child.pid, signal.SIGKILL)
+        child.join(timeout=60)
+    # the OS released the killed writer's lock: now the bag can be recovered
+    assert not bag_info(bag).being_written
+    report = recover(bag)
+    assert report.messages == 100 and not (bag / "recording.lock").exists()
+
+
+def test_a_stray_file_never_rewrites_the_bags_metadata(tmp_path):
+    bag = tmp_path / "run"
+    write_sample_bag(bag, count=4)
+    own = (bag / "metadata.yaml").read_bytes()
+    whole = tmp_path / "other"
+    write_sample_bag(whole, count=2)
+    (bag / "stray.mcap").write_bytes((whole / "other_0.mcap").read_bytes())
+    report = recover(bag / "stray.mcap")
+    assert report.was_complete and not report.metadata_written
+    assert "nothing to recover" in report.describe()
+    data = (whole / "other_0.mcap").read_bytes()
+    (bag / "stray.mcap").write_bytes(data[:len(data) // 2])
+    with pytest.raises(BagError, match="is incomplete but .*metadata.yaml exists"):
+        recover(bag / "stray.mcap")
+    assert (bag / "metadata.yaml").read_bytes() == own
+    assert (bag / "stray.mcap").read_bytes() == data[:len(data) // 2]
+    assert not (bag / "stray.mcap.truncated").exists()

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 
+from mt_robot.bag.lock import is_being_written
 from mt_robot.bag.reader import BagReader, Damage, MessageCounts, channel_topic
 from mt_robot.bag.topic import Topic
 
@@ -28,6 +29,7 @@ class BagInfo:
     library: str
     counts: MessageCounts
     damage: Damage | None
+    being_written: bool = False    # a recorder holds the folder's lock
 
     @property
     def topics(self) -> list[tuple[Topic, int]]:
@@ -47,7 +49,8 @@ def bag_info(path: str | Path) -> BagInfo:
         distro = (reader.metadata or {}).get("ros_distro") or \
             reader.mcap_metadata.get("rosbag2", {}).get("ROS_DISTRO", "")
         return BagInfo(reader.mcap_path, reader.size, reader.complete,
-                       reader.metadata is not None, distro, reader.library, counts, damage)
+                       reader.metadata is not None, distro, reader.library, counts, damage,
+                       is_being_written(reader.mcap_path.parent))
 
 
 def _summary_counts(mcap_path: Path) -> MessageCounts:
@@ -106,7 +109,10 @@ def format_info(info: BagInfo) -> str:
                      f"Serialization Format: {topic.serialization_format}")
     if not info.topics:
         lines.append(label)
-    if info.complete:
+    if info.being_written:
+        state = "being written (a recorder holds it): counted up to the last complete " \
+                "chunk; wait for the recorder to stop"
+    elif info.complete:
         state = "complete" + ("" if info.has_metadata_yaml else " (no metadata.yaml: run "
                                                                 "'matter-transport bag recover')")
     else:

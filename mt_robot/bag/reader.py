@@ -88,7 +88,11 @@ def resolve_bag(path: str | Path) -> tuple[Path, Path, dict | None]:
     if not path.exists():
         raise BagError(f"{path}: no such file or directory")
     if path.is_file():
-        return path.parent, path, _read_metadata(path.parent)
+        meta = _read_metadata(path.parent)
+        # metadata.yaml beside a file describes it only if it lists it (not a stray file)
+        if meta is not None and path.name not in (meta.get("relative_file_paths") or []):
+            meta = None
+        return path.parent, path, meta
     meta = _read_metadata(path)
     if meta is not None:
         storage = meta.get("storage_identifier")

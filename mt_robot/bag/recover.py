@@ -7,6 +7,11 @@ before the first incomplete or corrupt record), writes them into a new file of t
 name with a ``rosbag2`` metadata record, summary and footer, and writes ``metadata.yaml``.
 The original file is kept beside it as ``<name>.truncated``. A complete file only gets its
 ``metadata.yaml`` if that is missing.
+
+Recover never touches a bag that is still being written (its writer holds the folder's
+lock, :mod:`mt_robot.bag.lock`) and never overwrites a file it did not make: an existing
+``metadata.yaml`` stays as it is, so an ``.mcap`` that is not the bag's own (a stray file
+in the folder) cannot rewrite the bag's description.
 """
 from __future__ import annotations
 
@@ -14,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mt_robot.bag import metadata as bag_metadata
+from mt_robot.bag.lock import BagLock
 from mt_robot.bag.reader import BagError, BagReader, Damage, resolve_bag
 from mt_robot.bag.topic import Topic
 from mt_robot.bag.writer import BagWriter
@@ -52,24 +58,39 @@ class RecoveryReport:
 
 
 def recover(path: str | Path) -> RecoveryReport:
-    """Recover the bag at ``path`` (folder or ``.mcap`` file); raises :class:`BagError`."""
-    directory, mcap_path, meta = resolve_bag(path)
+    """Recover the bag at ``path`` (folder or ``.mcap`` file); raises :class:`BagError`
+    (:class:`~mt_robot.bag.lock.BagBusy` while a recorder still writes it)."""
+    directory, mcap_path, _ = resolve_bag(path)
+    lock = BagLock(directory)
+    try:
+        return _recover(directory, mcap_path, lock)
+    finally:
+        lock.release()
+
+
+def _recover(directory: Path, mcap_path: Path, lock: BagLock) -> RecoveryReport:
+    metadata_path = directory / bag_metadata.FILE_NAME
     with BagReader(mcap_path) as reader:
         if reader.complete:
             counts = reader.count_messages()
-            if meta is None:
+            missing = not metadata_path.exists()
+            if missing:
                 bag_metadata.write_metadata_yaml(directory, bag_metadata.bag_metadata(
                     mcap_path.name,
                     [bag_metadata.TopicCount(t, n) for t, n in counts.counts.items()],
                     counts.start_ns, counts.end_ns))
             return RecoveryReport(mcap_path, True, counts.total, len(reader.topics),
-                                  reader.chunks, None, None, meta is None)
+                                  reader.chunks, None, None, missing)
     backup = mcap_path.with_name(mcap_path.name + BACKUP_SUFFIX)
     if backup.exists():
         raise BagError(f"{backup} exists (left by an earlier recovery); move it away first")
+    if metadata_path.exists():
+        raise BagError(f"{mcap_path} is incomplete but {metadata_path} exists (recover "
+                       "writes metadata.yaml only for a bag without one); move the file or "
+                       "metadata.yaml away first")
     mcap_path.rename(backup)
     with BagReader(backup) as reader:
-        writer = BagWriter(directory, file_name=mcap_path.name)
+        writer = BagWriter(directory, file_name=mcap_path.name, lock=lock)
         channels: dict[Topic, int] = {}
         for message in reader.messages():
             channel = channels.get(message.topic)
@@ -83,4 +104,3 @@ def recover(path: str | Path) -> RecoveryReport:
         writer.close()
         return RecoveryReport(mcap_path, False, writer.message_count, len(channels),
                               reader.chunks, reader.damage, backup, True)
-

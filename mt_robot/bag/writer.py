@@ -24,6 +24,7 @@ from pathlib import Path
 from mcap.writer import CompressionType, Writer
 
 from mt_robot.bag import metadata as bag_metadata
+from mt_robot.bag.lock import BagLock
 from mt_robot.bag.qos import dump_profiles
 from mt_robot.bag.topic import Topic
 
@@ -41,15 +42,22 @@ class BagWriter:
     """Writes one bag folder; use as a context manager or call :meth:`close`.
 
     ``directory`` is created if needed; the MCAP file (``file_name``, default
-    :func:`default_file_name`) must not exist yet.
+    :func:`default_file_name`) must not exist yet. The folder's lock is taken (raises
+    :class:`~mt_robot.bag.lock.BagBusy` if another process writes there), or ``lock`` is
+    one the caller already holds; either is released at :meth:`close`.
     """
 
     def __init__(self, directory: str | Path, file_name: str | None = None,
-                 chunk_size: int = CHUNK_SIZE):
+                 chunk_size: int = CHUNK_SIZE, lock: BagLock | None = None):
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
         self.path = self.directory / (file_name or default_file_name(self.directory))
-        self._stream = open(self.path, "xb")
+        self._lock = lock or BagLock(self.directory)
+        try:
+            self._stream = open(self.path, "xb")
+        except OSError:
+            self._lock.release()
+            raise
         self._mcap = Writer(self._stream, chunk_size=chunk_size,
                             compression=CompressionType.ZSTD)
         self._mcap.start(profile=PROFILE, library=LIBRARY)
@@ -116,6 +124,7 @@ class BagWriter:
         self._mcap.finish()
         self._stream.close()
         bag_metadata.write_metadata_yaml(self.directory, meta)
+        self._lock.release()
         self.closed = True
         return meta
 
