@@ -8,7 +8,7 @@ import pytest
 from mt_robot.can.bus import ERR_BUS_OFF, ERR_RESTARTED
 from mt_robot.can.emulator import GARBAGE_IDS, ActuatorEmulator, EmulatedActuator
 from mt_robot.can.plant import JointSample, ServoPlant, mit_torque
-from mt_robot.can.protocol import Command, MalformedFrame, MitCodec
+from mt_robot.can.protocol import Command, Feedback, MalformedFrame, MitCodec
 from mt_robot.motors import load_motor_table
 
 AK60 = load_motor_table()["AK60-6"]
@@ -141,10 +141,21 @@ def test_silent_drop_and_error_code_faults(bench):
     assert len(bench.exchange(CODEC.probe(2))) == 1       # the other motor is fine
 
 
-def test_partial_drop_rate_is_seeded(bench):
-    bench.emulator.actuator(1).faults.drop_rate = 0.5
-    answered = sum(len(bench.exchange(CODEC.probe(1))) for _ in range(200))
-    assert 60 < answered < 140
+def drop_pattern(seed: int, probes: int = 200) -> list[bool]:
+    """Which of ``probes`` probes to motor 1 are answered at a drop rate of 0.5."""
+    rig = Bench(seed=seed)
+    try:
+        rig.emulator.actuator(1).faults.drop_rate = 0.5
+        return [bool(rig.exchange(CODEC.probe(1))) for _ in range(probes)]
+    finally:
+        rig.close()
+
+
+def test_partial_drop_rate_is_seeded():
+    pattern = drop_pattern(seed=7)
+    assert 60 < sum(pattern) < 140                       # about half are lost
+    assert drop_pattern(seed=7) == pattern               # the same seed: the same frames
+    assert drop_pattern(seed=8) != pattern               # another seed: other frames
 
 
 def test_reply_delay(bench):
@@ -192,35 +203,62 @@ def test_garbage(bench):
     assert all(msg.arbitration_id in GARBAGE_IDS and len(msg.data) <= 8 for msg in frames)
 
 
+def as_replied(motor_id: int, sample: JointSample) -> Feedback:
+    """What the master decodes from an 8-byte reply reporting ``sample``."""
+    feedback = Feedback(motor_id, *sample, 30.0, 0)
+    return CODEC.decode(can.Message(arbitration_id=0, is_extended_id=False,
+                                    data=CODEC.pack_reply(feedback)))
+
+
+class EchoPlant:
+    """A stand-in plant that records every command and whose joints report a state made
+    from their last command and the time asked for, so a reply shows which joint, which
+    command and which time the emulator sampled."""
+
+    def __init__(self):
+        self.commands = []
+        self.last = {}
+
+    def command(self, name, command, now):
+        self.commands.append((name, command, now))
+        self.last[name] = command
+
+    def sample(self, name, now):
+        command = self.last.get(name)
+        position = 0.0 if command is None else command.position
+        return JointSample(position + 0.01 * (name == "b"), 0.1 * (now - 50.0),
+                           0.0 if command is None else command.kp / 10.0)
+
+
 def test_external_plant_gets_commands_and_supplies_replies():
-    class RecordingPlant:
-        def __init__(self):
-            self.commands = []
-
-        def command(self, name, command, now):
-            self.commands.append((name, command))
-
-        def sample(self, name, now):
-            return JointSample(0.25, -1.0, 2.0)
-
-    plant = RecordingPlant()
-    channel = f"emu-{uuid.uuid4().hex}"
-    master = can.Bus(interface="virtual", channel=channel)
-    emulator = ActuatorEmulator(can.Bus(interface="virtual", channel=channel),
-                                [EmulatedActuator("leg", 4, AK60)], plant=plant)
+    plant = EchoPlant()
+    rig = Bench(plant=plant)
     try:
-        master.send(CODEC.enable(4))
-        master.send(CODEC.command(4, Command(0.5, 0.0, 10.0, 0.1, 0.0)))
-        assert emulator.poll(timeout=1.0) == 2
-        assert plant.commands[0] == ("leg", None)
-        name, command = plant.commands[1]
-        assert name == "leg" and command.position == pytest.approx(0.5, abs=1e-3)
-        replies = [CODEC.decode(master.recv(timeout=1.0)) for _ in range(2)]
-        assert replies[1].position == pytest.approx(0.25, abs=1e-3)
-        assert replies[1].torque == pytest.approx(2.0, abs=0.01)
+        rig.command(0.5)                                  # outside motor mode: not applied
+        assert plant.commands == []
+        rig.exchange(CODEC.enable(1))
+        rig.exchange(CODEC.enable(2))
+        assert plant.commands == [("a", None, 50.0), ("b", None, 50.0)]
+        rig.clock.now = 50.5
+        reply = CODEC.decode(rig.command(0.3, kp=40.0, kd=1.0, torque=0.5, motor_id=2)[0])
+        name, command, now = plant.commands[-1]
+        assert (name, now) == ("b", 50.5)
+        sent = CODEC.command(2, Command(0.3, 0.0, 40.0, 1.0, 0.5))
+        assert command == CODEC.unpack(bytes(sent.data))  # what the firmware decodes
+        b_at_50_5 = JointSample(command.position + 0.01, 0.05, command.kp / 10.0)
+        assert reply == as_replied(2, b_at_50_5)
+        rig.clock.now = 51.0
+        zero = b_at_50_5.position
+        rig.exchange(CODEC.set_zero(2))                   # b's position becomes its zero
+        reply = CODEC.decode(rig.command(0.2, motor_id=2)[0])
+        command = plant.commands[-1][1]
+        assert command.position == pytest.approx(0.2 + zero, abs=1e-3)   # plant frame
+        assert reply == as_replied(2, JointSample(command.position + 0.01 - zero, 0.1,
+                                                  command.kp / 10.0))     # motor frame
+        rig.exchange(CODEC.disable(2))
+        assert plant.commands[-1] == ("b", None, 51.0)
     finally:
-        master.shutdown()
-        emulator.bus.shutdown()
+        rig.close()
 
 
 def test_background_thread_answers():
