@@ -7,7 +7,7 @@ results do not depend on the executor, the number of jobs or the order.
 
 * :class:`LocalExecutor`: a pool of ``jobs`` worker processes (one trial at a time each).
 * :class:`RayExecutor`: one Ray task per trial (1 CPU each) on the cluster at ``address``,
-  or on a local Ray instance of ``jobs`` CPUs without one. Workers write bags straight to
+  or on a local Ray instance of ``jobs`` CPUs without one (bound to 127.0.0.1). Workers write bags straight to
   ``out``, which must therefore be the same path on every node (a shared filesystem); the
   rows come back to the driver, which alone writes the tables.
 """
@@ -20,6 +20,8 @@ from typing import Iterable, Iterator
 from mt_sim_bridge.experiment.measure import run_job
 from mt_sim_bridge.experiment.trial import TrialSpec
 
+#: Bytes of object store for a local Ray instance: rows are small, bags stay on disk.
+LOCAL_OBJECT_STORE = 80 * 1024 * 1024
 Job = tuple[TrialSpec, str, "float | None"]
 Result = tuple[TrialSpec, "dict | None", "BaseException | None"]
 
@@ -54,9 +56,10 @@ class RayExecutor:
     def __init__(self, address: str | None, jobs: int):
         import ray
         self._ray = ray
-        if address is None:
+        if address is None:   # on the loopback interface only, with a small object store
             ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False,
-                     configure_logging=False)
+                     configure_logging=False, _node_ip_address="127.0.0.1",
+                     object_store_memory=LOCAL_OBJECT_STORE)
         else:
             ray.init(address=address, log_to_driver=False, configure_logging=False)
         self._task = ray.remote(num_cpus=1, max_retries=0)(run_job)
