@@ -203,3 +203,44 @@ def test_progress_bar_on_long_bags(placed_bag, tmp_path, capsys, monkeypatch):
     assert cli.main(["analyze", str(placed_bag), "--out", str(tmp_path / "out"),
                      "--no-progress"]) == 0
     assert "reading" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("option, message", [
+    ("--v-open=inf", "argument --v-open: 'inf' is not allowed; expected a finite number > 0"),
+    ("--distances=1,inf", "argument --distances: 'inf' is not allowed; expected a finite "
+                          "number > 0"),
+    ("--v-open=nan", "argument --v-open: 'nan' is not allowed"),
+])
+def test_infinite_numbers_are_refused_by_the_parser(placed_bag, tmp_path, capsys, option,
+                                                    message):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["analyze", str(placed_bag), "--out", str(tmp_path / "out"), option])
+    assert exit_info.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_out_folder_that_cannot_be_made_gives_one_line(placed_bag, tmp_path, capsys):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    for out, reason in ((a_file, "a file of that name exists"),
+                        ("/proc/x", "No such file or directory")):
+        assert cli.main(["analyze", str(placed_bag), "--out", str(out)]) == 2
+        assert capsys.readouterr().err == f"analyze: --out {out} is not allowed: {reason}; " \
+                                          "expected a folder that can be created\n"
+
+
+@pytest.mark.parametrize("command", ["analyze", "bag info"])
+def test_a_reader_that_goes_away_gets_no_traceback(placed_bag, tmp_path, command):
+    """`... | head -1`: the pipe is closed before the command writes anything."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    args = [str(Path(sys.executable).parent / "matter-transport"), *command.split(),
+            str(placed_bag)]
+    if command == "analyze":
+        args += ["--out", str(tmp_path / "out")]
+    process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    process.stdout.close()
+    _, err = process.communicate(timeout=120)
+    assert b"Error" not in err and b"Traceback" not in err and b"Exception" not in err, err
+    assert process.returncode == 1

@@ -19,8 +19,9 @@ def _positive(text: str) -> float:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected a number > 0")
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected a finite "
+                                         "number > 0")
     return value
 
 
@@ -75,13 +76,28 @@ def run(args: argparse.Namespace) -> int:
         print(f"analyze: nothing to analyse in {args.bag}: "
               + "; ".join(report.missing), file=sys.stderr)
         return 2
-    args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        make_out_dir(args.out)
+    except ValueError as err:
+        print(f"analyze: {err}", file=sys.stderr)
+        return 2
     output.write_tables(report, args.out)
     output.write_summary(report, args.out)
     output.write_plots(report, args.out)
     print(output.summary_text(report))
     print(f"report in {args.out}")
     return 1 if report.partial else 0
+
+
+def make_out_dir(out: Path) -> None:
+    """Create the report folder; ValueError naming --out if it cannot be made (a file is in the way, no such parent, no permission)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        reason = "a file of that name exists" if isinstance(err, FileExistsError) \
+            else err.strerror
+        raise ValueError(f"--out {out} is not allowed: {reason}; expected a folder that "
+                         "can be created") from None
 
 
 class _progress:
