@@ -1,7 +1,6 @@
 """The model beside the sweep: the calibration cache, the bac model, T_[D] of the Monte
 Carlo against hand-derived values and the model's own simulation, the discrepancy, and
 the report with the model on the fixture of test_experiment_report."""
-import csv
 from dataclasses import replace
 from pathlib import Path
 
@@ -12,11 +11,9 @@ import yaml
 from mt_gait.model.calibration import load_calibration
 from mt_gait.model.profiles import TabulatedProfile
 from mt_gait.model.transport import TransportModel, simulate_bacs
-from mt_robot.paths import config_file
 from mt_sim_bridge.experiment import prediction, report, report_cli
 from test_experiment_report import SPEC, parse, read_csv, write_results
 
-PARAMS = config_file("matter_transport.yaml")
 
 
 def constant_calibration(path: Path, thrust: float = 1.0, gamma: float = 10.0,
@@ -31,8 +28,8 @@ def constant_calibration(path: Path, thrust: float = 1.0, gamma: float = 10.0,
 
 
 def test_inputs_follow_the_params_file_and_the_spec():
-    default = prediction.calibration_inputs(SPEC, "default", 2, PARAMS, 2)
-    cm = prediction.calibration_inputs(SPEC, "cm", 2, PARAMS, 2)
+    default = prediction.calibration_inputs(SPEC, "default", 2, 2)
+    cm = prediction.calibration_inputs(SPEC, "cm", 2, 2)
     assert cm.params.lift_amplitude == 0.6 and default.params.lift_amplitude != 0.6
     assert replace(cm.params, lift_amplitude=default.params.lift_amplitude) == default.params
     assert default.robot.n_modules == 2 and default.command_rate > 0
@@ -45,13 +42,13 @@ def test_cache_calibrates_once_per_inputs_and_never_reuses_another(tmp_path):
         calls.append(inputs)
         constant_calibration(path)
 
-    inputs = prediction.calibration_inputs(SPEC, "default", 2, PARAMS, 2)
+    inputs = prediction.calibration_inputs(SPEC, "default", 2, 2)
     path, computed = prediction.cached_calibration(inputs, tmp_path, fake)
     assert computed and path.exists() and len(calls) == 1
     again, computed = prediction.cached_calibration(inputs, tmp_path, fake)
     assert again == path and not computed and len(calls) == 1
-    others = [prediction.calibration_inputs(SPEC, "default", 3, PARAMS, 2),       # robot
-              prediction.calibration_inputs(SPEC, "cm", 2, PARAMS, 2),            # gait
+    others = [prediction.calibration_inputs(SPEC, "default", 3, 2),       # robot
+              prediction.calibration_inputs(SPEC, "cm", 2, 2),            # gait
               replace(inputs, world=replace(inputs.world, friction=0.5)),         # world
               replace(inputs, command_rate=50.0),
               replace(inputs, periods=3)]
@@ -67,14 +64,14 @@ def test_a_failed_calibration_leaves_no_file(tmp_path):
         path.write_text("half")
         raise RuntimeError("pybullet died")
 
-    inputs = prediction.calibration_inputs(SPEC, "default", 2, PARAMS, 2)
+    inputs = prediction.calibration_inputs(SPEC, "default", 2, 2)
     with pytest.raises(RuntimeError):
         prediction.cached_calibration(inputs, tmp_path, broken)
     assert not (tmp_path / inputs.file_name()).exists()
 
 
 def test_real_calibration_of_a_short_robot(tmp_path):
-    inputs = prediction.calibration_inputs(SPEC, "default", 2, PARAMS, 1)
+    inputs = prediction.calibration_inputs(SPEC, "default", 2, 1)
     path, computed = prediction.cached_calibration(inputs, tmp_path)
     assert computed
     profile, gamma, v_open = load_calibration(path)
@@ -177,7 +174,7 @@ def seed_cache(folder: Path) -> None:
     """Put hand-made calibrations where the report will look for the fixture's cells."""
     for gait in SPEC["gaits"]:
         for n in SPEC["n_modules"]:
-            inputs = prediction.calibration_inputs(SPEC, gait, n, PARAMS, 2)
+            inputs = prediction.calibration_inputs(SPEC, gait, n, 2)
             cache = folder / "calibration"
             cache.mkdir(parents=True, exist_ok=True)
             constant_calibration(cache / inputs.file_name(), thrust=n * 0.5)

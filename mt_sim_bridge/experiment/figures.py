@@ -106,9 +106,8 @@ def fig4c(results: report.Results, predictions: Predictions, out: Path) -> list[
                 continue
             sim = [report.trial_times(groups[key], d) for d in distances]
             rows += [_time_row("simulation", key, d, t) for d, t in zip(distances, sim)]
-            reached = min(t.reached for t in sim)
-            _band(ax, distances, sim, f"C{i}", "-",
-                  f"N = {n}: median, IQR ({reached}/{sim[0].n} reached every D)")
+            _band(ax, distances, sim, f"C{i}", "-", f"N = {n}: median, IQR ({sim[-1].reached}/"
+                  f"{sim[-1].n} reached {distances[-1]:g} m)")
             if key in predictions:
                 model = [predictions[key].times(d) for d in distances]
                 rows += [_time_row("model", key, d, t) for d, t in zip(distances, model)]
@@ -130,8 +129,11 @@ def _band(ax, distances, times: list[report.TransportTimes], color: str, style: 
     low = np.array([np.nan if t.q25.value is None else t.q25.value for t in times])
     high = np.array([np.nan if t.q75.value is None else t.q75.value for t in times])
     ax.plot(distances, median, style, color=color, label=label)
-    ax.fill_between(distances, low, high, color=color, alpha=0.15 if style == "-" else 0.0,
-                    hatch=None if style == "-" else "///", edgecolor=color)
+    if style == "-":
+        ax.fill_between(distances, low, high, color=color, alpha=0.15)
+    else:
+        ax.fill_between(distances, low, high, facecolor="none", hatch="///", edgecolor=color,
+                        linewidth=0.0, alpha=0.5)
     bound = np.array([t.median.censored for t in times])
     ax.plot(distances[~bound], median[~bound], "o", color=color, ms=4)
     ax.plot(distances[bound], median[bound], "^", color=color, ms=6, mfc="none")
@@ -216,6 +218,8 @@ def fig4d(results: report.Results, out: Path) -> list[Path]:
                                       widths=width * 0.9, showmedians=True)
                 for body in parts["bodies"]:
                     body.set_facecolor(f"C{j}")
+                for lines in ("cbars", "cmins", "cmaxes", "cmedians"):
+                    parts[lines].set_color(f"C{j}")
             ax.plot([], [], "s", color=f"C{j}", label=gait)
         ax.axhline(1.0, color="k", ls="--", lw=1)
         ax.set_xticks(range(len(sizes)), [str(n) for n in sizes])

@@ -26,7 +26,7 @@ import hashlib
 import json
 import os
 import time
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -249,24 +249,28 @@ def comparison_table(comparisons: list[Comparison]) -> str:
 # ---------------------------------------------------------------- the sweep
 
 
-def calibration_inputs(spec: dict, gait: str, n_modules: int, params_file: Path,
-                       periods: int) -> CalibrationInputs:
-    """What the sweep ran gait ``gait`` with on N modules: the params file's gait_node
-    section under the spec's overrides, its robot and its sim_bridge_node world."""
-    from mt_gait.gait import check_gait_params
-    from mt_robot.description import load_robot
-    from mt_robot.paramfile import node_parameters
-    from mt_sim_bridge.config import read_params_file
-    _, robot_config, config = read_params_file(params_file)
-    robot = load_robot(n_modules, robot_config or None)
-    gait_values = node_parameters(params_file, "gait_node")
+def calibration_inputs(spec: dict, gait: str, n_modules: int, periods: int
+                       ) -> CalibrationInputs:
+    """What the sweep ran gait ``gait`` with on N modules: the stack of its trials
+    (``experiment.trial.build_stack``: the params file's gait under the spec's overrides,
+    its robot and its world)."""
+    from mt_sim_bridge.experiment.trial import TrialSpec, build_stack
     overrides = (spec.get("gaits") or {}).get(gait) or {}
-    names = {f.name for f in fields(GaitParams)}
-    values = {k: v for k, v in {**gait_values, **overrides}.items() if k in names}
-    params = replace(GaitParams(), **values)
-    check_gait_params(params, robot)
-    return CalibrationInputs(gait, robot, params, config.world,
-                             float(gait_values.get("rate_hz", config.command_rate)), periods)
+    stack = build_stack(TrialSpec(gait, tuple(sorted(overrides.items())), n_modules, 0.0, 0,
+                                  spec.get("distribution", "uniform"), (),
+                                  int(spec.get("period_cap") or 1), reference=True))
+    return CalibrationInputs(gait, stack.robot, stack.gait, stack.config.world,
+                             stack.rate_hz, periods)
+
+
+def model_cap(spec: dict, params: GaitParams, trials) -> float:
+    """Gait periods the model may run: as many as a simulated trial had from the gait's
+    start, the start ramp and ``period_cap`` periods after it (without a spec, the longest
+    trial's)."""
+    cap = spec.get("period_cap")
+    if not cap:
+        return max(t.periods_run for t in trials)
+    return float(cap) + params.ramp_time / params.period
 
 
 @dataclass(frozen=True)
@@ -299,15 +303,14 @@ def calibration_table(records: list[CalibrationRecord]) -> str:
                            "C_s (m/s)", "C_s / v_open", "calibration", "file"], rows)
 
 
-def predict_sweep(results: Results, losses: dict[tuple[str, float], Loss], params_file: Path,
-                  periods: int, n_trials: int, seed: int,
+def predict_sweep(results: Results, losses: dict[tuple[str, float], Loss], periods: int,
+                  n_trials: int, seed: int,
                   calibrate: Callable[[CalibrationInputs, Path], None] = run_calibration,
                   progress: Callable[[str], None] = lambda text: None
                   ) -> tuple[dict[tuple[str, float, int], Prediction],
                              list[CalibrationRecord], list[str]]:
     """The model's T_[D] for every (gait, R_g, N) of the sweep, the calibrations it used
     and notes on the cells it could not predict."""
-    cap = float(results.spec.get("period_cap") or max(t.periods_run for t in results.trials))
     cells = results.groups()
     predictions, records, notes = {}, [], []
     usable = {key: loss.rate.b_hat for key, loss in losses.items()
@@ -315,7 +318,8 @@ def predict_sweep(results: Results, losses: dict[tuple[str, float], Loss], param
     notes += [f"no model for {gait} on R_g = {rugosity:g}: no b-hat below 1 (no bac observed, "
               f"or every bac lost)" for gait, rugosity in sorted(set(losses) - set(usable))]
     for gait, n in sorted({(gait, n) for gait, _, n in cells}):
-        inputs = calibration_inputs(results.spec, gait, n, params_file, periods)
+        inputs = calibration_inputs(results.spec, gait, n, periods)
+        cap = model_cap(results.spec, inputs.params, results.trials)
         started = time.monotonic()
         path, computed = cached_calibration(inputs, results.folder / "calibration", calibrate)
         seconds = time.monotonic() - started

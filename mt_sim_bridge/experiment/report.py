@@ -403,11 +403,12 @@ def loss_table(cells: dict[tuple[str, float], Loss]) -> str:
 
 def v_open_table(results: Results) -> str:
     rows = []
-    for key in sorted(results.v_open, key=lambda k: (k.split("/")[0], int(k.split("/")[1]))):
-        entry = results.v_open[key]
-        gait, n = key.split("/")
-        rows.append([gait, n, _fmt(entry.get("v_open"), 4), _fmt(entry.get("v_open_bl"), 4),
-                     _fmt(entry.get("tau_u_ratio"), 3)])
+    for gait in results.gaits:
+        for n in results.sizes:
+            entry = results.v_open.get(f"{gait}/{n}")
+            if entry is not None:
+                rows.append([gait, n, _fmt(entry.get("v_open"), 4),
+                             _fmt(entry.get("v_open_bl"), 4), _fmt(entry.get("tau_u_ratio"), 3)])
     return markdown_table(["gait", "N", "v_open (m per cycle)", "v_open (body lengths per "
                            "cycle)", "mean tau_u/tau"], rows)
 

@@ -45,7 +45,6 @@ def _positive(text: str) -> float:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from mt_robot.paths import config_file
     from mt_sim_bridge.experiment.prediction import DEFAULT_TRIALS
     parser.add_argument("folder", metavar="DIR", type=Path,
                         help="results folder of `matter-transport experiment run`")
@@ -62,9 +61,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="Monte Carlo seed (default 0)")
     parser.add_argument("--calibration-periods", type=_int_from(1), default=2,
                         help="gait periods averaged per calibration measurement (default 2)")
-    parser.add_argument("--params", type=Path, default=config_file("matter_transport.yaml"),
-                        help="the params file the sweep ran with, for the calibration "
-                             "(default: the installed config/matter_transport.yaml)")
     parser.add_argument("--bags-per-cell", type=_int_from(0), default=DEFAULT_BAGS_PER_CELL,
                         help="bags analysed per (gait, R_g, N) for Fig. 4B, 0 for none "
                              f"(default {DEFAULT_BAGS_PER_CELL})")
@@ -114,7 +110,7 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
     predictions, calibrations = {}, []
     if not args.no_model:
         predictions, calibrations, notes = prediction.predict_sweep(
-            results, losses, args.params, args.calibration_periods, args.model_trials,
+            results, losses, args.calibration_periods, args.model_trials,
             args.seed, progress=_progress)
         made.notes += notes
     points, bag_notes = _cycle_points(results, args.bags_per_cell)
