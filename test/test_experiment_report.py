@@ -44,35 +44,35 @@ RATIOS = {0.1: [0.9, 0.8, 1.0, 0.7], 0.3: [0.0, 0.5, 0.25, 0.75, 0.0]}
 V_RATIOS = {0.1: [0.95, 1.0, 0.9], 0.3: [0.6, 0.8, 0.7]}
 
 
-def trial_rows():
-    rows, lists = [], []
+def trial_documents():
+    """The trials.jsonl documents of the fixture, JSON types as the engine writes them."""
+    documents = []
     for (gait, n, rugosity), trials in CELLS.items():
         for seed, (outcome, run, to20, to60) in enumerate(trials):
             trial_id = f"{gait}-N{n}-R{rugosity:g}-s{seed}"
-            row = {c: "" for c in COLUMNS}
-            row.update(spec_hash="abc123", trial_id=trial_id, gait=gait, n_modules=n,
-                       rugosity=rugosity, seed=seed, distribution="uniform", outcome=outcome,
-                       periods_run=run, distance=0.7 if to60 else 0.3,
-                       periods_to_20cm="" if to20 is None else to20,
-                       periods_to_60cm="" if to60 is None else to60, v_open=0.14,
-                       bag=f"bags/{trial_id}")
-            rows.append(row)
-            lists.append({**row, "v_over_v_open": V_RATIOS[rugosity],
-                          "tau_u_ratio": RATIOS[rugosity],
-                          "periods_to": {"0.2": to20, "0.6": to60}})
-    return rows, lists
+            document = {c: None for c in COLUMNS}
+            document.update(
+                spec_hash="abc123", trial_id=trial_id, gait=gait, n_modules=n,
+                rugosity=rugosity, seed=seed, distribution="uniform", outcome=outcome,
+                periods_run=float(run), distance=0.7 if to60 else 0.3,
+                periods_to_20cm=to20, periods_to_60cm=to60, v_open=0.14,
+                bag=f"bags/{trial_id}", v_over_v_open=V_RATIOS[rugosity],
+                tau_u_ratio=RATIOS[rugosity], periods_to={"0.2": to20, "0.6": to60})
+            documents.append(document)
+    return documents
 
 
-def write_results(folder, rows=None, lists=None):
+def write_results(folder, documents=None, tail=""):
+    """A results folder of the schema: both tables, v_open.json and spec.yaml; ``tail``
+    is appended to trials.jsonl (e.g. a line cut short)."""
     folder.mkdir(parents=True, exist_ok=True)
-    default_rows, default_lists = trial_rows()
-    rows = default_rows if rows is None else rows
-    lists = default_lists if lists is None else lists
+    documents = trial_documents() if documents is None else documents
     with open(folder / "trials.csv", "w", newline="") as stream:
-        writer = csv.DictWriter(stream, COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
-    (folder / "trials.jsonl").write_text("".join(json.dumps(r) + "\n" for r in lists))
+        writer = csv.writer(stream)
+        writer.writerow(COLUMNS)
+        writer.writerows([["" if d[c] is None else d[c] for c in COLUMNS] for d in documents])
+    (folder / "trials.jsonl").write_text("".join(json.dumps(d) + "\n" for d in documents)
+                                         + tail)
     (folder / "v_open.json").write_text(json.dumps(
         {f"{g}/{n}": {"v_open": 0.14, "v_open_bl": 0.7 if n == 2 else 0.35,
                       "tau_u_ratio": 0.98} for g in ("default", "cm") for n in (2, 4)}))
@@ -110,43 +110,44 @@ def test_load_results_reads_every_trial_and_its_lists(results_dir):
     assert trial.tau_u_ratio == tuple(RATIOS[0.3]) and trial.periods_run == 12
 
 
-def test_a_retried_trial_counts_once_with_its_last_row(results_dir):
-    rows, lists = trial_rows()
-    again = dict(rows[0], periods_to_60cm=11)
-    write_results(results_dir, rows + [again], lists)
+def test_a_retried_trial_counts_once_with_its_last_document(results_dir):
+    documents = trial_documents()
+    again = dict(documents[0], periods_to={"0.2": 4, "0.6": 11})
+    write_results(results_dir, documents + [again])
     results = report.load_results(results_dir)
     assert len(results.trials) == 19
     assert next(t for t in results.trials
-                if t.trial_id == rows[0]["trial_id"]).periods_to[0.6] == 11
+                if t.trial_id == documents[0]["trial_id"]).periods_to[0.6] == 11
+
+
+def test_a_line_cut_short_by_a_running_sweep_is_left_out(results_dir):
+    write_results(results_dir, tail='{"spec_hash": "abc123", "trial_id": "cm-N')
+    assert len(report.load_results(results_dir).trials) == 19
 
 
 @pytest.mark.parametrize("damage, message", [
-    ("missing", "trials.csv: no such file"),
+    ("missing", "trials.jsonl: no such file"),
     ("two_specs", "holds trials of 2 specs"),
     ("outcome", "unknown outcome(s) exploded"),
-    ("number", "bad or missing value"),
+    ("number", "trial 'default-N2-R0.3-s0': bad or missing value"),
+    ("key", "trial 'default-N2-R0.3-s1': bad or missing value (KeyError"),
 ])
 def test_unusable_folders_are_named(tmp_path, damage, message):
-    rows, lists = trial_rows()
+    documents = trial_documents()
     folder = tmp_path / "bad"
     if damage == "two_specs":
-        rows[1]["spec_hash"] = "other"
+        documents[1]["spec_hash"] = "other"
     elif damage == "outcome":
-        rows[2]["outcome"] = "exploded"
+        documents[2]["outcome"] = "exploded"
     elif damage == "number":
-        rows[3]["periods_run"] = "many"
+        documents[3]["periods_run"] = "many"
+    elif damage == "key":
+        del documents[4]["periods_to"]
     if damage != "missing":
-        write_results(folder, rows, lists)
-    with pytest.raises(report.ResultsError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        write_results(folder, documents)
+    with pytest.raises(report.ResultsError) as error:
         report.load_results(folder)
-
-
-def test_trials_missing_from_the_jsonl_are_noted(results_dir):
-    rows, lists = trial_rows()
-    write_results(results_dir, rows, lists[1:])
-    results = report.load_results(results_dir)
-    assert len(results.trials) == 19
-    assert "1 trial(s) of trials.csv are not in trials.jsonl" in results.notes[0]
+    assert message in str(error.value)
 
 
 # ---------------------------------------------------------------- censored statistics
@@ -296,4 +297,4 @@ def test_bad_options_exit_2_with_one_line(results_dir, capsys, argv, message):
 
 def test_a_folder_without_results_exits_2(tmp_path, capsys):
     assert report_cli.run(parse([str(tmp_path), "--no-model"])) == 2
-    assert "trials.csv: no such file" in capsys.readouterr().err
+    assert "trials.jsonl: no such file" in capsys.readouterr().err

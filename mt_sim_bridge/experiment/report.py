@@ -1,10 +1,10 @@
 """The figures' data and the tables of a sweep's results folder (pure: no rclpy, no plots).
 
-Reads what ``matter-transport experiment run`` wrote (docs/experiments.md; the columns are
-the results contract of the engine): ``trials.csv`` (one row per finished trial),
-``trials.jsonl`` (the same rows with the list-valued fields), ``v_open.json`` and
-``spec.yaml``. It then groups the trials by (gait, N, R_g) and summarises the transport time
-T_[D] in gait periods.
+Reads what ``matter-transport experiment run`` wrote (README.md, "Experiments", the
+results schema): ``trials.jsonl`` (one document per finished trial: the columns of
+``trials.csv`` and the list-valued fields), ``v_open.json`` and ``spec.yaml``. It then
+groups the trials by (gait, N, R_g) and summarises the transport time T_[D] in gait
+periods.
 
 **Trials that did not reach D are never dropped.** A trial that ended (stalled at the
 period cap, rolled over, left the terrain) before its head travelled D took longer than
@@ -16,7 +16,6 @@ trials and each way of not reaching.
 """
 from __future__ import annotations
 
-import csv
 import json
 import math
 from collections import Counter
@@ -27,11 +26,13 @@ import numpy as np
 import yaml
 
 from mt_robot.analysis import stats
+from mt_sim_bridge.experiment.results import JSONL_FILE, SPEC_FILE, V_OPEN_FILE, read_rows
+from mt_sim_bridge.outcome import LEFT_TERRAIN, REACHED, ROLLED_OVER, STALLED
 
-OUTCOMES = ("reached", "stalled", "rolled_over", "left_terrain")
+#: The outcomes in the order the tables show them.
+OUTCOMES = (REACHED, STALLED, ROLLED_OVER, LEFT_TERRAIN)
 #: The distance of the headline transport time T_[D] (m): the paper's D = 60 cm.
 HEADLINE_DISTANCE = 0.6
-PERIODS_PREFIX = "periods_to_"
 
 
 class ResultsError(ValueError):
@@ -40,7 +41,7 @@ class ResultsError(ValueError):
 
 @dataclass(frozen=True)
 class Trial:
-    """One finished trial: the scalar columns of trials.csv and the lists of trials.jsonl.
+    """One finished trial: the columns of trials.csv and the lists of trials.jsonl.
 
     ``periods_to`` maps each distance D (m) to the gait periods the head needed to travel
     it, or None when it did not. ``v_over_v_open`` is per cycle, ``tau_u_ratio`` per bac.
@@ -71,14 +72,13 @@ class Trial:
 
 @dataclass
 class Results:
-    """A results folder: its trials (last row per trial id), v_open.json and spec.yaml."""
+    """A results folder: its trials, v_open.json and spec.yaml."""
 
     folder: Path
     trials: list[Trial]
     distances: tuple[float, ...]
     v_open: dict = field(default_factory=dict)
     spec: dict = field(default_factory=dict)
-    notes: list[str] = field(default_factory=list)
 
     def groups(self) -> dict[tuple[str, float, int], list[Trial]]:
         """Trials by (gait, R_g, N), in sorted order of the keys."""
@@ -106,96 +106,65 @@ class Results:
         return sorted({t.n_modules for t in self.trials})
 
 
-def _number(text: str | None) -> float | None:
-    """A CSV cell as a float; None when empty."""
-    if text is None or text.strip() == "":
-        return None
-    return float(text)
+def _float(value) -> float | None:
+    return None if value is None else float(value)
 
 
-def distance_of(column: str) -> float:
-    """``periods_to_60cm`` -> 0.6 (m)."""
-    return float(column[len(PERIODS_PREFIX):-2]) / 100.0
-
-
-def read_trials_csv(path: Path) -> tuple[list[dict], tuple[float, ...]]:
-    """The rows of trials.csv (last row per trial id) and the distances D of its columns."""
+def _trial(document: dict, distances: tuple[float, ...], path: Path) -> Trial:
+    """A Trial of one trials.jsonl document; ResultsError when a value is missing or bad."""
     try:
-        with open(path, newline="", encoding="utf-8") as stream:
-            reader = csv.DictReader(stream)
-            rows = {row["trial_id"]: row for row in reader}
-            columns = reader.fieldnames or []
-    except OSError as error:
-        raise ResultsError(f"{path}: cannot be read ({error.strerror or error})") from None
-    except KeyError:
-        raise ResultsError(f"{path}: no trial_id column") from None
-    distances = tuple(sorted(distance_of(c) for c in columns
-                             if c.startswith(PERIODS_PREFIX) and c.endswith("cm")))
-    return list(rows.values()), distances
-
-
-def read_jsonl(path: Path) -> dict[str, dict]:
-    """trials.jsonl by trial id (last line per id); empty when the file is absent."""
-    if not path.exists():
-        return {}
-    records = {}
-    for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            record = json.loads(line)
-        except json.JSONDecodeError:
-            raise ResultsError(f"{path}: line {number} is not JSON") from None
-        records[record.get("trial_id")] = record
-    return records
-
-
-def _trial(row: dict, lists: dict, distances: tuple[float, ...], path: Path) -> Trial:
-    try:
-        periods_to = {d: _number(row[f"{PERIODS_PREFIX}{d * 100:g}cm"]) for d in distances}
+        periods_to = document["periods_to"]
         return Trial(
-            trial_id=row["trial_id"], gait=row["gait"], n_modules=int(row["n_modules"]),
-            rugosity=float(row["rugosity"]), seed=int(row["seed"]), outcome=row["outcome"],
-            periods_run=float(row["periods_run"]), distance=float(row["distance"]),
-            periods_to=periods_to, b_hat=_number(row.get("b_hat")),
-            tau_u_ratio_mean=_number(row.get("tau_u_ratio_mean")),
-            v_open=_number(row.get("v_open")),
-            v_over_v_open_mean=_number(row.get("v_over_v_open_mean")), bag=row.get("bag", ""),
-            v_over_v_open=tuple(float(v) for v in lists.get("v_over_v_open") or ()),
-            tau_u_ratio=tuple(float(v) for v in lists.get("tau_u_ratio") or ()))
+            trial_id=document["trial_id"], gait=document["gait"],
+            n_modules=int(document["n_modules"]), rugosity=float(document["rugosity"]),
+            seed=int(document["seed"]), outcome=document["outcome"],
+            periods_run=float(document["periods_run"]),
+            distance=float(document["distance"]),
+            periods_to={d: _float(periods_to[f"{d:g}"]) for d in distances},
+            b_hat=_float(document.get("b_hat")),
+            tau_u_ratio_mean=_float(document.get("tau_u_ratio_mean")),
+            v_open=_float(document.get("v_open")),
+            v_over_v_open_mean=_float(document.get("v_over_v_open_mean")),
+            bag=document.get("bag") or "",
+            v_over_v_open=tuple(float(v) for v in document.get("v_over_v_open") or ()),
+            tau_u_ratio=tuple(float(v) for v in document.get("tau_u_ratio") or ()))
     except (KeyError, TypeError, ValueError) as error:
-        raise ResultsError(f"{path}: trial {row.get('trial_id')!r}: bad or missing value "
-                           f"({error})") from None
+        raise ResultsError(f"{path}: trial {document.get('trial_id')!r}: bad or missing value "
+                           f"({type(error).__name__}: {error})") from None
 
 
 def load_results(folder) -> Results:
-    """Read a results folder; raises :class:`ResultsError` naming what is unusable."""
+    """Read a results folder; raises :class:`ResultsError` naming what is unusable.
+
+    The trials are the documents of trials.jsonl (every column of trials.csv and the
+    lists), read by the engine's reader, which leaves out a last line cut short: a folder
+    can be reported on while its sweep still runs. A trial id that appears twice counts
+    once, with its last document.
+    """
     folder = Path(folder)
-    csv_path = folder / "trials.csv"
-    if not csv_path.exists():
-        raise ResultsError(f"{csv_path}: no such file (is {folder} the --out folder of "
+    path = folder / JSONL_FILE
+    if not path.exists():
+        raise ResultsError(f"{path}: no such file (is {folder} the --out folder of "
                            f"`matter-transport experiment run`?)")
-    rows, distances = read_trials_csv(csv_path)
-    if not rows:
-        raise ResultsError(f"{csv_path}: no finished trial yet")
-    hashes = sorted({row.get("spec_hash", "") for row in rows})
+    try:
+        documents = {d.get("trial_id"): d for d in read_rows(folder)}
+    except json.JSONDecodeError as error:
+        raise ResultsError(f"{path}: a line is not JSON ({error.msg})") from None
+    if not documents:
+        raise ResultsError(f"{path}: no finished trial yet")
+    hashes = sorted({str(d.get("spec_hash")) for d in documents.values()})
     if len(hashes) > 1:
-        raise ResultsError(f"{csv_path}: holds trials of {len(hashes)} specs "
+        raise ResultsError(f"{path}: holds trials of {len(hashes)} specs "
                            f"({', '.join(hashes)}); report one spec per folder")
-    lists = read_jsonl(folder / "trials.jsonl")
-    notes = []
-    without = sorted(row["trial_id"] for row in rows if row["trial_id"] not in lists)
-    if without:
-        notes.append(f"{len(without)} trial(s) of trials.csv are not in trials.jsonl: their "
-                     f"per-cycle and per-bac lists are missing ({', '.join(without[:5])}"
-                     f"{', ...' if len(without) > 5 else ''})")
-    trials = [_trial(row, lists.get(row["trial_id"], {}), distances, csv_path) for row in rows]
+    spec = _read_yaml(folder / SPEC_FILE)
+    distances = tuple(sorted(float(d) for d in spec.get("distances") or
+                             next(iter(documents.values())).get("periods_to") or ()))
+    trials = [_trial(d, distances, path) for d in documents.values()]
     odd = sorted({t.outcome for t in trials} - set(OUTCOMES))
     if odd:
-        raise ResultsError(f"{csv_path}: unknown outcome(s) {', '.join(odd)}; expected one of "
+        raise ResultsError(f"{path}: unknown outcome(s) {', '.join(odd)}; expected one of "
                            f"{', '.join(OUTCOMES)}")
-    return Results(folder, trials, distances, _read_json(folder / "v_open.json"),
-                   _read_yaml(folder / "spec.yaml"), notes)
+    return Results(folder, trials, distances, _read_json(folder / V_OPEN_FILE), spec)
 
 
 def _read_json(path: Path) -> dict:

@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         return _fail(str(error))
     for path in made.files:
         print(path)
-    for note in results.notes + made.notes:
+    for note in made.notes:
         print(f"note: {note}", file=sys.stderr)
     return 0
 
@@ -135,7 +135,7 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
                                             prediction.COMPARISON_COLUMNS,
                                             [c.row() for c in comparisons]))
     sections = _sections(results, distance, losses, calibrations, comparisons,
-                         args.no_model, results.notes + made.notes, made.files)
+                         args.no_model, made.notes, made.files)
     made.files.append(report.write_summary(out / "summary.md",
                                            f"Sweep report: {results.spec.get('name', '')}",
                                            sections))
