@@ -12,7 +12,8 @@ import pytest
 
 from mt_robot.can.bus import BusConfig, BusOpenError, open_bus
 from mt_robot.can.diagnostics import Level
-from mt_robot.can.driver import Driver, DriverSettings, EstopLatched, JointMode
+from mt_robot.can.driver import (Driver, DriverSettings, EstopLatched, EstopReport,
+                                 EstopReset, JointMode)
 from mt_robot.can.emulator import RobotEmulator
 from mt_robot.can.link import LinkState
 from mt_robot.can.protocol import PROTOCOLS, Command, MitCodec, special_frame
@@ -255,13 +256,13 @@ def test_estop_within_one_cycle_and_latched(rig):
     assert r.driver.diagnostics()[0].message.startswith("E-stop latched")
     with pytest.raises(EstopLatched):
         r.driver.enable(0.1)
-    assert r.driver.reset_estop() is True
+    assert r.driver.reset_estop(0.1).released
     assert [bytes(f.data) for f in r.sent()] == [ENTER] * 5
     r.cycle()
     hold = r.commands("leg_0_left_lift", r.sent())[0]
     assert hold.position == pytest.approx(0.2, abs=2e-3) and hold.kp > 19.0
     assert all(r.emulator.actuator(name).motor_mode for name in r.names)
-    assert r.driver.reset_estop() is False
+    assert r.driver.reset_estop(0.1).was_latched is False
 
 
 def test_estop_while_disabled_latches_until_reset(rig):
@@ -270,7 +271,8 @@ def test_estop_while_disabled_latches_until_reset(rig):
     r.driver.estop()
     with pytest.raises(EstopLatched):
         r.driver.enable(0.1)
-    assert r.driver.reset_estop() and r.driver.channels[0].mode is JointMode.DISABLED
+    assert r.driver.reset_estop(0.1).released
+    assert r.driver.channels[0].mode is JointMode.DISABLED
     assert r.driver.enable(0.1) == []
 
 
@@ -531,3 +533,183 @@ def test_command_to_frame_latency_is_measured(rig):
     assert len(r.driver.latencies) == 3
     status = values(r.driver.diagnostics()[0])
     assert float(status["command_to_frame_p50_ms"]) == pytest.approx(1000 * r.period, abs=1e-3)
+
+
+def handshake_frames(r: Rig, kind: bytes, bus: str = "can0") -> dict[int, int]:
+    """How many ``kind`` frames (enter/exit motor mode) each motor id was sent."""
+    counts: dict[int, int] = {}
+    for frame in r.sent(bus):
+        if bytes(frame.data) == kind:
+            counts[frame.arbitration_id] = counts.get(frame.arbitration_id, 0) + 1
+    return counts
+
+
+def lossy(r: Rig, rate: float) -> None:
+    """Frames to every emulated actuator are lost at ``rate`` (seeded: the same each run)."""
+    for name in r.names:
+        r.emulator.actuator(name).faults.drop_rate = rate
+
+
+def test_handshakes_are_sent_once_to_actuators_that_answer(rig):
+    r = rig()
+    r.driver.open()
+    assert r.driver.probe(0.5) == []
+    ids = [joint.actuator.motor_id for joint in r.robot.joints]
+    assert handshake_frames(r, EXIT) == {motor_id: 1 for motor_id in ids}
+    assert r.driver.enable(0.5) == []
+    assert handshake_frames(r, ENTER) == {motor_id: 1 for motor_id in ids}
+
+
+def test_handshakes_are_retried_within_the_probe_timeout(rig):
+    r = rig()
+    lossy(r, 0.5)
+    r.driver.open()
+    assert r.driver.probe(0.5) == []
+    assert r.driver.enable(0.5) == []
+    assert all(r.emulator.actuator(name).motor_mode for name in r.names)
+    retried = handshake_frames(r, ENTER)
+    assert max(retried.values()) > 1                    # lost frames were sent again
+
+
+def test_a_silent_actuator_is_retried_until_the_timeout_then_named(rig):
+    r = rig()
+    r.emulator.actuator("body_0_yaw").faults.silent = True
+    r.driver.open()
+    start = r.time.now
+    assert r.driver.probe(0.2) == ["body_0_yaw (bus can0, id 3)"]
+    assert r.time.now - start == pytest.approx(0.2, abs=0.01)
+    counts = handshake_frames(r, EXIT)
+    assert counts.pop(3) > 2 and set(counts.values()) == {1}   # only the silent one again
+
+
+def test_reset_estop_confirms_every_actuator_through_frame_loss(rig):
+    r = rig().start()
+    r.cycle(20, position=0.2)
+    r.driver.estop()
+    r.cycle(3)
+    lossy(r, 0.5)
+    reset = r.driver.reset_estop(0.5)
+    assert reset.was_latched and reset.missing == () and not r.driver.estopped
+    assert all(r.emulator.actuator(name).motor_mode for name in r.names)
+    lossy(r, 0.0)
+    r.cycle()
+    hold = r.commands("leg_0_left_lift", r.sent())[-1]
+    assert hold.position == pytest.approx(0.2, abs=2e-3) and hold.kp > 19.0
+
+
+def test_reset_estop_keeps_it_latched_and_names_an_actuator_that_never_confirms(rig):
+    r = rig().start()
+    r.cycle(20, position=0.2)
+    r.driver.estop()
+    r.emulator.poll()                                    # every actuator out of motor mode
+    r.emulator.actuator("body_0_yaw").faults.silent = True
+    reset = r.driver.reset_estop(0.1)
+    assert reset.was_latched and reset.missing == ("body_0_yaw (bus can0, id 3)",)
+    assert r.driver.estopped
+    r.emulator.poll()
+    assert not any(r.emulator.actuator(name).motor_mode for name in r.names)
+    r.sent()
+    r.cycle(3, position=0.5)
+    assert {bytes(f.data) for f in r.sent()} == {EXIT}    # nobody got a stiff command
+    status = r.driver.diagnostics()[0]
+    assert status.level is Level.ERROR
+    assert "no reply to enter motor mode from body_0_yaw (bus can0, id 3)" in status.message
+    r.emulator.actuator("body_0_yaw").faults.silent = False
+    assert r.driver.reset_estop(0.1).missing == () and not r.driver.estopped
+    assert r.driver.diagnostics()[0].level is Level.OK
+
+
+def test_reset_estop_while_disabled_sends_nothing(rig):
+    r = rig()
+    r.driver.open()
+    r.driver.estop()
+    r.sent()
+    reset = r.driver.reset_estop(0.1)
+    assert reset.was_latched and reset.missing == () and r.sent() == []
+    assert r.driver.reset_estop(0.1).was_latched is False
+
+
+def test_estop_reports_what_reached_each_bus(rig, tmp_path):
+    r = rig(robot_config=three_bus_robot(tmp_path))
+    on_bus = {bus: [j.name for j in r.robot.joints if j.actuator.bus == bus]
+              for bus in r.configs}
+    closed = r.driver.estop()                            # nothing is open yet
+    assert closed.sent == {bus: 0 for bus in r.configs}
+    assert closed.unsent == on_bus
+    assert closed.message() == ("E-stop latched, but zero gains and exit motor mode reached "
+                                "no actuator: "
+                                + "; ".join(f"bus {bus}: none of {len(names)} (closed)"
+                                            for bus, names in on_bus.items()))
+    r.driver.reset_estop(0.1)
+    r.driver.open()
+    r.driver.links["can1"].close()
+    report = r.driver.estop()
+    assert report.sent == {"can0": len(on_bus["can0"]), "can1": 0,
+                           "can2": len(on_bus["can2"])}
+    assert report.unsent == {"can1": on_bus["can1"]}
+    assert report.message() == (
+        f"E-stop latched, but zero gains and exit motor mode reached "
+        f"{len(on_bus['can0']) + len(on_bus['can2'])} of {len(r.names)} actuators: "
+        f"bus can0: all {len(on_bus['can0'])}; bus can1: none of {len(on_bus['can1'])} "
+        f"(closed); bus can2: all {len(on_bus['can2'])}")
+    assert int(values(r.status("bus can0"))["frames_sent"]) == 2 * len(on_bus["can0"])
+
+
+def test_estop_that_reached_every_actuator_says_so(rig):
+    r = rig().start()
+    report = r.driver.estop()
+    assert report.unsent == {}
+    assert report.message() == (f"E-stop latched: zero gains and exit motor mode sent to "
+                                f"all {len(r.names)} actuators (bus can0: all {len(r.names)})")
+
+
+def estop_at_first_wait(r: Rig) -> None:
+    """The E-stop is pressed while the driver first waits for handshake replies."""
+    def press():
+        r.time.pollers.remove(press)
+        r.driver.estop()
+    r.time.pollers.append(press)
+
+
+def test_an_estop_during_the_reset_keeps_it_latched(rig):
+    r = rig().start()
+    r.driver.estop()
+    r.cycle(2)
+    r.sent()
+    estop_at_first_wait(r)
+    reset = r.driver.reset_estop(0.5)
+    assert reset.was_latched and not reset.released and reset.missing == ()
+    assert reset.message(0.5) == "E-stop still latched: a new E-stop came during the reset"
+    assert r.driver.estopped
+    r.emulator.poll()
+    assert not any(r.emulator.actuator(name).motor_mode for name in r.names)
+    assert max(handshake_frames(r, ENTER).values()) == 1   # no enter frame after the E-stop
+
+
+def test_an_estop_during_enable_refuses_it(rig):
+    r = rig()
+    r.driver.open()
+    estop_at_first_wait(r)
+    with pytest.raises(EstopLatched, match="while entering motor mode"):
+        r.driver.enable(0.5)
+    r.emulator.poll()
+    assert not r.driver.enabled
+    assert not any(r.emulator.actuator(name).motor_mode for name in r.names)
+
+
+def test_reset_replies_name_the_outcome():
+    assert EstopReset(False).message(0.5) == "E-stop was not latched"
+    assert EstopReset(True, released=True).message(0.5) == "E-stop released"
+    assert EstopReset(True, missing=("a (bus can0, id 1)", "b (bus can1, id 2)")).message(
+        0.25) == ("E-stop still latched: no reply to enter motor mode within 0.25 s from "
+                  "a (bus can0, id 1), b (bus can1, id 2); every actuator was sent exit "
+                  "motor mode")
+
+
+def test_estop_report_names_the_joints_a_bus_missed():
+    report = EstopReport({"can0": 3, "can1": 1}, {"can1": ["leg_2_left_lift"]},
+                         {"can1": "down: send failed: No buffer space available"})
+    assert report.message() == (
+        "E-stop latched, but zero gains and exit motor mode reached 4 of 5 actuators: "
+        "bus can0: all 3; bus can1: 1 of 2, not leg_2_left_lift (down: send failed: No "
+        "buffer space available)")

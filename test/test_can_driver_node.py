@@ -194,3 +194,28 @@ def test_bad_start_up_values_give_one_line_and_exit_2(args, message, capfd):
     assert main(["--ros-args", *args]) == 2
     lines = capfd.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"can_driver_node: {message}")
+
+
+def test_estop_replies_say_what_was_sent_and_what_was_confirmed(composed, ros_node):
+    """Unconfigured, the bus is closed: the E-stop latches but reaches no actuator, and
+    says so. Active, a reset that an actuator never confirms keeps the E-stop latched and
+    names the actuator."""
+    response = ros_node.call(Trigger, "/can_driver_node/estop", Trigger.Request())
+    assert response.success and response.message == (
+        "E-stop latched, but zero gains and exit motor mode reached no actuator: "
+        f"bus can0: none of {len(NAMES)} (closed)")
+    response = ros_node.call(Trigger, "/can_driver_node/reset_estop", Trigger.Request())
+    assert response.success and response.message == "E-stop released"
+    assert composed.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+    assert composed.node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+    response = ros_node.call(Trigger, "/can_driver_node/estop", Trigger.Request())
+    assert response.message == (f"E-stop latched: zero gains and exit motor mode sent to "
+                                f"all {len(NAMES)} actuators (bus can0: all {len(NAMES)})")
+    wait_until(lambda: not any(composed.motor_modes()), 5, "rest after the E-stop")
+    composed.emulator.actuator("body_0_yaw").faults.silent = True
+    response = ros_node.call(Trigger, "/can_driver_node/reset_estop", Trigger.Request())
+    assert not response.success
+    assert response.message.startswith("E-stop still latched: no reply to enter motor mode "
+                                       "within 0.5 s from body_0_yaw (bus can0, id 3)")
+    assert composed.node.driver.estopped
+    wait_until(lambda: not any(composed.motor_modes()), 5, "every actuator at rest")

@@ -2,8 +2,10 @@
 ``diagnostic_msgs/DiagnosticStatus``, one for the driver, one per bus, one per actuator,
 and one for the cycle timing.
 
-Levels: an actuator is ERROR when stale or reporting an error code, WARN while held or
-limp, OK while following; a bus is ERROR while down (back-off), WARN while recovering.
+Levels: the driver is ERROR while actuators that did not answer the last handshake (probe,
+enter motor mode) are named, WARN while the E-stop is latched; an actuator is ERROR when
+stale or reporting an error code, WARN while held or limp, OK while following; a bus is
+ERROR while down (back-off), WARN while recovering.
 """
 from __future__ import annotations
 
@@ -43,17 +45,25 @@ class Status:
 
 
 def driver_status(driver: "Driver") -> Status:
-    """Enabled or not, E-stop, how many joints are in each mode, refused input."""
+    """Enabled or not, E-stop, how many joints are in each mode, actuators that did not
+    answer the last handshake (ERROR), refused input."""
     modes = Counter(channel.mode.value for channel in driver.channels)
     summary = ", ".join(f"{count} {mode}" for mode, count in sorted(modes.items()))
     if driver.estopped:
         level, message = Level.WARN, "E-stop latched"
     else:
         level, message = Level.OK, "enabled" if driver.enabled else "disabled"
+    message = f"{message}: {summary}"
+    handshake, unanswered = driver.last_handshake
+    if unanswered:
+        level = Level.ERROR
+        message += f"; no reply to {handshake} from {', '.join(unanswered)}"
     latencies = list(driver.latencies)
-    return Status(PREFIX, level, f"{message}: {summary}", "", _values(
+    return Status(PREFIX, level, message, "", _values(
         enabled=driver.enabled, estop=driver.estopped, joints=len(driver.channels),
-        modes=summary, unknown_joint_names=driver.unknown_joints,
+        modes=summary, last_handshake=handshake,
+        no_reply_to_last_handshake=", ".join(unanswered),
+        unknown_joint_names=driver.unknown_joints,
         bad_command_messages=driver.bad_messages,
         command_to_frame_p50_ms=f"{percentile(latencies, 50):.3f}",
         command_to_frame_p99_ms=f"{percentile(latencies, 99):.3f}"))

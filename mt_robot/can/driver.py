@@ -21,6 +21,13 @@ What each joint is sent (its :class:`JointMode`):
   actuator, then exit-motor-mode frames every cycle (their replies keep the joint states
   fresh) until :meth:`Driver.reset_estop`.
 
+Handshakes (the probe, entering motor mode at enable and at an E-stop reset) send their
+frame to every actuator, then again every :data:`HANDSHAKE_RETRY` to those that have not
+replied, until all have or the timeout is over: one lost frame costs a retry, not the
+transition. An actuator that never replied is named, and the handshake fails as a whole
+(enable and the reset leave every actuator out of motor mode); the driver's diagnostics
+name it until the next handshake succeeds.
+
 After enabling and after an E-stop reset the setpoint is the measured position and each
 joint behaves as if just commanded to stay there; a stale joint's first fresh reply also
 moves its setpoint to the measured position (the watchdog's clock is not reset).
@@ -41,7 +48,7 @@ import can
 
 from mt_robot.can.bus import BusConfig, open_bus
 from mt_robot.can.diagnostics import Status, actuator_status, driver_status, link_status
-from mt_robot.can.link import BusLink
+from mt_robot.can.link import BusLink, LinkState
 from mt_robot.can.protocol import (ActuatorCodec, Command, Feedback, MalformedFrame,
                                    codec_for)
 from mt_robot.description import Joint
@@ -55,6 +62,10 @@ FRAMES_PER_ACTUATOR = 4
 FRAME_MARGIN = 64
 #: How many recent command-to-frame latencies :attr:`Driver.latencies` keeps.
 LATENCY_WINDOW = 1000
+#: Seconds a handshake waits for replies before sending its frame again to the actuators
+#: that have not answered: long beside a reply's round trip (well under 1 ms at 1 Mbit/s),
+#: short enough for 25 attempts within the default ``probe_timeout`` of 0.5 s.
+HANDSHAKE_RETRY = 0.02
 
 
 class JointMode(str, Enum):
@@ -108,6 +119,59 @@ class CommandResult:
     rejected: Mapping[str, str] = field(default_factory=dict)   # joint -> reason
     unknown: tuple[str, ...] = ()
     error: str = ""   # the whole message was refused (array lengths)
+
+
+@dataclass(frozen=True)
+class EstopReport:
+    """What :meth:`Driver.estop` got onto the buses: per bus, how many actuators were sent
+    both the zero-gains and the exit-motor-mode frame, and the joints of those that were
+    not, with the bus's state (``closed``, or ``down: <last error>``)."""
+
+    sent: Mapping[str, int]
+    unsent: Mapping[str, list[str]]
+    reasons: Mapping[str, str]
+
+    def message(self) -> str:
+        """One line saying what was sent where (the ``~/estop`` reply)."""
+        parts = []
+        for bus, count in self.sent.items():
+            missed = self.unsent.get(bus, [])
+            if not missed:
+                parts.append(f"bus {bus}: all {count}")
+            elif not count:
+                parts.append(f"bus {bus}: none of {len(missed)} ({self.reasons[bus]})")
+            else:
+                parts.append(f"bus {bus}: {count} of {count + len(missed)}, not "
+                             f"{', '.join(missed)} ({self.reasons[bus]})")
+        sent = sum(self.sent.values())
+        total = sent + sum(len(names) for names in self.unsent.values())
+        if sent == total:
+            return (f"E-stop latched: zero gains and exit motor mode sent to all {total} "
+                    f"actuators ({'; '.join(parts)})")
+        reached = f"{sent} of {total} actuators" if sent else "no actuator"
+        return (f"E-stop latched, but zero gains and exit motor mode reached {reached}: "
+                f"{'; '.join(parts)}")
+
+
+@dataclass(frozen=True)
+class EstopReset:
+    """What :meth:`Driver.reset_estop` did: whether the E-stop was latched, whether it is
+    released now, and the actuators that did not confirm entering motor mode."""
+
+    was_latched: bool
+    released: bool = False
+    missing: tuple[str, ...] = ()
+
+    def message(self, timeout: float) -> str:
+        """One line for the ``~/reset_estop`` reply (``timeout``: the reply wait used)."""
+        if not self.was_latched:
+            return "E-stop was not latched"
+        if self.released:
+            return "E-stop released"
+        if self.missing:
+            return (f"E-stop still latched: no reply to enter motor mode within {timeout} s "
+                    f"from {', '.join(self.missing)}; every actuator was sent exit motor mode")
+        return "E-stop still latched: a new E-stop came during the reset"
 
 
 @dataclass
@@ -193,6 +257,10 @@ class Driver:
         self._routers = {name: self._router(name) for name in self.links}
         self.enabled = False
         self.estopped = False
+        #: The last handshake ("probe", "enter motor mode") and the actuators that never
+        #: replied to it (diagnostics report them).
+        self.last_handshake: tuple[str, tuple[str, ...]] = ("", ())
+        self._resetting = False   # an E-stop reset's handshake runs: the cycle pauses
         self.unknown_joints = 0
         self.bad_messages = 0
         #: Seconds from accepting a command message to the end of the cycle that sent it.
@@ -223,27 +291,25 @@ class Driver:
         """Ask every actuator for a reply without moving it; the labels of those that did
         not answer within ``timeout`` s (empty when all did)."""
         return [channel.label for channel in
-                self._handshake(lambda channel: channel.codec.probe(channel.motor_id),
+                self._handshake("probe", lambda channel: channel.codec.probe(channel.motor_id),
                                 timeout)]
 
     def enable(self, timeout: float) -> list[str]:
         """Enter motor mode on every actuator, holding where each joint is. Returns the
         labels of actuators that did not answer (then every actuator is disabled again);
-        raises :class:`EstopLatched` while the E-stop is latched."""
+        raises :class:`EstopLatched` while the E-stop is latched or when it latches during
+        the handshake."""
         if self.estopped:
             raise EstopLatched("E-stop is latched; call reset_estop first")
-        missing = self._handshake(lambda channel: channel.codec.enable(channel.motor_id),
-                                  timeout)
+        missing = self._handshake("enter motor mode", self._enter_frame, timeout,
+                                  cancelled=lambda: self.estopped)
         with self._lock:
-            if missing:
-                self._send_all(lambda channel: channel.codec.disable(channel.motor_id))
+            if missing or self.estopped:
+                self._send_all(self._exit_frame)
+                if self.estopped:
+                    raise EstopLatched("E-stop latched while entering motor mode")
                 return [channel.label for channel in missing]
-            now = self.clock()
-            for channel in self.channels:
-                channel.resync(now)
-                channel.missed = 0
-                channel.stale = False
-                channel.mode = JointMode.HOLD
+            self._hold_where_measured()
             self.enabled = True
             return []
 
@@ -255,7 +321,7 @@ class Driver:
             kd = self.settings.limp_kd
             self._send_all(lambda channel: channel.codec.command(
                 channel.motor_id, Command(channel.setpoint, 0.0, 0.0, kd, 0.0)))
-            self._send_all(lambda channel: channel.codec.disable(channel.motor_id))
+            self._send_all(self._exit_frame)
             for channel in self.channels:
                 channel.mode = JointMode.DISABLED
             self.enabled = False
@@ -308,37 +374,51 @@ class Driver:
                 self._unsent_command = now
             return CommandResult(accepted, rejected, tuple(unknown))
 
-    def estop(self) -> None:
-        """Zero gains and exit motor mode on every actuator now; latched."""
+    def estop(self) -> EstopReport:
+        """Zero gains and exit motor mode on every actuator now; latched (also cancels an
+        E-stop reset in progress). Returns what reached which bus."""
         with self._lock:
             self.estopped = True
-            self._send_all(lambda channel: channel.codec.command(channel.motor_id, NEUTRAL))
-            self._send_all(lambda channel: channel.codec.disable(channel.motor_id))
+            self._resetting = False
+            unsent = self._send_all(lambda channel: channel.codec.command(channel.motor_id,
+                                                                          NEUTRAL))
+            unsent += self._send_all(self._exit_frame)
             for channel in self.channels:
                 channel.mode = JointMode.ESTOP
+            return self._estop_report(unsent)
 
-    def reset_estop(self) -> bool:
-        """Release the E-stop; when enabled, re-enter motor mode holding every joint where
-        it is. Returns whether the E-stop was latched."""
+    def reset_estop(self, timeout: float) -> EstopReset:
+        """Release the E-stop. When enabled, every actuator must first confirm entering
+        motor mode (a handshake of up to ``timeout`` s); if one does not, or a new E-stop
+        comes meanwhile, every actuator is sent exit motor mode and the E-stop stays
+        latched. Released, every joint holds where it is."""
         with self._lock:
-            latched, self.estopped = self.estopped, False
-            if latched and self.enabled:
-                now = self.clock()
-                self._send_all(lambda channel: channel.codec.enable(channel.motor_id))
-                for channel in self.channels:
-                    channel.resync(now)
-                    channel.mode = JointMode.HOLD
-            elif latched:
+            if not self.estopped:
+                return EstopReset(was_latched=False)
+            if not self.enabled:
+                self.estopped = False
                 for channel in self.channels:
                     channel.mode = JointMode.DISABLED
-            return latched
+                return EstopReset(was_latched=True, released=True)
+            self._resetting = True
+        missing = self._handshake("enter motor mode", self._enter_frame, timeout,
+                                  cancelled=lambda: not self._resetting)
+        with self._lock:
+            cancelled, self._resetting = not self._resetting, False
+            if missing or cancelled:
+                self._send_all(self._exit_frame)
+                return EstopReset(True, missing=() if cancelled else
+                                  tuple(channel.label for channel in missing))
+            self.estopped = False
+            self._hold_where_measured()
+            return EstopReset(was_latched=True, released=True)
 
     # -- the cycle -----------------------------------------------------------------------
 
     def cycle(self, now: float | None = None) -> None:
         """One control cycle (see the module docstring); does nothing unless enabled."""
         with self._lock:
-            if not self.enabled:
+            if not self.enabled or self._resetting:
                 return
             now = self.clock() if now is None else now
             for link in self.links.values():
@@ -392,27 +472,73 @@ class Driver:
                               "one bus carries one protocol")
         return codecs[0]
 
-    def _handshake(self, frame: Callable[[Channel], can.Message],
-                   timeout: float) -> list[Channel]:
+    def _handshake(self, name: str, frame: Callable[[Channel], can.Message], timeout: float,
+                   cancelled: Callable[[], bool] = lambda: False) -> list[Channel]:
+        """Send ``frame`` to every actuator, and again every :data:`HANDSHAKE_RETRY` to
+        those that have not replied, until all have, ``timeout`` is over or ``cancelled``
+        holds; the channels that never replied (recorded as :attr:`last_handshake`)."""
         with self._lock:
+            start = self.clock()
+            for link in self.links.values():
+                self._receive(link, start)     # replies to earlier frames do not count
             for channel in self.channels:
                 channel.replied = False
-            self._send_all(frame)
-            deadline = self.clock() + timeout
+            missing = list(self.channels)
+            self._send_to(missing, frame, start)
+        deadline, resend_at = start + timeout, start + HANDSHAKE_RETRY
         while True:
+            self._sleep(0.001)
             with self._lock:
                 now = self.clock()
                 for link in self.links.values():
                     self._receive(link, now)
-                missing = [channel for channel in self.channels if not channel.replied]
-            if not missing or now >= deadline:
-                return missing
-            self._sleep(0.001)
+                missing = [channel for channel in missing if not channel.replied]
+                done = not missing or now >= deadline or cancelled()
+                if not done and now >= resend_at:
+                    self._send_to(missing, frame, now)
+                    resend_at = now + HANDSHAKE_RETRY
+                if done:
+                    self.last_handshake = (name, tuple(channel.label for channel in missing))
+                    return missing
 
-    def _send_all(self, frame: Callable[[Channel], can.Message]) -> None:
+    def _send_all(self, frame: Callable[[Channel], can.Message]) -> list[Channel]:
+        """Send every actuator its ``frame``; the channels whose frame was not sent."""
+        return self._send_to(self.channels, frame, self.clock())
+
+    @staticmethod
+    def _send_to(channels: Iterable[Channel], frame: Callable[[Channel], can.Message],
+                 now: float) -> list[Channel]:
+        return [channel for channel in channels if not channel.link.send(frame(channel), now)]
+
+    @staticmethod
+    def _enter_frame(channel: Channel) -> can.Message:
+        return channel.codec.enable(channel.motor_id)
+
+    @staticmethod
+    def _exit_frame(channel: Channel) -> can.Message:
+        return channel.codec.disable(channel.motor_id)
+
+    def _hold_where_measured(self) -> None:
+        """Every joint holds its measured position, fresh (after enabling or a reset)."""
         now = self.clock()
         for channel in self.channels:
-            channel.link.send(frame(channel), now)
+            channel.resync(now)
+            channel.missed = 0
+            channel.stale = False
+            channel.mode = JointMode.HOLD
+
+    def _estop_report(self, unsent: list[Channel]) -> EstopReport:
+        failed = {id(channel) for channel in unsent}
+        sent = {name: 0 for name in self.links}
+        missed: dict[str, list[str]] = {}
+        for channel in self.channels:
+            if id(channel) in failed:
+                missed.setdefault(channel.link.name, []).append(channel.joint.name)
+            else:
+                sent[channel.link.name] += 1
+        reasons = {name: "closed" if link.state is LinkState.CLOSED
+                   else f"down: {link.last_error}" for name, link in self.links.items()}
+        return EstopReport(sent, missed, {name: reasons[name] for name in missed})
 
     def _receive(self, link: BusLink, now: float) -> None:
         limit = FRAMES_PER_ACTUATOR * len(self._by_id[link.name]) + FRAME_MARGIN

@@ -64,8 +64,8 @@ def driver_parameters(robot: RobotDescription) -> tuple[ParamSpec, ...]:
                   "a failed bus; doubles per failure", "s", 0.001, 10.0),
         ParamSpec("backoff_max", DEFAULTS.backoff_max, "longest wait before reopening a "
                   "failed bus", "s", 0.001, 60.0),
-        ParamSpec("probe_timeout", 0.5, "how long configure and activate wait for every "
-                  "actuator's reply", "s", 0.01, 10.0),
+        ParamSpec("probe_timeout", 0.5, "how long a handshake (configure, activate, E-stop "
+                  "reset) retries and waits for every actuator's reply", "s", 0.01, 10.0),
         ParamSpec("reply_id", 0, "arbitration id the actuators reply on (master id)", "",
                   0, 0x7FF, read_only=True),
         ParamSpec("diagnostics_period", 1.0, "time between diagnostics messages", "s",
@@ -203,18 +203,25 @@ class CanDriverNode(LifecycleNode):
                                       throttle_duration_sec=1.0)
 
     def _on_estop(self, request: Trigger.Request, response: Trigger.Response):
-        self.driver.estop()
+        report = self.driver.estop()
+        # success: the E-stop is latched (activation refused, exit motor mode every cycle
+        # while active); the message says which actuators the frames reached
         response.success = True
-        response.message = (f"E-stop latched: zero gains and exit motor mode sent to "
-                            f"{len(self.driver.channels)} actuators")
-        self.get_logger().warning(response.message)
+        response.message = report.message()
+        if report.unsent:
+            self.get_logger().error(response.message)
+        else:
+            self.get_logger().warning(response.message)
         return response
 
     def _on_reset_estop(self, request: Trigger.Request, response: Trigger.Response):
-        latched = self.driver.reset_estop()
-        response.success = True
-        response.message = "E-stop released" if latched else "E-stop was not latched"
-        self.get_logger().info(response.message)
+        reset = self.driver.reset_estop(self._probe_timeout)
+        response.success = reset.released or not reset.was_latched
+        response.message = reset.message(self._probe_timeout)
+        if response.success:
+            self.get_logger().info(response.message)
+        else:
+            self.get_logger().error(response.message)
         return response
 
     def _publish_diagnostics(self) -> None:
