@@ -298,3 +298,31 @@ def test_bad_options_exit_2_with_one_line(results_dir, capsys, argv, message):
 def test_a_folder_without_results_exits_2(tmp_path, capsys):
     assert report_cli.run(parse([str(tmp_path), "--no-model"])) == 2
     assert "trials.jsonl: no such file" in capsys.readouterr().err
+
+
+def test_fig4b_takes_each_cycle_from_the_bag(results_dir, capsys):
+    # N = 2, period 1 s, bac 0.5 s: in cycle 1 legs 0 and 1 lose their bac (mean
+    # tau_u / tau (0 + 0 + 1 + 1) / 4 = 0.5), in cycle 3 leg 0 keeps half of it (0.875);
+    # the synthetic body moves at v_open times that share, so v / v_open equals it
+    from mt_robot.analysis.synthetic import MS, Placement, SyntheticRun, write_synthetic_bag
+    run = SyntheticRun(n_modules=2, placements={
+        (0, 1): Placement(0, 0), (1, 1): Placement(0, 0), (0, 3): Placement(0, 250 * MS)})
+    write_synthetic_bag(results_dir / "bags" / "default-N2-R0.1-s0", run)
+    broken = results_dir / "bags" / "default-N2-R0.1-s1"
+    broken.mkdir()
+    (broken / "metadata.yaml").write_text("not a bag")
+    documents = trial_documents()
+    documents[0]["v_open"] = run.v_open * run.period / 1e9        # m per cycle
+    write_results(results_dir, documents)
+    assert report_cli.run(parse([str(results_dir), "--no-model", "--bags-per-cell", "1"])) == 0
+    rows = read_csv(results_dir / "report" / "fig4b.csv")
+    assert [int(r["cycle"]) for r in rows] == [0, 1, 2, 3, 4, 5]
+    assert {r["trial_id"] for r in rows} == {"default-N2-R0.1-s0"}
+    expected = [1.0, 0.5, 1.0, 0.875, 1.0, 1.0]
+    assert [float(r["tau_u_ratio_mean"]) for r in rows] == pytest.approx(expected)
+    assert [float(r["v_over_v_open"]) for r in rows] == pytest.approx(expected, rel=1e-6)
+    # one bag per cell is enough: the broken one is never opened here ...
+    assert "left out" not in capsys.readouterr().err
+    # ... but with two per cell it is, and it is named, not fatal
+    assert report_cli.run(parse([str(results_dir), "--no-model", "--bags-per-cell", "2"])) == 0
+    assert f"Fig. 4B: bag {broken} left out" in capsys.readouterr().err

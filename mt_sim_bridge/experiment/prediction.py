@@ -317,7 +317,9 @@ def predict_sweep(results: Results, losses: dict[tuple[str, float], Loss], perio
               if loss.rate is not None and loss.rate.b_hat < 1.0}
     notes += [f"no model for {gait} on R_g = {rugosity:g}: no b-hat below 1 (no bac observed, "
               f"or every bac lost)" for gait, rugosity in sorted(set(losses) - set(usable))]
-    for gait, n in sorted({(gait, n) for gait, _, n in cells}):
+    pairs = sorted({(gait, n) for gait, _, n in cells},
+                   key=lambda pair: (results.gaits.index(pair[0]), pair[1]))
+    for gait, n in pairs:
         inputs = calibration_inputs(results.spec, gait, n, periods)
         cap = model_cap(results.spec, inputs.params, results.trials)
         started = time.monotonic()

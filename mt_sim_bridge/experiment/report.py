@@ -455,7 +455,7 @@ def loss_rows(cells: dict[tuple[str, float], Loss]) -> list[list]:
     return rows
 
 
-def overview(results: Results, distance: float) -> str:
+def overview(results: Results) -> str:
     """What the sweep holds: its axes, trial count and outcomes."""
     spec = results.spec
     outcomes = Counter(t.outcome for t in results.trials)

@@ -81,11 +81,18 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"--distance {args.distance:g} is not allowed; the sweep measured "
                      f"T_[D] for D = {shown} m")
     out = args.out if args.out is not None else args.folder / "report"
+    from mt_robot.paramfile import ConfigError
     try:
         out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        return _fail(f"--out {out}: cannot be made ({error.strerror or error})")
+    try:
         made = make_report(results, out, args)
-    except (OSError, ValueError) as error:
+    except ConfigError as error:   # the stack the sweep ran with, for the calibration
         return _fail(str(error))
+    except OSError as error:
+        return _fail(f"--out {out}: cannot be written ({error.strerror or error}: "
+                     f"{error.filename})")
     for path in made.files:
         print(path)
     for note in made.notes:
@@ -137,7 +144,8 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
     sections = _sections(results, distance, losses, calibrations, comparisons,
                          args.no_model, made.notes, made.files)
     made.files.append(report.write_summary(out / "summary.md",
-                                           f"Sweep report: {results.spec.get('name', '')}",
+                                           f"Sweep report: "
+                                           f"{results.spec.get('name', results.folder.name)}",
                                            sections))
     return made
 
@@ -148,7 +156,7 @@ def _sections(results, distance, losses, calibrations, comparisons, no_model, no
     from mt_sim_bridge.experiment import prediction
     label = f"{distance * 100:g} cm"
     sections = [
-        ("Sweep", report.overview(results, distance)),
+        ("Sweep", report.overview(results)),
         (f"Transport time T_[D = {label}] per gait, R_g and N (gait periods)",
          report.CENSORING_NOTE + "\n\n" + report.time_table(results, distance)),
         ("Loss rate b-hat per gait and R_g (pooled over N and seeds)",
@@ -176,7 +184,8 @@ def _progress(text: str) -> None:
 def _cycle_points(results: report.Results, per_cell: int
                   ) -> tuple[list[report.CyclePoint], list[str]]:
     """Cycles of up to ``per_cell`` bags per (gait, R_g, N), for Fig. 4B."""
-    points, missing, started = [], 0, time.monotonic()
+    from mt_robot.bag.reader import BagError
+    points, notes, missing, started = [], [], 0, time.monotonic()
     for trials in results.groups().values():
         taken = 0
         for trial in trials:
@@ -186,10 +195,14 @@ def _cycle_points(results: report.Results, per_cell: int
             if bag is None:
                 missing += 1
                 continue
-            points += report.cycle_points(bag, trial)
+            try:
+                points += report.cycle_points(bag, trial)
+            except (BagError, ValueError) as error:
+                notes.append(f"Fig. 4B: bag {bag} left out: {error}")
+                continue
             taken += 1
-    notes = [f"Fig. 4B: {missing} trial(s) without a complete bag were skipped"] \
-        if missing else []
+    if missing:
+        notes.append(f"Fig. 4B: {missing} trial(s) without a complete bag were skipped")
     if points:
         _progress(f"Fig. 4B: {len(points)} cycles from the bags in "
                   f"{time.monotonic() - started:.1f} s")
