@@ -240,3 +240,50 @@ def test_bench_prints_both_times_and_the_ratio(capsys):
     out = capsys.readouterr().out
     for text in ("vectorized:  median", "python loop: median", "speed-up:", "same model"):
         assert text in out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["simulate", "--n", "3", "--t", "1000000000", "--b", "0.5"],
+     "simulate: --n x --t = 3 x 1000000000 is not allowed: one trial's contacts must be at "
+     "most 4,194,304"),
+    (["simulate", "--n", "1000000000", "--t", "10", "--b", "0.5"],
+     "simulate: --n = 1000000000 is not allowed: --n must be at most 4096"),
+    (["simulate", "--n", "3", "--t", "10", "--b", "0.5", "--trials", "1000000000"],
+     "simulate: --trials = 1000000000 is not allowed: a run keeps at most 10,000,000 values"),
+    (["simulate", "--n", "4000", "--t", "1100", "--b", "0.5", "--trials", "1000000"],
+     "simulate: --n x --t = 4000 x 1100 is not allowed"),
+    (["simulate", "--n", "1000", "--t", "4000", "--b", "0.5", "--trials", "1000000"],
+     "simulate: --n x --t x --trials = 4e+12 is not allowed: a run simulates at most 1e+12 "
+     "contacts"),
+    (["plan", "--distance", "1e9", "--tolerance", "0.1", "--p0", "0.9", "--b", "0.5"],
+     "plan: N x T (the bacs of --distance 1e+09) = 1 x 1000000000 is not allowed"),
+    (["plan", "--distance", "1", "--tolerance", "0.1", "--p0", "0.9", "--b", "0.5",
+      "--max-legs", "1000000000"],
+     "plan: --max-legs = 1000000000 is not allowed: --max-legs must be at most 4096"),
+])
+def test_sizes_past_the_limits_are_refused_with_one_line(capsys, argv, message):
+    assert run(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"matter-transport model {message}") and err.count("\n") == 1
+
+
+def test_the_library_refuses_the_same_sizes():
+    with pytest.raises(ValueError, match="n_legs x n_periods = 3 x 1000000000 is not allowed"):
+        simulate(TransportModel(), 0.5, 3, 10**9, 1)
+
+
+def test_long_runs_show_progress(monkeypatch, capsys):
+    monkeypatch.setattr(cli, "PROGRESS_MIN_CONTACTS", 1000)
+    assert run(["simulate", "--n", "4", "--t", "10", "--b", "0.5", "--trials", "20000"]) == 0
+    assert "simulate:   0%" in capsys.readouterr().err  # tqdm on stderr
+    assert run(["plan", "--distance", "4", "--tolerance", "0.5", "--p0", "0.9", "--b", "0.5",
+                "--trials", "20000"]) == 0
+    assert "plan, N <= 8:   0%" in capsys.readouterr().err
+
+
+def test_the_search_stops_at_the_size_limits(monkeypatch):
+    from mt_gait.model import quantities
+    monkeypatch.setattr(quantities, "MAX_TRIAL_CONTACTS", 40)
+    found = quantities.minimal_legs(TransportModel(), 0.9, 10.0, 0.01, 0.99, 100,
+                                    max_legs=256)
+    assert found.periods == 10 and found.searched == 4 and found.legs is None

@@ -10,7 +10,9 @@ Each takes the model options: the thrust profile from ``--calibration FILE`` (th
 simulator's calibration YAML, which also sets gamma and v_open), ``--thrust-csv FILE``, or
 the default raised parabola with ``--ripple A``; ``--gamma``, ``--v-open`` and ``--tau``
 override the constants. Invalid values are rejected with exit code 2 and one line naming
-the option, the value and what is allowed.
+the option, the value and what is allowed; so are sizes past the limits of
+:mod:`mt_gait.model.checks` (docs/model.md, "Limits"). Runs of more than
+``PROGRESS_MIN_CONTACTS`` contacts show a progress bar on stderr.
 """
 from __future__ import annotations
 
@@ -38,6 +40,9 @@ def _typed(convert, rule: checks.Rule):
         return value
     return parse
 
+
+#: Runs simulating more contacts (N x T x trials) than this show a progress bar (~10 s).
+PROGRESS_MIN_CONTACTS = 10**9
 
 positive_int = _typed(int, checks.POSITIVE_INT)
 positive_float = _typed(float, checks.POSITIVE)
@@ -124,10 +129,57 @@ def run(args: argparse.Namespace) -> int:
     return COMMANDS[args.model_command](model, args)
 
 
+def _refuse(command: str, error: ValueError) -> int:
+    print(f"matter-transport model {command}: {error}", file=sys.stderr)
+    return 2
+
+
+def progress_bar(total: int, contacts: int, what: str):
+    """A tqdm bar over ``total`` trials on stderr for a run of ``contacts`` contacts, or
+    None for a short run."""
+    if contacts < PROGRESS_MIN_CONTACTS:
+        return None
+    from tqdm import tqdm
+    return tqdm(total=total, unit="trial", unit_scale=True, desc=what, file=sys.stderr,
+                leave=False)
+
+
+class SearchProgress:
+    """plan's progress: one bar per run of the search (robots of up to N leg pairs)."""
+
+    def __init__(self, periods: int, trials: int):
+        self.periods, self.trials = periods, trials
+        self.reach, self.bar = 0, None
+
+    def __call__(self, reach: int, done: int) -> None:
+        if reach != self.reach:
+            self.close()
+            self.reach = reach
+            self.bar = progress_bar(self.trials, reach * self.periods * self.trials,
+                                    f"plan, N <= {reach}")
+        if self.bar is not None:
+            self.bar.update(done)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
 def run_simulate(model: TransportModel, args: argparse.Namespace) -> int:
     from mt_gait.model.quantities import speed_summary
     from mt_gait.model.transport import simulate
-    speeds = simulate(model, args.b, args.n, args.t, args.trials, args.seed)
+    try:
+        checks.check_sizes(("--n", "--t", "--trials"), args.n, args.t, args.trials)
+    except ValueError as error:
+        return _refuse("simulate", error)
+    bar = progress_bar(args.trials, args.n * args.t * args.trials, "simulate")
+    try:
+        speeds = simulate(model, args.b, args.n, args.t, args.trials, args.seed,
+                          progress=bar.update if bar is not None else None)
+    finally:
+        if bar is not None:
+            bar.close()
     summary = speed_summary(speeds, model, args.b, args.n, args.t)
     if args.json:
         print(json.dumps({"n_legs": args.n, "n_periods": args.t, "b": args.b,
@@ -148,9 +200,22 @@ def run_simulate(model: TransportModel, args: argparse.Namespace) -> int:
 
 
 def run_plan(model: TransportModel, args: argparse.Namespace) -> int:
-    from mt_gait.model.quantities import plan
-    result = plan(model, args.distance, args.tolerance, args.p0, args.b, args.trials,
-                  args.seed, args.max_legs)
+    from mt_gait.model.quantities import periods_for, plan
+    periods = periods_for(model, args.distance)
+    try:
+        if args.max_legs > checks.MAX_LEGS:
+            raise ValueError(f"--max-legs = {args.max_legs} is not allowed: --max-legs must "
+                             f"be at most {checks.MAX_LEGS}")
+        checks.check_sizes(("N", f"T (the bacs of --distance {args.distance:g})",
+                            "--trials"), 1, periods, args.trials, None)
+    except ValueError as error:
+        return _refuse("plan", error)
+    progress = SearchProgress(periods, args.trials)
+    try:
+        result = plan(model, args.distance, args.tolerance, args.p0, args.b, args.trials,
+                      args.seed, args.max_legs, progress)
+    finally:
+        progress.close()
     if args.json:
         print(json.dumps({"model": model.as_dict(), "trials": args.trials, "seed": args.seed,
                           **result.as_dict()}, indent=2))

@@ -17,10 +17,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
-from mt_gait.model.checks import NOISE, POSITIVE, POSITIVE_INT, PROBABILITY
+from mt_gait.model.checks import (MAX_RUN_CONTACTS, MAX_TRIAL_CONTACTS, NOISE, POSITIVE,
+                                  POSITIVE_INT, PROBABILITY)
 from mt_gait.model.transport import TransportModel, map_blocks, simulate, simulate_bacs
 
 
@@ -77,13 +79,19 @@ def periods_for(model: TransportModel, distance: float) -> int:
     return max(1, round(model.k * distance))
 
 
+#: What a progress callback of a search gets: (robots simulated up to N, trials done).
+SearchProgress = Callable[[int, int], None]
+
+
 def success_probabilities(model: TransportModel, b: float, max_legs: int, distance: float,
-                          tolerance: float, n_trials: int, seed: int = 0
+                          tolerance: float, n_trials: int, seed: int = 0,
+                          progress: Callable[[int], None] | None = None
                           ) -> tuple[np.ndarray, np.ndarray]:
     """Estimated p0(N) and its standard error for N = 1 .. max_legs.
 
     The robots of 1 .. max_legs legs are the leg prefixes of one simulated robot, so one
     run estimates every N (each estimate exact in distribution; they share trials).
+    ``progress`` is called with the trials of each finished block.
     """
     POSITIVE.check("tolerance", tolerance)
     n_periods = periods_for(model, distance)
@@ -94,7 +102,7 @@ def success_probabilities(model: TransportModel, b: float, max_legs: int, distan
 
     counts = np.zeros(max_legs, dtype=np.int64)
     for _, block in map_blocks(model, b, max_legs, n_periods, n_trials, seed, successes,
-                               nested=True):
+                               nested=True, progress=progress):
         counts += block
     p = counts / n_trials
     return p, np.sqrt(p * (1.0 - p) / n_trials)
@@ -125,19 +133,30 @@ def _first_reaching(p: np.ndarray, p0: float) -> int | None:
     return int(hits[0]) + 1 if hits.size else None
 
 
+def searchable_legs(max_legs: int, n_periods: int, n_trials: int) -> int:
+    """The largest N a search may simulate: ``max_legs``, or fewer where N x T or
+    N x T x trials would pass the size limits (docs/model.md, "Limits")."""
+    return max(1, min(max_legs, MAX_TRIAL_CONTACTS // n_periods,
+                      MAX_RUN_CONTACTS // (n_periods * n_trials)))
+
+
 def minimal_legs(model: TransportModel, b: float, distance: float, tolerance: float,
-                 p0: float, n_trials: int, seed: int = 0, max_legs: int = 256) -> MinimalLegs:
+                 p0: float, n_trials: int, seed: int = 0, max_legs: int = 256,
+                 progress: SearchProgress | None = None) -> MinimalLegs:
     """Smallest N with estimated p0(N) >= p0, searching N = 1 .. max_legs.
 
     The search simulates robots of up to 8 legs, then doubles the range until p0-hat - 2 SE
-    reaches p0 somewhere in it (or max_legs is reached); the answer comes from the last,
-    widest run.
+    reaches p0 somewhere in it (or max_legs, capped by the size limits, is reached); the
+    answer comes from the last, widest run. ``progress(reach, trials)`` follows each run.
     """
     PROBABILITY.check("p0", p0)
     POSITIVE_INT.check("max_legs", max_legs)
+    max_legs = searchable_legs(max_legs, periods_for(model, distance), n_trials)
     reach = min(8, max_legs)
     while True:
-        p, se = success_probabilities(model, b, reach, distance, tolerance, n_trials, seed)
+        report = None if progress is None else (lambda done, at=reach: progress(at, done))
+        p, se = success_probabilities(model, b, reach, distance, tolerance, n_trials, seed,
+                                      report)
         if _first_reaching(p - 2.0 * se, p0) or reach == max_legs:
             break
         reach = min(2 * reach, max_legs)
@@ -221,9 +240,12 @@ class Plan:
 
 
 def plan(model: TransportModel, distance: float, tolerance: float, p0: float, b: float,
-         n_trials: int = 20_000, seed: int = 0, max_legs: int = 256) -> Plan:
-    """N_{epsilon,p0} for carrying over ``distance`` within ``tolerance`` with probability p0."""
-    numerical = minimal_legs(model, b, distance, tolerance, p0, n_trials, seed, max_legs)
+         n_trials: int = 20_000, seed: int = 0, max_legs: int = 256,
+         progress: SearchProgress | None = None) -> Plan:
+    """N_{epsilon,p0} for carrying over ``distance`` within ``tolerance`` with probability p0
+    (``progress`` as for :func:`minimal_legs`)."""
+    numerical = minimal_legs(model, b, distance, tolerance, p0, n_trials, seed, max_legs,
+                             progress)
     bacs = model.k * distance
     bound = legs_bound(p0, b, bacs)
     return Plan(distance, tolerance, p0, b, numerical.periods, bacs, numerical, bound,

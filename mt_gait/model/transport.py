@@ -16,8 +16,8 @@ D-hat = T tau v-hat^[N]_T.
 Random numbers: every call takes a seed; trials are simulated in blocks of
 ``block_trials(N, T)`` trials, block b drawing from its own stream
 ``SeedSequence(seed).spawn(...)[b]``. The same seed and arguments give the same numbers,
-and a block never holds more than about ``BLOCK_ELEMENTS`` contacts, whatever the number
-of trials.
+and a block never holds more than about ``BLOCK_ELEMENTS`` contacts, or one trial's N x T
+when that is more (at most ``checks.MAX_TRIAL_CONTACTS``), whatever the number of trials.
 """
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from mt_gait.model.checks import NOISE, POSITIVE, POSITIVE_INT, SEED
+from mt_gait.model.checks import NOISE, POSITIVE, POSITIVE_INT, SEED, check_sizes
 from mt_gait.model.profiles import RaisedParabola
 from mt_gait.model.workspace import Workspace
 
@@ -150,13 +150,17 @@ def bac_speeds(gamma: float, sum_duration: np.ndarray, sum_impulse: np.ndarray) 
     return speed
 
 
-def check_inputs(b: float, n_legs: int, n_periods: int, n_trials: int, seed: int) -> None:
-    """Raise ValueError naming the first input outside its allowed range."""
+def check_inputs(b: float, n_legs: int, n_periods: int, n_trials: int, seed: int,
+                 kept_per_trial: int | None = None) -> None:
+    """Raise ValueError naming the first input outside its allowed range or past a size
+    limit (:func:`~mt_gait.model.checks.check_sizes`)."""
     NOISE.check("b", b)
     POSITIVE_INT.check("n_legs", n_legs)
     POSITIVE_INT.check("n_periods", n_periods)
     POSITIVE_INT.check("n_trials", n_trials)
     SEED.check("seed", seed)
+    check_sizes(("n_legs", "n_periods", "n_trials"), n_legs, n_periods, n_trials,
+                kept_per_trial)
 
 
 def default_workers() -> int:
@@ -166,14 +170,18 @@ def default_workers() -> int:
 
 def map_blocks(model: TransportModel, b: float, n_legs: int, n_periods: int, n_trials: int,
                seed: int, reduce: Callable[[np.ndarray], np.ndarray], nested: bool = False,
-               workers: int | None = None) -> Iterator[tuple[slice, np.ndarray]]:
+               workers: int | None = None, kept_per_trial: int | None = None,
+               progress: Callable[[int], None] | None = None
+               ) -> Iterator[tuple[slice, np.ndarray]]:
     """Check the inputs, then iterate over (trial slice, reduce(bac speeds)) in block order.
 
     The bac speeds of a block have shape (trials, T), or (N, trials, T) with ``nested``
-    (entry n - 1 for a robot of n legs); ``reduce`` maps them to what the caller keeps.
-    Blocks run on ``workers`` threads; the numbers do not depend on how many.
+    (entry n - 1 for a robot of n legs); ``reduce`` maps them to what the caller keeps
+    (``kept_per_trial`` values per trial, for the size check). Blocks run on ``workers``
+    threads; the numbers do not depend on how many. ``progress`` is called with the number
+    of trials of each finished block.
     """
-    check_inputs(b, n_legs, n_periods, n_trials, seed)
+    check_inputs(b, n_legs, n_periods, n_trials, seed, kept_per_trial)
     workers = default_workers() if workers is None else workers
     POSITIVE_INT.check("workers", workers)
     local = threading.local()
@@ -184,7 +192,10 @@ def map_blocks(model: TransportModel, b: float, n_legs: int, n_periods: int, n_t
         shape = (n_legs, trials.stop - trials.start, n_periods)
         start, duration = draw_contacts(rng, b, shape, work)
         sums = contact_sums(model.profile, start, duration, nested=nested, work=work)
-        return trials, reduce(bac_speeds(model.gamma, *sums))
+        result = reduce(bac_speeds(model.gamma, *sums))
+        if progress is not None:
+            progress(trials.stop - trials.start)
+        return trials, result
 
     return _run(one_block, iter_blocks(n_trials, n_legs, n_periods, seed), workers)
 
@@ -199,10 +210,13 @@ def _run(function, blocks, workers: int) -> Iterator:
 
 
 def simulate(model: TransportModel, b: float, n_legs: int, n_periods: int, n_trials: int,
-             seed: int = 0, workers: int | None = None) -> np.ndarray:
-    """v-hat^[N]_T for each of ``n_trials`` independent trials (m/s), shape (n_trials,)."""
+             seed: int = 0, workers: int | None = None,
+             progress: Callable[[int], None] | None = None) -> np.ndarray:
+    """v-hat^[N]_T for each of ``n_trials`` independent trials (m/s), shape (n_trials,);
+    ``progress`` as for :func:`map_blocks`."""
     blocks = map_blocks(model, b, n_legs, n_periods, n_trials, seed,
-                        lambda speeds: speeds.mean(axis=-1), workers=workers)
+                        lambda speeds: speeds.mean(axis=-1), workers=workers,
+                        kept_per_trial=1, progress=progress)
     out = np.empty(n_trials)
     for trials, mean in blocks:
         out[trials] = mean
@@ -213,7 +227,7 @@ def simulate_bacs(model: TransportModel, b: float, n_legs: int, n_periods: int,
                   n_trials: int, seed: int = 0, workers: int | None = None) -> np.ndarray:
     """The bac speeds v-hat_i of each trial (m/s), shape (n_trials, T)."""
     blocks = map_blocks(model, b, n_legs, n_periods, n_trials, seed, lambda speeds: speeds,
-                        workers=workers)
+                        workers=workers, kept_per_trial=n_periods)
     out = np.empty((n_trials, n_periods))
     for trials, speeds in blocks:
         out[trials] = speeds
