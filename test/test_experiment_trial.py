@@ -7,13 +7,16 @@ latched documents, topic types and offered QoS in the bag.
 """
 import json
 
+import numpy as np
 import yaml
 
 from mt_robot.analysis.cli import run as analyze_run
+from mt_robot.analysis.report import Options, analyze
+from mt_robot.analysis.run import load_run
 from mt_robot.bag.reader import BagReader
 from mt_robot.cli import build_parser
 from mt_robot.paths import config_file
-from mt_sim_bridge.experiment.measure import run_job
+from mt_sim_bridge.experiment.measure import run_job, trial_fields
 from mt_sim_bridge.experiment.trial import TOPICS, TrialSpec, build_stack, simulate
 from test_support.processes import NodeProcess
 
@@ -82,3 +85,27 @@ def test_analyze_reads_an_experiment_bag(tmp_path, capsys):
     summary = json.loads((tmp_path / "report" / "summary.json").read_text())
     assert summary
     assert len(row["tau_u_ratio"]) > 0 and len(row["v_over_v_open"]) > 0
+
+
+def test_the_collected_run_is_what_load_run_reads_from_the_bag(tmp_path):
+    """Rows are measured on the arrays collected while the bag was written; they must be
+    what the analysis reads back from the bag itself."""
+    trial = TrialSpec("default", (), 2, 0.32, 2, "uniform", (0.25,), 2)
+    stack = build_stack(trial)
+    result = simulate(trial, stack, tmp_path / "bag")
+    collected, from_bag = result.run, load_run(tmp_path / "bag")
+    for kind in ("intended", "measured", "joint_states"):
+        a, b = getattr(collected, kind), getattr(from_bag, kind)
+        assert a.names == b.names and np.array_equal(a.stamps, b.stamps), kind
+        assert np.array_equal(a.log_times, b.log_times), kind
+        assert np.array_equal(a.position, b.position, equal_nan=True), kind
+        assert np.array_equal(a.effort, b.effort, equal_nan=True), kind
+    for field in ("stamps", "x", "y", "yaw"):
+        assert np.array_equal(getattr(collected.odom, field), getattr(from_bag.odom, field))
+    for field in ("gait_parameters", "sim_settings", "robot_description", "message_count",
+                  "topics", "complete"):
+        assert getattr(collected, field) == getattr(from_bag, field), field
+    options = Options(v_open=0.05, distances=trial.distances)
+    period = stack.gait.period
+    assert trial_fields(trial, result, analyze(collected, options), period, 0.1) == \
+        trial_fields(trial, result, analyze(from_bag, options), period, 0.1)

@@ -1,10 +1,10 @@
 """A trial's figures from its bag, by the definitions of ``matter-transport analyze``
 (pure), and the job a worker runs: simulate, measure, keep the bag.
 
-Every figure of a results row (docs: the results schema in README.md, "Experiments") is
-computed from the bag the trial wrote, read back by :func:`mt_robot.analysis.run.load_run`
-and analysed by :func:`mt_robot.analysis.report.analyze`: the bacs, b-hat, tau_u / tau,
-the cycles and v / v_open, the transport times T_[D]. Positions at the gait's start are the
+Every figure of a results row (the results schema in README.md, "Experiments") is
+computed by :func:`mt_robot.analysis.report.analyze` from what it reads of the bag the
+trial wrote (collected as the bag was written: :mod:`mt_sim_bridge.experiment.run_data`):
+the bacs, b-hat, tau_u / tau, the cycles and v / v_open, the transport times T_[D]. Positions at the gait's start are the
 odometry interpolated at its start time, as the analysis takes them.
 """
 from __future__ import annotations
@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 
 from mt_robot.analysis.report import Options, Report, analyze
-from mt_robot.analysis.run import load_run
 from mt_sim_bridge.experiment.trial import SimResult, TrialSpec, build_stack, simulate
 
 NS = 1_000_000_000
@@ -44,7 +43,7 @@ def run_job(trial: TrialSpec, out: str, v_open: float | None) -> dict:
     shutil.rmtree(partial, ignore_errors=True)
     stack = build_stack(trial)
     result = simulate(trial, stack, partial)
-    report = analyze(load_run(partial), Options(
+    report = analyze(result.run, Options(
         v_open=None if v_open is None else v_open / stack.gait.period,
         distances=trial.distances))
     period = stack.gait.period

@@ -17,12 +17,14 @@ order lock-step pacing imposes on them, so a trial gives the odometry of
   ``odom`` (:class:`~mt_sim_bridge.state_frames.StateFrames`); at ``max_sim_time`` the gait
   ticks once more at the last clock value and the bridge publishes the state again.
 
-The bag holds what ``recorder_node`` records of those topics on sim time: the same message
-types, CDR bytes, QoS metadata (one offered profile per publisher, as the graph reports
-it) and publisher sequence numbers; log time and publish time are the sim time of the
-publication (the recorder logs its node's sim clock at reception, a little later, and the
-source timestamp of a live publisher is wall time). Unlike a live recording it also holds
-the state at sim time 0, which the bridge publishes before any recorder subscribes.
+The bag holds what ``recorder_node`` records of the stack's topics (:data:`TOPICS`; not
+``/clock``, which every stamp already carries) on sim time: the same message types, CDR
+bytes, QoS metadata (one offered profile per publisher, as the graph reports it) and
+publisher sequence numbers; log time and publish time are the sim time of the publication
+(the recorder logs its node's sim clock at reception, a little later, and the source
+timestamp of a live publisher is wall time). Unlike a live recording, which misses what
+the nodes publish before the recorder has subscribed, it holds the whole trial from sim
+time 0.
 
 The trial ends at ``max_sim_time`` (``period_cap`` gait periods after the start ramp, as
 ``bringup --periods``) or earlier, at the first state sample where the
@@ -31,41 +33,36 @@ rolled over, left the terrain).
 """
 from __future__ import annotations
 
-import os
+import json
+import struct
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
 
-# numpy's OpenBLAS threads busy-wait on the other core after a BLAS call; a trial never
-# needs them, and the jobs of a sweep share the machine. Before numpy is imported.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import numpy as np
 
-import json  # noqa: E402
-import struct  # noqa: E402
-from dataclasses import dataclass, replace  # noqa: E402
-from pathlib import Path  # noqa: E402
-from typing import Any  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from mt_gait.gait import GaitParams, GaitRunner, check_gait_params  # noqa: E402
-from mt_robot.bag.qos import QosProfile  # noqa: E402
-from mt_robot.bag.topic import installed_topic  # noqa: E402
-from mt_robot.bag.writer import BagWriter  # noqa: E402
-from mt_robot.description import RobotDescription, load_robot  # noqa: E402
-from mt_robot.paramfile import ConfigError, node_parameters  # noqa: E402
-from mt_robot.paths import config_file  # noqa: E402
-from mt_robot.wire import ENCAPSULATION, JointStateFrames  # noqa: E402
-from mt_sim_bridge.commands import CommandFilter  # noqa: E402
-from mt_sim_bridge.config import SimConfig, read_params_file  # noqa: E402
-from mt_sim_bridge.outcome import STALLED, OutcomeMonitor  # noqa: E402
-from mt_sim_bridge.session import SimSession  # noqa: E402
-from mt_sim_bridge.state_frames import StateFrames, settings_document  # noqa: E402
-from mt_sim_bridge.trial import TrialSummary  # noqa: E402
+from mt_gait.gait import GaitParams, GaitRunner, check_gait_params
+from mt_robot.analysis.run import RunData
+from mt_robot.bag.qos import QosProfile
+from mt_robot.bag.topic import installed_topic
+from mt_robot.bag.writer import BagWriter
+from mt_robot.description import RobotDescription, load_robot
+from mt_robot.paramfile import ConfigError, node_parameters
+from mt_robot.paths import config_file
+from mt_robot.wire import ENCAPSULATION, JointStateFrames
+from mt_sim_bridge.commands import CommandFilter
+from mt_sim_bridge.config import SimConfig, read_params_file
+from mt_sim_bridge.experiment.run_data import RunCollector
+from mt_sim_bridge.outcome import STALLED, OutcomeMonitor
+from mt_sim_bridge.session import SimSession
+from mt_sim_bridge.state_frames import StateFrames, settings_document
+from mt_sim_bridge.trial import TrialSummary
 
 GAIT_NODE, BRIDGE = "gait_node", "sim_bridge_node"
 VOLATILE = QosProfile()
 LATCHED = QosProfile(durability="transient_local")
 #: topic -> (type, publishing nodes, offered QoS): what the recorder sees of the stack.
 TOPICS = {
-    "/clock": ("rosgraph_msgs/msg/Clock", (BRIDGE,), VOLATILE),
     "/robot_description": ("std_msgs/msg/String", (GAIT_NODE, BRIDGE), LATCHED),
     "/gait_parameters": ("std_msgs/msg/String", (GAIT_NODE,), LATCHED),
     "/sim_settings": ("std_msgs/msg/String", (BRIDGE,), LATCHED),
@@ -162,10 +159,12 @@ def string_message(text: str) -> bytes:
 
 class TrialBag:
     """The bag of one trial: a channel per topic of :data:`TOPICS` and a sequence number per
-    publisher, as the recorder writes them."""
+    publisher, as the recorder writes them; every message also goes to :attr:`collector`."""
 
     def __init__(self, directory: Path):
+        self.directory = Path(directory)
         self.writer = BagWriter(directory)
+        self.collector = RunCollector({name: spec[0] for name, spec in TOPICS.items()})
         self._channels = {}
         for name, (type_name, publishers, qos) in TOPICS.items():
             topic = installed_topic(name, type_name, tuple(qos for _ in publishers))
@@ -178,6 +177,7 @@ class TrialBag:
         key = (name, publisher or TOPICS[name][1][0])
         self._sequence[key] = sequence = self._sequence.get(key, 0) + 1
         self.writer.write(self._channels[name], data, time_ns, time_ns, sequence)
+        self.collector.add(name, data, time_ns)
 
     def close(self) -> None:
         self.writer.close()
@@ -186,12 +186,13 @@ class TrialBag:
 @dataclass(frozen=True)
 class SimResult:
     """How a simulation went: outcome, gait start and last sim time (ns), the bridge's
-    trial summary."""
+    trial summary, and what the analysis reads from the bag."""
 
     outcome: str
     start_ns: int
     end_ns: int
     summary: TrialSummary
+    run: RunData
 
 
 class _Gait:
@@ -244,17 +245,13 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
                                   frames.state_messages(session.world, session.time_ns)):
                 bag.write(name, data, session.time_ns)
 
-        bag.write("/clock", frames.clock_message(0), 0)
         publish_state()
         while not session.finished():
             if session.command_due():   # the bridge holds the clock until the tick's command
                 commands.accept_serialized(gait.tick(session.time_ns))
                 if watch.start_ns is None and gait.start_ns is not None:
                     watch.gait_started(gait.start_ns)
-            publish = session.advance(commands.command)
-            if publish or session.command_due():
-                bag.write("/clock", frames.clock_message(session.time_ns), session.time_ns)
-            if publish:
+            if session.advance(commands.command):
                 publish_state()
                 if watch.sample(session):
                     break
@@ -263,11 +260,12 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
         if session.finished():      # the bridge's end of trial: the state once more
             publish_state()
         summary = session.summary(stack.gait.period)
-        return SimResult(watch.outcome or STALLED, gait.start_ns or 0, session.time_ns,
-                         summary)
+        outcome, end_ns = watch.outcome or STALLED, session.time_ns
     finally:
         session.close()
         bag.close()
+    return SimResult(outcome, gait.start_ns or 0, end_ns, summary,
+                     bag.collector.run_data(bag_dir))
 
 
 class _Watch:

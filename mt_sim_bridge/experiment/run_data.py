@@ -1,0 +1,109 @@
+"""What the analysis would read back from a trial's bag, collected while it is written (pure).
+
+:func:`mt_robot.analysis.run.load_run` decodes every message of a bag with rosbags, which
+costs a trial about as much as a fifth of its physics. A trial knows its messages as it
+writes them, so :class:`RunCollector` keeps the same arrays from the same serialized bytes
+(decoded by :class:`mt_robot.wire.JointStateReader` and the Odometry layout) and builds the
+:class:`~mt_robot.analysis.run.RunData` that ``load_run`` would return for the finished bag;
+``test_experiment_trial`` checks that both give the same figures.
+"""
+from __future__ import annotations
+
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from mt_robot.analysis import run as analysis_run
+from mt_robot.analysis.run import JointSeries, OdomSeries, RunData
+from mt_robot.wire import ENCAPSULATION, JointStateReader
+
+JOINT_TOPICS = {f"/{analysis_run.INTENDED}": "intended", f"/{analysis_run.MEASURED}": "measured",
+                f"/{analysis_run.JOINT_STATES}": "joint_states"}
+DOCUMENT_TOPICS = {f"/{analysis_run.GAIT_PARAMETERS}": "gait_parameters",
+                   f"/{analysis_run.SIM_SETTINGS}": "sim_settings"}
+ODOM = f"/{analysis_run.ODOM}"
+ROBOT_DESCRIPTION = f"/{analysis_run.ROBOT_DESCRIPTION}"
+
+
+class RunCollector:
+    """Collects a trial's messages (topic name, serialized bytes, log time) as they are
+    written; :meth:`run_data` is the analysis's view of the bag."""
+
+    def __init__(self, topics: dict[str, str]):
+        self.topics = dict(topics)           # name -> type
+        self.count = 0
+        self._reader = JointStateReader()
+        self._joints: dict[str, list] = {kind: [] for kind in JOINT_TOPICS.values()}
+        self._odom: list[tuple] = []
+        self._documents: dict[str, list] = {kind: [] for kind in DOCUMENT_TOPICS.values()}
+        self._urdf: list[tuple[int, str]] = []
+
+    def add(self, name: str, data: bytes, log_time: int) -> None:
+        self.count += 1
+        if name in JOINT_TOPICS:
+            msg = self._reader.read(data)
+            self._joints[JOINT_TOPICS[name]].append(
+                (msg.stamp_ns, log_time, msg.names, msg.position.copy(), msg.effort.copy()))
+        elif name == ODOM:
+            self._odom.append(odometry_pose(data))
+        elif name in DOCUMENT_TOPICS:
+            self._documents[DOCUMENT_TOPICS[name]].append((log_time, json.loads(_text(data))))
+        elif name == ROBOT_DESCRIPTION:
+            self._urdf.append((log_time, _text(data)))
+
+    def run_data(self, path: Path) -> RunData:
+        """The RunData of the complete bag at ``path``, as ``load_run`` builds it."""
+        run = RunData(Path(path), "/", True, None, self.count, topics=dict(self.topics))
+        run.intended, run.measured, run.joint_states = (
+            _joint_series(self._joints[kind]) for kind in ("intended", "measured",
+                                                           "joint_states"))
+        rows = sorted(self._odom, key=lambda row: row[0])
+        if rows:
+            data = np.array([row[1:] for row in rows], dtype=float)
+            run.odom = OdomSeries(np.array([row[0] for row in rows], dtype=np.int64),
+                                  data[:, 0], data[:, 1], data[:, 2])
+        run.gait_parameters = sorted(self._documents["gait_parameters"], key=lambda r: r[0])
+        if self._documents["sim_settings"]:
+            run.sim_settings = max(self._documents["sim_settings"], key=lambda r: r[0])[1]
+        if self._urdf:
+            run.robot_description = max(self._urdf, key=lambda row: row[0])[1]
+        return run
+
+
+def odometry_pose(data: bytes) -> tuple[int, float, float, float]:
+    """``(stamp ns, x, y, yaw)`` of a serialized little-endian nav_msgs/Odometry, yaw from
+    the orientation as ``load_run`` computes it."""
+    sec, nanosec = struct.unpack_from("<iI", data, len(ENCAPSULATION))
+    offset = len(ENCAPSULATION) + 8
+    for _ in range(2):   # header.frame_id, child_frame_id
+        (size,) = struct.unpack_from("<I", data, offset)
+        offset += 4 + size
+        offset += -(offset - len(ENCAPSULATION)) % 4
+    offset += -(offset - len(ENCAPSULATION)) % 8
+    x, y, _, qx, qy, qz, qw = struct.unpack_from("<7d", data, offset)
+    yaw = float(np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
+    return sec * 1_000_000_000 + nanosec, x, y, yaw
+
+
+def _joint_series(rows: list[tuple]) -> JointSeries | None:
+    """load_run's JointSeries of rows that all name the same joints in the same order."""
+    if not rows:
+        return None
+    rows = sorted(rows, key=lambda row: row[0])
+    names = rows[0][2]
+    position = np.full((len(rows), len(names)), np.nan)
+    effort = np.full((len(rows), len(names)), np.nan)
+    for i, (_, _, _, row_position, row_effort) in enumerate(rows):
+        position[i, :len(row_position)] = row_position
+        effort[i, :len(row_effort)] = row_effort
+    return JointSeries(np.array([row[0] for row in rows], dtype=np.int64), names, position,
+                       effort, np.array([row[1] for row in rows], dtype=np.int64))
+
+
+def _text(data: bytes) -> str:
+    """The text of a serialized std_msgs/String."""
+    (size,) = struct.unpack_from("<I", data, len(ENCAPSULATION))
+    start = len(ENCAPSULATION) + 4
+    return data[start:start + size - 1].decode("utf-8")
