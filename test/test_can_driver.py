@@ -2,6 +2,7 @@
 simulated time: frames byte-exact, replies to joint states, limits, watchdog, E-stop, every
 fault survived and reported, recovery after bus-off and failing sends."""
 import math
+import re
 import uuid
 from dataclasses import replace
 from pathlib import Path
@@ -64,6 +65,14 @@ class Rig:
         self.driver = Driver(self.robot.joints, self.configs, settings, opener=opener,
                              clock=self.time, sleep=self.time.sleep)
         self.codecs = {joint.name: MitCodec(joint.actuator.motor) for joint in self.robot.joints}
+
+    @property
+    def ids(self) -> list[int]:
+        """The motor ids in joint order (one bus)."""
+        return [joint.actuator.motor_id for joint in self.robot.joints]
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
 
     @property
     def period(self) -> float:
@@ -136,11 +145,11 @@ def test_one_byte_exact_frame_per_actuator_per_cycle(rig):
     r = rig().start()
     r.cycle(position={"leg_0_left_lift": 0.05})
     frames = r.sent()
-    assert [f.arbitration_id for f in frames] == [1, 2, 3, 4, 5]
+    assert [f.arbitration_id for f in frames] == r.ids
     # p 0.05 -> 0x8082, v 0 -> 0x7FF, kp 20 -> 0x0A3, kd 0.5 -> 0x199, t 0 -> 0x7FF
     assert bytes(frames[0].data) == bytes.fromhex("80827FF0A31997FF")
     r.cycle(3)
-    assert [f.arbitration_id for f in r.sent()] == [1, 2, 3, 4, 5] * 3
+    assert [f.arbitration_id for f in r.sent()] == r.ids * 3
 
 
 def test_probe_and_replies_become_joint_states(rig):
@@ -149,14 +158,15 @@ def test_probe_and_replies_become_joint_states(rig):
     r.driver.open()
     assert r.driver.probe(0.1) == []
     positions, _, _ = r.driver.joint_states()
-    assert positions[0] == pytest.approx(0.3, abs=1e-3)
-    assert positions[2] == pytest.approx(-0.2, abs=1e-3)
+    assert positions[r.index("leg_0_left_lift")] == pytest.approx(0.3, abs=1e-3)
+    assert positions[r.index("body_0_yaw")] == pytest.approx(-0.2, abs=1e-3)
     assert r.driver.enable(0.1) == []
     r.cycle(150, position=0.2)
     positions, velocities, efforts = r.driver.joint_states()
-    assert positions == pytest.approx([0.2] * 5, abs=2e-3)
-    assert velocities == pytest.approx([0.0] * 5, abs=0.05)
-    assert efforts == pytest.approx([0.0] * 5, abs=0.1)
+    n = len(r.names)
+    assert positions == pytest.approx([0.2] * n, abs=2e-3)
+    assert velocities == pytest.approx([0.0] * n, abs=0.05)
+    assert efforts == pytest.approx([0.0] * n, abs=0.1)
 
 
 def test_joint_states_are_nan_before_any_reply(rig):
@@ -245,19 +255,20 @@ def test_estop_within_one_cycle_and_latched(rig):
     r.sent()
     r.driver.estop()
     frames = r.sent()
-    assert [bytes(f.data) for f in frames] == [NEUTRAL] * 5 + [EXIT] * 5
-    assert [f.arbitration_id for f in frames] == [1, 2, 3, 4, 5] * 2
+    n = len(r.names)
+    assert [bytes(f.data) for f in frames] == [NEUTRAL] * n + [EXIT] * n
+    assert [f.arbitration_id for f in frames] == r.ids * 2
     r.emulator.poll()
     assert not any(r.emulator.actuator(name).motor_mode for name in r.names)
     r.cycle(10, position=0.5)
     frames = r.sent()
-    assert {bytes(f.data) for f in frames} == {EXIT} and len(frames) == 50
+    assert {bytes(f.data) for f in frames} == {EXIT} and len(frames) == 10 * n
     assert r.driver.channels[0].mode is JointMode.ESTOP
     assert r.driver.diagnostics()[0].message.startswith("E-stop latched")
     with pytest.raises(EstopLatched):
         r.driver.enable(0.1)
     assert r.driver.reset_estop(0.1).released
-    assert [bytes(f.data) for f in r.sent()] == [ENTER] * 5
+    assert [bytes(f.data) for f in r.sent()] == [ENTER] * n
     r.cycle()
     hold = r.commands("leg_0_left_lift", r.sent())[0]
     assert hold.position == pytest.approx(0.2, abs=2e-3) and hold.kp > 19.0
@@ -282,9 +293,9 @@ def test_silent_actuator_goes_stale_limp_and_resyncs(rig):
     yaw = r.emulator.actuator("body_0_yaw")
     yaw.faults.silent = True
     r.cycle(3, position=0.2)        # the first of them still reads the last reply
-    assert not r.driver.channels[2].stale
+    channel = r.driver.channels[r.index("body_0_yaw")]
+    assert not channel.stale
     r.cycle(1, position=0.2)
-    channel = r.driver.channels[2]
     assert channel.stale and channel.mode is JointMode.LIMP and channel.stale_events == 1
     status = r.status("body_0_yaw")
     assert status.level is Level.ERROR and status.message == "stale: no reply for 3 cycles"
@@ -306,12 +317,13 @@ def test_missing_actuator_is_named_at_probe_and_enable(rig):
     r = rig()
     r.emulator.actuator("body_0_yaw").faults.silent = True
     r.driver.open()
-    assert r.driver.probe(0.05) == ["body_0_yaw (bus can0, id 3)"]
-    assert r.driver.enable(0.05) == ["body_0_yaw (bus can0, id 3)"]
+    assert r.driver.probe(0.05) == [label(r, "body_0_yaw")]
+    assert r.driver.enable(0.05) == [label(r, "body_0_yaw")]
     assert not r.driver.enabled
     r.emulator.poll()
     assert not any(r.emulator.actuator(name).motor_mode for name in r.names)
-    assert [bytes(f.data) for f in r.sent()][-5:] == [EXIT] * 5
+    n = len(r.names)
+    assert [bytes(f.data) for f in r.sent()][-n:] == [EXIT] * n
     r.cycle(3)
     assert r.sent() == []
 
@@ -339,10 +351,12 @@ def test_dropped_and_delayed_replies_are_survived_and_reported(rig):
     r = rig(settings=DriverSettings(stale_cycles=8)).start()
     r.emulator.actuator("leg_0_left_lift").faults.drop_rate = 0.2
     r.emulator.actuator("leg_0_right_lift").faults.reply_delay = 0.02   # 3 cycles
-    replies = [channel.replies for channel in r.driver.channels]
+    replies = [channel.replies for channel in (r.driver.channels[r.index("leg_0_left_lift")],
+                                               r.driver.channels[r.index("leg_0_right_lift")])]
     r.cycle(300, position=0.25)
-    assert len(r.sent()) == 300 * 5                      # one frame each, every cycle
-    dropped, delayed = r.driver.channels[0], r.driver.channels[1]
+    assert len(r.sent()) == 300 * len(r.names)          # one frame each, every cycle
+    dropped = r.driver.channels[r.index("leg_0_left_lift")]
+    delayed = r.driver.channels[r.index("leg_0_right_lift")]
     assert 180 < dropped.replies - replies[0] < 280
     assert 300 - 5 <= delayed.replies - replies[1] <= 300 - 2   # 3 cycles in flight
     for channel in (dropped, delayed):
@@ -359,12 +373,13 @@ def test_corrupt_and_garbage_frames_are_counted_and_dropped(rig):
     # every corrupted reply but the last one (still in flight) has been read and counted
     assert counters.malformed + counters.unexpected == corrupt.replies - 2 - 1
     assert counters.malformed > 0 and counters.unexpected > 0
-    assert r.driver.channels[4].stale
+    assert r.driver.channels[r.index("leg_1_right_lift")].stale
     r.emulator.emulators["can0"].send_garbage(200)
     r.cycle(5, position=0.15)
     assert counters.malformed + counters.unexpected == corrupt.replies - 3 + 200
     positions, _, _ = r.driver.joint_states()
-    assert positions[:4] == pytest.approx([0.15] * 4, abs=3e-3)
+    others = [p for name, p in zip(r.names, positions) if name != "leg_1_right_lift"]
+    assert others == pytest.approx([0.15] * len(others), abs=3e-3)
     bus = values(r.status("bus can0"))
     assert int(bus["malformed_frames"]) + int(bus["unexpected_frames"]) == \
         counters.malformed + counters.unexpected
@@ -389,7 +404,7 @@ def test_bus_off_is_reported_and_recovered_without_restart(rig):
     r.cycle(60, position=0.3)
     assert link.state is LinkState.UP and link.counters.recoveries == 1
     assert not any(channel.stale for channel in r.driver.channels)
-    assert r.driver.joint_states()[0] == pytest.approx([0.3] * 5, abs=3e-3)
+    assert r.driver.joint_states()[0] == pytest.approx([0.3] * len(r.names), abs=3e-3)
 
 
 class FlakyVirtualBus(VirtualBus):
@@ -429,7 +444,7 @@ def test_failing_sends_back_off_doubling_and_recover(rig):
     r.cycle(60, position=0.1)
     assert link.state is LinkState.UP and link.counters.recoveries == 1
     assert len(opened) == 1 + link.counters.send_errors
-    assert r.driver.joint_states()[0] == pytest.approx([0.1] * 5, abs=3e-3)
+    assert r.driver.joint_states()[0] == pytest.approx([0.1] * len(r.names), abs=3e-3)
 
 
 def test_unopenable_bus_fails_open_and_retries_in_back_off(rig):
@@ -457,9 +472,10 @@ def test_disable_leaves_every_actuator_at_rest(rig):
     r.sent()
     r.driver.disable()
     frames = r.sent()
-    assert [bytes(f.data) for f in frames[5:]] == [EXIT] * 5
+    n = len(r.names)
+    assert [bytes(f.data) for f in frames[n:]] == [EXIT] * n
     assert all(c.kp == 0.0 and c.kd == pytest.approx(0.3, abs=0.01)
-               for c in r.commands("leg_0_left_lift", frames[:5]))
+               for c in r.commands("leg_0_left_lift", frames[:n]))
     r.emulator.poll()
     assert not any(r.emulator.actuator(name).motor_mode for name in r.names)
     r.cycle(3)
@@ -469,7 +485,7 @@ def test_disable_leaves_every_actuator_at_rest(rig):
 def three_bus_robot(tmp_path: Path) -> Path:
     text = config_file("robot.yaml").read_text()
     text = text.replace("buses: [can0]", "buses: [can0, can1, can2]")
-    text = text.replace("joints_per_bus: 48", "joints_per_bus: 2")
+    text = re.sub(r"joints_per_bus: \d+", "joints_per_bus: 2", text)
     path = tmp_path / "robot.yaml"
     path.write_text(text)
     return path
@@ -479,13 +495,15 @@ def test_several_buses(rig, tmp_path):
     r = rig(robot_config=three_bus_robot(tmp_path)).start()
     r.cycle(60, position=0.2)
     ids = {bus: sorted({f.arbitration_id for f in r.sent(bus)}) for bus in r.configs}
-    assert ids == {"can0": [1, 2], "can1": [1, 2], "can2": [1]}
-    assert r.driver.joint_states()[0] == pytest.approx([0.2] * 5, abs=3e-3)
+    assert ids == {bus: sorted(j.actuator.motor_id for j in r.robot.joints
+                               if j.actuator.bus == bus) for bus in ("can0", "can1", "can2")}
+    assert ids["can0"] == ids["can1"] == [1, 2]           # ids count from 1 on every bus
+    assert r.driver.joint_states()[0] == pytest.approx([0.2] * len(r.names), abs=3e-3)
     statuses = r.driver.diagnostics()
     names = [s.name for s in statuses]
     assert names[:4] == ["can_driver", "can_driver: bus can0", "can_driver: bus can1",
                          "can_driver: bus can2"]
-    assert len(names) == 4 + 5
+    assert len(names) == 4 + len(r.names)
     bus = values(statuses[2])
     sent, received = int(bus["frames_sent"]), int(bus["frames_received"])
     assert sent > 100 and sent - 2 <= received <= sent    # the last replies in flight
@@ -544,6 +562,12 @@ def handshake_frames(r: Rig, kind: bytes, bus: str = "can0") -> dict[int, int]:
     return counts
 
 
+def label(r: Rig, name: str) -> str:
+    """How the driver names joint ``name``'s actuator."""
+    actuator = r.robot.joint(name).actuator
+    return f"{name} (bus {actuator.bus}, id {actuator.motor_id})"
+
+
 def lossy(r: Rig, rate: float) -> None:
     """Frames to every emulated actuator are lost at ``rate`` (seeded: the same each run)."""
     for name in r.names:
@@ -576,10 +600,10 @@ def test_a_silent_actuator_is_retried_until_the_timeout_then_named(rig):
     r.emulator.actuator("body_0_yaw").faults.silent = True
     r.driver.open()
     start = r.time.now
-    assert r.driver.probe(0.2) == ["body_0_yaw (bus can0, id 3)"]
+    assert r.driver.probe(0.2) == [label(r, "body_0_yaw")]
     assert r.time.now - start == pytest.approx(0.2, abs=0.01)
     counts = handshake_frames(r, EXIT)
-    assert counts.pop(3) > 2 and set(counts.values()) == {1}   # only the silent one again
+    assert counts.pop(r.robot.joint("body_0_yaw").actuator.motor_id) > 2 and set(counts.values()) == {1}   # only the silent one again
 
 
 def test_reset_estop_confirms_every_actuator_through_frame_loss(rig):
@@ -604,7 +628,7 @@ def test_reset_estop_keeps_it_latched_and_names_an_actuator_that_never_confirms(
     r.emulator.poll()                                    # every actuator out of motor mode
     r.emulator.actuator("body_0_yaw").faults.silent = True
     reset = r.driver.reset_estop(0.1)
-    assert reset.was_latched and reset.missing == ("body_0_yaw (bus can0, id 3)",)
+    assert reset.was_latched and reset.missing == (label(r, "body_0_yaw"),)
     assert r.driver.estopped
     r.emulator.poll()
     assert not any(r.emulator.actuator(name).motor_mode for name in r.names)
@@ -613,7 +637,7 @@ def test_reset_estop_keeps_it_latched_and_names_an_actuator_that_never_confirms(
     assert {bytes(f.data) for f in r.sent()} == {EXIT}    # nobody got a stiff command
     status = r.driver.diagnostics()[0]
     assert status.level is Level.ERROR
-    assert "no reply to enter motor mode from body_0_yaw (bus can0, id 3)" in status.message
+    assert f"no reply to enter motor mode from {label(r, 'body_0_yaw')}" in status.message
     r.emulator.actuator("body_0_yaw").faults.silent = False
     assert r.driver.reset_estop(0.1).missing == () and not r.driver.estopped
     assert r.driver.diagnostics()[0].level is Level.OK

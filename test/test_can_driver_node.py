@@ -123,12 +123,13 @@ def test_lifecycle_topics_and_estop_over_dds(composed, ros_node):
     assert response.success and "E-stop latched" in response.message
     wait_until(lambda: not any(composed.motor_modes()), 5, "every actuator out of motor mode")
     frames = []
-    wait_until(lambda: frames.extend(composed.frames()) or len(frames) >= 60, 5,
+    n = len(NAMES)
+    wait_until(lambda: frames.extend(composed.frames()) or len(frames) >= 12 * n, 5,
                "frames after the E-stop")
     data = [bytes(f.data) for f in frames]
     start = data.index(NEUTRAL)    # zero gains, then exit, at once, then exit only
-    assert data[start:start + 10] == [NEUTRAL] * 5 + [EXIT] * 5
-    assert set(data[start + 10:]) == {EXIT}
+    assert data[start:start + 2 * n] == [NEUTRAL] * n + [EXIT] * n
+    assert set(data[start + 2 * n:]) == {EXIT}
     assert not any(composed.motor_modes())        # commands keep coming, still latched
     wait_until(lambda: "E-stop latched" in statuses(diagnostics)["can_driver"].message, 5,
                "diagnostics reporting the E-stop")
@@ -176,7 +177,9 @@ def test_autostart_and_live_parameters(composed, ros_node):
 def test_configure_fails_naming_the_missing_actuator(composed, capfd):
     assert composed.node.trigger_configure() == TransitionCallbackReturn.FAILURE
     err = capfd.readouterr().err
-    assert "configure failed: no reply within 0.5 s from body_0_yaw (bus can0, id 3)" in err
+    yaw = ROBOT.joint("body_0_yaw").actuator
+    assert (f"configure failed: no reply within 0.5 s from body_0_yaw (bus can0, id "
+            f"{yaw.motor_id})") in err
     assert all(link.bus is None for link in composed.node.driver.links.values())
 
 
@@ -215,7 +218,9 @@ def test_estop_replies_say_what_was_sent_and_what_was_confirmed(composed, ros_no
     composed.emulator.actuator("body_0_yaw").faults.silent = True
     response = ros_node.call(Trigger, "/can_driver_node/reset_estop", Trigger.Request())
     assert not response.success
+    yaw = ROBOT.joint("body_0_yaw").actuator
     assert response.message.startswith("E-stop still latched: no reply to enter motor mode "
-                                       "within 0.5 s from body_0_yaw (bus can0, id 3)")
+                                       f"within 0.5 s from body_0_yaw (bus can0, id "
+                                       f"{yaw.motor_id})")
     assert composed.node.driver.estopped
     wait_until(lambda: not any(composed.motor_modes()), 5, "every actuator at rest")
