@@ -162,6 +162,9 @@ def test_discrepancy_within_noise_and_with_censoring():
                                times([11, 12, 13, 40]))
     assert d.words.startswith("means agree within noise")
     assert "simulation's figures are lower bounds (1 of 4 did not reach D)" in d.words
+    flat = prediction.discrepancy(times([3.2, 3.2]), times([3.0, 3.5, 4.0]))
+    assert flat.spread is None
+    assert flat.words.endswith("the simulation has no spread, the model an sd of 0.5 periods")
     none = prediction.discrepancy(times([None, None], [50, 50]), times([10, 12]))
     assert none.mean is None and none.words == ("the simulation never reached D: no "
                                                 "comparison of times")

@@ -190,6 +190,9 @@ def discrepancy(simulated: TransportTimes, modelled: TransportTimes) -> Discrepa
         spread = ratio - 1.0
         words.append("about the same spread" if SAME_SPREAD[0] <= ratio <= SAME_SPREAD[1]
                      else f"model spread {ratio:.2g}x the simulation's")
+    elif modelled.sd.value > 0:
+        words.append(f"the simulation has no spread, the model an sd of "
+                     f"{modelled.sd.value:.2g} periods")
     for who, times in (("simulation", simulated), ("model", modelled)):
         if times.censored:
             words.append(f"{who}'s figures are lower bounds ({times.censored} of {times.n} "
