@@ -57,10 +57,37 @@ def test_contact_running_past_a_bac_is_carried_into_the_next():
         (2, 0, 500 * MS)]
 
 
+STEP = 10 * MS   # SyntheticRun's sample spacing; a bac is 50 samples, a period 100
+
+#: A bac's placement on the sample grid: lost, or late and short, with an overrun past the
+#: bac's end from none to 1.6 periods (into the swing, or through the next bacs).
 placement = st.one_of(
     st.just(Placement(0, 0)),
-    st.tuples(st.integers(0, 49), st.integers(1, 50)).map(
-        lambda p: Placement(p[0] * 10 * MS, min(p[1], 50 - p[0]) * 10 * MS)))
+    st.tuples(st.integers(0, 49), st.integers(1, 50), st.integers(0, 160)).map(
+        lambda p: Placement(p[0] * STEP, min(p[1], 50 - p[0]) * STEP, p[2] * STEP)))
+
+
+def brute_force_bacs(leg_names, stamps, intended, contact):
+    """The bacs, sample by sample, straight from their definition (docs/bags.md): a bac is
+    a run of intended samples with a not-intended sample on each side; c1 is the time of
+    its first sample in contact, tau_u the time of its samples in contact."""
+    bacs = []
+    for k, leg in enumerate(leg_names):
+        first = None
+        for i in range(1, len(stamps)):
+            if intended[i, k] and not intended[i - 1, k]:
+                first = i
+            elif not intended[i, k] and intended[i - 1, k] and first is not None:
+                touching = [j for j in range(first, i) if contact[j, k]]
+                bacs.append((leg, int(stamps[first]), int(stamps[i] - stamps[first]),
+                             int(stamps[touching[0]] - stamps[first]) if touching else None,
+                             len(touching) * STEP))
+                first = None
+    return sorted(bacs, key=lambda bac: (bac[1], leg_names.index(bac[0])))
+
+
+def as_tuples(bacs):
+    return [(b.leg, b.start, b.tau, b.c1, b.tau_u) for b in bacs]
 
 
 @settings(max_examples=40, deadline=None)
@@ -69,8 +96,25 @@ def test_placed_bacs_come_back_exactly(placements):
     run = SyntheticRun(n_modules=2, cycles=3, placements={
         (k % 4, k // 4): p for k, p in enumerate(placements)})
     stamps, intended, contact, _ = signals(run)
+    reference = brute_force_bacs(LEGS, stamps, intended, contact)
     bounds = np.array([run.t0 + k * run.period for k in range(run.cycles + 2)])
-    assert extract_bacs(LEGS, stamps, intended, stamps, contact, bounds) == expected_bacs(run)
+    assert as_tuples(extract_bacs(LEGS, stamps, intended, stamps, contact, bounds)) == \
+        reference
+    assert as_tuples(expected_bacs(run)) == reference
+
+
+def test_the_strategy_makes_contacts_that_carry_over():
+    """A contact running through the next bac, as the strategy above draws them."""
+    run = SyntheticRun(n_modules=2, cycles=3, placements={
+        (0, 0): Placement(0, 50 * STEP, 160 * STEP), (0, 2): Placement(0, 0),
+        (2, 1): Placement(10 * STEP, 5 * STEP, 30 * STEP)})
+    stamps, intended, contact, _ = signals(run)
+    reference = brute_force_bacs(LEGS, stamps, intended, contact)
+    leg_0 = [bac for bac in reference if bac[0] == LEGS[0]]
+    assert [(c1, tau_u) for *_, c1, tau_u in leg_0] == [
+        (0, 50 * STEP), (0, 50 * STEP), (0, 10 * STEP)]   # carried into cycles 1 and 2,
+    # where the leg itself would have lost its bac
+    assert as_tuples(expected_bacs(run)) == reference
 
 
 def test_bacs_outside_the_contact_series_are_unobserved():

@@ -100,17 +100,43 @@ def random_placements(run: SyntheticRun, loss: float, seed: int = 0) -> \
     return result
 
 
+def planned_contacts(run: SyntheticRun, leg_index: int) -> list[tuple[int, int]]:
+    """The contact intervals ``[on, off)`` of one leg during the gait, overruns included,
+    merged where an overrun reaches the next planned contact."""
+    intervals = []
+    for cycle in range(run.cycles):
+        start = run.t0 + cycle * run.period + run.offset(leg_index)
+        placement = run.placements.get((leg_index, cycle), Placement())
+        tau_u = run.bac - placement.c1 if placement.tau_u is None else placement.tau_u
+        if tau_u:
+            on = start + placement.c1
+            intervals.append((on, on + tau_u + placement.overrun))
+    merged: list[tuple[int, int]] = []
+    for on, off in sorted(intervals):
+        if merged and on <= merged[-1][1]:
+            merged[-1] = (merged[-1][0], max(merged[-1][1], off))
+        else:
+            merged.append((on, off))
+    return merged
+
+
 def expected_bacs(run: SyntheticRun) -> list[Bac]:
-    """The bacs the analysis must extract, sorted like :func:`extract_bacs` sorts them."""
+    """The bacs the analysis must extract, sorted like :func:`extract_bacs` sorts them.
+
+    Each bac's window is measured against the leg's planned contacts, so a contact that
+    overruns its bac is carried into the later bacs it reaches (``c1 = 0`` there)."""
     robot = load_robot(run.n_modules)
     bacs = []
     for leg_index, leg in enumerate(robot.leg_names):
+        contacts = planned_contacts(run, leg_index)
         for cycle in range(run.cycles):
             start = run.t0 + cycle * run.period + run.offset(leg_index)
-            placement = run.placements.get((leg_index, cycle), Placement())
-            tau_u = run.bac - placement.c1 if placement.tau_u is None else placement.tau_u
+            end = start + run.bac
+            overlaps = [(max(on, start), min(off, end)) for on, off in contacts
+                        if on < end and off > start]
+            tau_u = sum(off - on for on, off in overlaps)
             bacs.append(Bac(leg, leg_index, cycle, start, run.bac,
-                            placement.c1 if tau_u else None, tau_u))
+                            overlaps[0][0] - start if overlaps else None, tau_u))
     bacs.sort(key=lambda bac: (bac.start, bac.leg_index))
     return bacs
 
@@ -128,12 +154,8 @@ def signals(run: SyntheticRun) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
         for cycle in range(run.cycles):
             start = run.t0 + cycle * run.period + run.offset(leg)
             intended[(stamps >= start) & (stamps < start + run.bac), leg] = True
-            placement = run.placements.get((leg, cycle), Placement())
-            tau_u = run.bac - placement.c1 if placement.tau_u is None else placement.tau_u
-            if tau_u:
-                on = start + placement.c1
-                off = on + tau_u + placement.overrun
-                contact[(stamps >= on) & (stamps < off), leg] = True
+        for on, off in planned_contacts(run, leg):
+            contact[(stamps >= on) & (stamps < off), leg] = True
     in_cycle = (stamps - run.t0) // run.period
     for cycle in range(run.cycles):
         planned = [run.placements.get((leg, cycle), Placement()) for leg in range(n_legs)]
