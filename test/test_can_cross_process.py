@@ -9,6 +9,8 @@ import textwrap
 
 import pytest
 
+from mt_robot.description import load_robot
+
 SCENARIO = textwrap.dedent('''
     import json, os, signal, subprocess, sys, time
     for command in ("ip link set lo up", "ip link set lo multicast on",
@@ -34,12 +36,12 @@ SCENARIO = textwrap.dedent('''
     states = []
     node.create_subscription(JointState, "joint_states", states.append, 10)
     publisher = node.create_publisher(JointState, "joint_commands", 10)
-    names = ["leg_0_left_lift", "leg_0_right_lift", "body_0_yaw", "leg_1_left_lift",
-             "leg_1_right_lift"]
+    from mt_robot.description import load_robot
+    names = load_robot(2).joint_names
     deadline = time.monotonic() + 40
     while time.monotonic() < deadline and not (
             states and all(abs(p - 0.2) < tolerance for p in states[-1].position)):
-        publisher.publish(JointState(name=names, position=[0.2] * 5))
+        publisher.publish(JointState(name=names, position=[0.2] * len(names)))
         rclpy.spin_once(node, timeout_sec=0.02)
     result = {"states": len(states),
               "positions": list(states[-1].position) if states else []}
@@ -87,8 +89,9 @@ def test_driver_and_emulator_processes_on_udp_multicast(tmp_path, plant, toleran
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     result = json.loads(run.stdout.strip().splitlines()[-1])
-    assert result["positions"] == pytest.approx([0.2] * 5, abs=tolerance), result
-    assert "configured: 5 actuators answered on can0" in result["driver"]["log"]
+    joints = len(load_robot(2).joint_names)
+    assert result["positions"] == pytest.approx([0.2] * joints, abs=tolerance), result
+    assert f"configured: {joints} actuators answered on can0" in result["driver"]["log"]
     assert result["driver"]["code"] == 0 and result["emulator"]["code"] == 0
-    assert f"actuator_emulator: 5 actuators on can0, moving {moving}" \
+    assert f"actuator_emulator: {joints} actuators on can0, moving {moving}" \
         in result["emulator"]["log"]
