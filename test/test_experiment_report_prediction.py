@@ -206,3 +206,11 @@ def test_report_with_the_model_uses_the_cache_and_compares(tmp_path):
     assert "## Model against simulation: T_[D = 60 cm] (gait periods)" in text
     assert "| default | 0.1 | 2 | 0.000 | 12 ± 2 (3/3) | 3 ± 0 (500/500) | -75% |" in text
     assert "cached" in text
+
+
+def test_the_key_follows_the_calibration_code(monkeypatch):
+    inputs = prediction.calibration_inputs(SPEC, "default", 2, 2)
+    before = inputs.key()
+    monkeypatch.setattr(prediction, "CALIBRATION_CODE",
+                        prediction.CALIBRATION_CODE + ("mt_gait.model.transport",))
+    assert inputs.key() != before

@@ -3,8 +3,9 @@
 For each gait and N the simulator is calibrated on flat ground (``mt_sim_bridge.calibrate``:
 thrust f(t) over a gait period, drag gamma, v_open), once, and the calibration is cached in
 ``DIR/calibration/`` under a key of everything it depends on (the robot description, the
-gait parameters, the world settings, the command rate and the measuring periods), so a
-calibration of another spec or robot is never reused. With the terrain's b-hat (pooled per
+gait parameters, the world settings, the command rate, the measuring periods, and the
+source of the code that measures, with pybullet's version), so a calibration of another
+spec, robot or simulator is never reused. With the terrain's b-hat (pooled per
 gait and R_g from the sweep's bacs) the Monte Carlo model of ``mt_gait.model`` then gives
 the distribution of the transport time T_[D] per N, which is set beside the simulation's.
 
@@ -23,6 +24,8 @@ there exactly as a simulated one is.
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
+import importlib.util
 import json
 import os
 import time
@@ -47,6 +50,18 @@ BACS_PER_PERIOD = 2
 DEFAULT_TRIALS = 4000
 #: Bumped whenever what a cached calibration means changes.
 CACHE_VERSION = 1
+#: The code a calibration runs: a change in any of these files gives new calibrations.
+CALIBRATION_CODE = ("mt_sim_bridge.calibrate", "mt_sim_bridge.world", "mt_sim_bridge.driver",
+                    "mt_sim_bridge.terrain", "mt_gait.gait", "mt_robot.description",
+                    "mt_robot.urdf")
+
+
+def code_digest() -> str:
+    """SHA-256 of the calibration's source files and the pybullet version."""
+    digest = hashlib.sha256(importlib.metadata.version("pybullet").encode("utf-8"))
+    for module in CALIBRATION_CODE:
+        digest.update(Path(importlib.util.find_spec(module).origin).read_bytes())
+    return digest.hexdigest()
 
 
 @dataclass(frozen=True)
@@ -62,7 +77,8 @@ class CalibrationInputs:
 
     def key(self) -> str:
         """A digest of the inputs: equal only for calibrations that would be equal."""
-        document = {"version": CACHE_VERSION, "robot": asdict(self.robot),
+        document = {"version": CACHE_VERSION, "code": code_digest(),
+                    "robot": asdict(self.robot),
                     "gait": self.params.as_dict(), "world": self.world.settings(),
                     "command_rate": self.command_rate, "periods": self.periods}
         text = json.dumps(document, sort_keys=True, default=str)
