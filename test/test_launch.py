@@ -7,8 +7,8 @@ import re
 import subprocess
 
 import pytest
-from lifecycle_msgs.msg import State
-from lifecycle_msgs.srv import GetState
+from lifecycle_msgs.msg import State, Transition
+from lifecycle_msgs.srv import ChangeState, GetState
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -61,7 +61,8 @@ def test_every_launch_argument_has_a_description(install, launch_file):
 def test_robot_launch_waits_for_the_operator(install, ros_node):
     """The params file says ``autostart: true`` for the gait; on hardware the launch file
     must override it: the gait stands until ``~/start``, and the driver stays unconfigured
-    (no bus is opened, so this runs without CAN hardware)."""
+    (no bus is opened, so this runs without CAN hardware; configuring it then fails
+    naming the bus)."""
     commands = ros_node.collect("joint_commands", JointState)
     parameters = ros_node.collect("gait_parameters", String, LATCHED)
     process = launch(install, ROBOT)
@@ -80,6 +81,12 @@ def test_robot_launch_waits_for_the_operator(install, ros_node):
         started = ros_node.call(Trigger, "/gait_node/start", Trigger.Request())
         assert started.success, started.message
         wait_until(lambda: moved(commands), 20, "the gait to move after /gait_node/start")
+        configure = ChangeState.Request(transition=Transition(
+            id=Transition.TRANSITION_CONFIGURE))
+        assert not ros_node.call(ChangeState, "/can_driver_node/change_state",
+                                 configure).success       # no CAN hardware here
+        wait_until(lambda: "configure failed: bus can0: cannot open socketcan" in
+                   process.output(), 20, "the driver naming the bus it cannot open")
     finally:
         code = process.stop()
     assert code == 0, process.output()
