@@ -41,7 +41,7 @@ class ResultsError(ValueError):
 
 @dataclass(frozen=True)
 class Trial:
-    """One finished trial: the columns of trials.csv and the lists of trials.jsonl.
+    """What the report uses of one finished trial's trials.jsonl document.
 
     ``periods_to`` maps each distance D (m) to the gait periods the head needed to travel
     it, or None when it did not. ``v_over_v_open`` is per cycle, ``tau_u_ratio`` per bac.
@@ -54,12 +54,8 @@ class Trial:
     seed: int
     outcome: str
     periods_run: float
-    distance: float
     periods_to: dict[float, float | None]
-    b_hat: float | None
-    tau_u_ratio_mean: float | None
     v_open: float | None
-    v_over_v_open_mean: float | None
     bag: str
     v_over_v_open: tuple[float, ...] = ()
     tau_u_ratio: tuple[float, ...] = ()
@@ -119,12 +115,8 @@ def _trial(document: dict, distances: tuple[float, ...], path: Path) -> Trial:
             n_modules=int(document["n_modules"]), rugosity=float(document["rugosity"]),
             seed=int(document["seed"]), outcome=document["outcome"],
             periods_run=float(document["periods_run"]),
-            distance=float(document["distance"]),
             periods_to={d: _float(periods_to[f"{d:g}"]) for d in distances},
-            b_hat=_float(document.get("b_hat")),
-            tau_u_ratio_mean=_float(document.get("tau_u_ratio_mean")),
             v_open=_float(document.get("v_open")),
-            v_over_v_open_mean=_float(document.get("v_over_v_open_mean")),
             bag=document.get("bag") or "",
             v_over_v_open=tuple(float(v) for v in document.get("v_over_v_open") or ()),
             tau_u_ratio=tuple(float(v) for v in document.get("tau_u_ratio") or ()))
