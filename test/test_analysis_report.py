@@ -244,3 +244,37 @@ def test_a_reader_that_goes_away_gets_no_traceback(placed_bag, tmp_path, command
     _, err = process.communicate(timeout=120)
     assert b"Error" not in err and b"Traceback" not in err and b"Exception" not in err, err
     assert process.returncode == 1
+
+
+def copy_topics(source, target, topics):
+    """A bag of ``source``'s messages on ``topics`` only."""
+    with BagReader(source) as reader, BagWriter(target) as writer:
+        channels = {}
+        for m in reader.messages(topics=topics):
+            if m.topic.name not in channels:
+                channels[m.topic.name] = writer.add_topic(m.topic)
+            writer.write(channels[m.topic.name], m.data, m.log_time)
+    return target
+
+
+def test_odom_without_cycles_does_not_claim_no_cycle_moved(placed_bag, tmp_path):
+    report = analyze(load_run(copy_topics(placed_bag, tmp_path / "odom", ["/odom"])))
+    assert report.transport is not None and report.transport[1][-1] > 0
+    assert "no v_open: none in the bag and no cycles to measure it on; pass --v-open" in \
+        report.missing
+    assert not any("moved forward" in item for item in report.missing)
+
+
+def test_a_topic_of_another_type_is_named_not_called_missing(tmp_path, capsys):
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    text = bytes(store.serialize_cdr(store.types["std_msgs/msg/String"](data='{"leg": 1}'),
+                                     "std_msgs/msg/String"))
+    with BagWriter(tmp_path / "json") as writer:
+        channel = writer.add_topic(installed_topic("/contacts/intended", "std_msgs/msg/String"))
+        for k in range(3):
+            writer.write(channel, text, k)
+    assert cli.main(["analyze", str(tmp_path / "json"), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "/contacts/intended is std_msgs/msg/String, not sensor_msgs/msg/JointState: no " \
+           "bacs and no cycles" in err and "Traceback" not in err

@@ -24,7 +24,7 @@ from mt_robot.analysis import motion, stats
 from mt_robot.analysis.bacs import Bac, extract_bacs
 from mt_robot.analysis.contacts import (Contacts, default_effort_threshold, effort_contacts,
                                         measured_contacts)
-from mt_robot.analysis.run import RunData
+from mt_robot.analysis.run import INTENDED, ODOM, TOPIC_TYPES, RunData, wrong_type
 
 CONTACT_SOURCES = ("auto", "measured", "effort")
 DEFAULT_DISTANCES = (0.1, 0.2, 0.5, 1.0)
@@ -111,13 +111,21 @@ def analyze(run: RunData, options: Options = Options()) -> Report:
     report.direction = -1.0 if direction == -1 else 1.0
     intended = run.intended
     if intended is None:
-        report.missing.append("no contacts/intended: no bacs and no cycles")
+        report.missing.append(f"{_absent(run, INTENDED)}: no bacs and no cycles")
     else:
         report.legs = intended.names
         _bacs(report, gait)
     _motion(report)
     _statistics(report)
     return report
+
+
+def _absent(run: RunData, kind: str) -> str:
+    """Why topic ``kind`` has no data: not in the bag, or of another type."""
+    name = run.namespace + kind
+    if name in run.topics and run.topics[name] != TOPIC_TYPES[kind]:
+        return wrong_type(name, run.topics[name]).removesuffix(": not used")
+    return f"no {kind}"
 
 
 def _choose_contacts(report: Report) -> Contacts | None:
@@ -175,7 +183,8 @@ def _bacs(report: Report, gait: dict) -> None:
 def _motion(report: Report) -> None:
     run = report.run
     if run.odom is None:
-        report.missing.append("no odom: no displacement, velocity or transport time")
+        report.missing.append(f"{_absent(run, ODOM)}: no displacement, velocity or "
+                              "transport time")
         return
     t0 = report.t0 if report.t0 is not None else int(run.odom.stamps[0])
     times, displacement = motion.transport_curve(run.odom, t0, report.direction)
@@ -211,8 +220,8 @@ def _v_open(report: Report) -> None:
         report.v_open_source = (f"{V_OPEN_QUANTILE:.0%} quantile of the {len(velocities)} "
                                 "cycle velocities (no clean cycle)")
         return
-    report.missing.append("no v_open: none in the bag and no cycle moved forward; pass "
-                          "--v-open")
+    why = "no cycle moved forward" if report.cycles else "no cycles to measure it on"
+    report.missing.append(f"no v_open: none in the bag and {why}; pass --v-open")
 
 
 def _statistics(report: Report) -> None:

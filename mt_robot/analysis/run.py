@@ -28,6 +28,11 @@ SIM_SETTINGS = "sim_settings"
 ROBOT_DESCRIPTION = "robot_description"
 TOPICS = (INTENDED, MEASURED, JOINT_STATES, ODOM, GAIT_PARAMETERS, SIM_SETTINGS,
           ROBOT_DESCRIPTION)
+#: The message type each topic must have to be used.
+TOPIC_TYPES = {INTENDED: "sensor_msgs/msg/JointState", MEASURED: "sensor_msgs/msg/JointState",
+               JOINT_STATES: "sensor_msgs/msg/JointState", ODOM: "nav_msgs/msg/Odometry",
+               GAIT_PARAMETERS: "std_msgs/msg/String", SIM_SETTINGS: "std_msgs/msg/String",
+               ROBOT_DESCRIPTION: "std_msgs/msg/String"}
 
 
 @dataclass
@@ -123,6 +128,11 @@ def load_run(path: str | Path, namespace: str | None = None,
                 if kind is None:
                     continue
                 collector = collectors[message.topic.name] = _Collector(kind)
+                if message.topic.type != TOPIC_TYPES[kind]:
+                    collector.wrong_type = message.topic.type
+                    problems.append(wrong_type(message.topic.name, message.topic.type))
+            if collector.wrong_type:
+                continue
             decoded = _decoded(decoder, message, problems)
             if decoded is not None:
                 collector.add(message, decoded, problems)
@@ -143,6 +153,12 @@ def load_run(path: str | Path, namespace: str | None = None,
     if chosen[ROBOT_DESCRIPTION] and chosen[ROBOT_DESCRIPTION].rows:
         run.robot_description = max(chosen[ROBOT_DESCRIPTION].rows, key=lambda row: row[0])[1]
     return run
+
+
+def wrong_type(topic: str, type_name: str) -> str:
+    """Why a topic of one of :data:`TOPICS` is not used: it has another type."""
+    kind = next(t for t in TOPICS if topic.endswith(t))
+    return f"{topic} is {type_name}, not {TOPIC_TYPES[kind]}: not used"
 
 
 def _decoded(decoder: MessageDecoder, message, problems: list[str]):
@@ -166,6 +182,7 @@ class _Collector:
     def __init__(self, kind: str):
         self.kind = kind
         self.rows: list[tuple] = []
+        self.wrong_type = ""   # the topic's type when it is not TOPIC_TYPES[kind]: skipped
 
     def add(self, message, msg, problems: list[str]) -> None:
         if self.kind in (INTENDED, MEASURED, JOINT_STATES):
