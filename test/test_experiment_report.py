@@ -278,21 +278,27 @@ def test_figure_csvs_hold_the_plotted_data(results_dir):
     assert float(at_zero["model_G"]) == pytest.approx(0.4)
 
 
+def test_a_distance_the_sweep_did_not_measure_exits_2(results_dir, capsys):
+    assert report_cli.run(parse([str(results_dir), "--no-model", "--distance", "0.5"])) == 2
+    assert capsys.readouterr().err.strip() == (
+        "matter-transport experiment report: --distance 0.5 is not allowed; the sweep "
+        "measured T_[D] for D = 0.2, 0.6 m")
+
+
 @pytest.mark.parametrize("argv, message", [
-    (["--distance", "0.5"], "--distance 0.5 is not allowed; the sweep measured T_[D] for "
-                            "D = 0.2, 0.6 m"),
-    (["--model-trials", "0"], None),
+    (["--model-trials", "0"], "argument --model-trials: '0' is not allowed; expected an "
+                              "integer >= 1"),
+    (["--calibration-periods", "21"], "argument --calibration-periods: '21' is not allowed; "
+                                      "expected an integer from 1 to 20"),
+    (["--bags-per-cell", "some"], "argument --bags-per-cell: 'some' is not allowed"),
+    (["--distance", "-1"], "argument --distance: '-1' is not allowed; expected a positive "
+                           "number (m)"),
 ])
 def test_bad_options_exit_2_with_one_line(results_dir, capsys, argv, message):
-    if message is None:
-        with pytest.raises(SystemExit) as stop:
-            parse([str(results_dir)] + argv)
-        assert stop.value.code == 2
-        assert "'0' is not allowed" in capsys.readouterr().err
-        return
-    assert report_cli.run(parse([str(results_dir), "--no-model"] + argv)) == 2
-    err = capsys.readouterr().err.strip()
-    assert err == f"matter-transport experiment report: {message}"
+    with pytest.raises(SystemExit) as stop:
+        parse([str(results_dir)] + argv)
+    assert stop.value.code == 2
+    assert message in capsys.readouterr().err
 
 
 def test_a_folder_without_results_exits_2(tmp_path, capsys):
