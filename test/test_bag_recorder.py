@@ -262,3 +262,35 @@ def test_existing_output_folder_is_refused(tmp_path):
     output = recorder.output()
     recorder.stop()
     assert f"parameter output = '{tmp_path}' is not allowed" in output
+
+
+@pytest.mark.parametrize("include_hidden", [False, True])
+def test_include_exclude_and_hidden_topics_over_dds(ros_node, tmp_path, include_hidden):
+    """Real topics, a real recorder: only the selected ones end up in the bag."""
+    node = ros_node.node
+    names = ["/keep/a", "/keep/b", "/drop/c", "/keep/_hidden"]
+    publishers = {name: node.create_publisher(String, name, RELIABLE_DEEP) for name in names}
+    selected = {"/keep/a"} | ({"/keep/_hidden"} if include_hidden else set())
+    bag = tmp_path / "bag"
+    recorder = NodeProcess("recorder_node", "--ros-args", "-p", f"output:={bag}",
+                           "-p", "include:=/keep/.*", "-p", "exclude:=/keep/b",
+                           "-p", f"include_hidden:={str(include_hidden).lower()}",
+                           "-p", "discovery_period:=0.1")
+    try:
+        # One discovery pass sees every topic of the graph: once the selected ones are
+        # subscribed, a wrongly selected one would be too.
+        wait_until(lambda: all(publishers[name].get_subscription_count() for name in selected),
+                   60, f"the recorder's subscriptions to {sorted(selected)}")
+        for k in range(5):
+            for publisher in publishers.values():
+                publisher.publish(String(data=f"m{k}"))
+        for name in selected:
+            assert publishers[name].wait_for_all_acked(Duration(seconds=10))
+        assert not any(publishers[name].get_subscription_count() for name in names
+                       if name not in selected)
+    finally:
+        code = recorder.stop(signal.SIGINT, timeout=30)
+    assert code == 0, recorder.output()
+    recorded = read_both(bag)
+    assert set(recorded) == selected
+    assert all(len(messages) == 5 for messages in recorded.values())
