@@ -45,12 +45,30 @@ DEADLINE = 60.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--rates", type=lambda text: tuple(int(r) for r in text.split(",")),
+    parser.add_argument("--rates", type=lambda text: tuple(_positive(int)(r)
+                                                           for r in text.split(",")),
                         default=RATES, metavar="R1,R2,...",
                         help=f"publish rates in messages/s (default: "
                              f"{','.join(map(str, RATES))})")
-    parser.add_argument("--seconds", type=float, default=BURST_SECONDS,
+    parser.add_argument("--seconds", type=_positive(float), default=BURST_SECONDS,
                         help=f"length of each burst (default {BURST_SECONDS} s)")
+    parser.add_argument("--messages", type=_positive(int), default=WRITER_MESSAGES,
+                        help=f"messages per run of the writer comparison (default "
+                             f"{WRITER_MESSAGES})")
+
+
+def _positive(convert):
+    """An argparse type: a number > 0 of type ``convert``, else one line naming it."""
+    def parse(text: str):
+        try:
+            value = convert(text)
+        except ValueError:
+            value = 0
+        if not 0 < value < float("inf"):
+            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected a "
+                                             f"{'whole ' if convert is int else ''}number > 0")
+        return value
+    return parse
 
 
 def sample_bytes() -> bytes:
@@ -67,8 +85,10 @@ def sample_bytes() -> bytes:
     return bytes(store.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
 
 
-def writer_rates(data: bytes, folder: Path) -> tuple[float, float]:
-    """Median messages/s of mcap's Writer and of BagWriter over the same bytes."""
+def writer_rates(data: bytes, folder: Path, messages: int = WRITER_MESSAGES
+                 ) -> tuple[float, float]:
+    """Median messages/s of mcap's Writer and of BagWriter over ``messages`` of the same
+    bytes."""
     from mcap.writer import CompressionType, Writer
 
     from mt_robot.bag.topic import installed_topic
@@ -81,19 +101,19 @@ def writer_rates(data: bytes, folder: Path) -> tuple[float, float]:
             schema = writer.register_schema("sensor_msgs/msg/JointState", "ros2msg", b"")
             channel = writer.register_channel("/bench", "cdr", schema)
             start = time.perf_counter()
-            for i in range(WRITER_MESSAGES):
+            for i in range(messages):
                 writer.add_message(channel, i, data, i)
             writer.finish()
-            return WRITER_MESSAGES / (time.perf_counter() - start)
+            return messages / (time.perf_counter() - start)
 
     def ours(k: int) -> float:
         writer = BagWriter(folder / f"ours{k}")
         channel = writer.add_topic(installed_topic("/bench", "sensor_msgs/msg/JointState"))
         start = time.perf_counter()
-        for i in range(WRITER_MESSAGES):
+        for i in range(messages):
             writer.write(channel, data, i, i, i)
         writer.close()
-        return WRITER_MESSAGES / (time.perf_counter() - start)
+        return messages / (time.perf_counter() - start)
 
     bare_rates, our_rates = [], []
     for k in range(REPEATS):  # interleaved, so both see the same machine load
@@ -259,9 +279,9 @@ def run(args: argparse.Namespace) -> int:
     data = sample_bytes()
     folder = Path(tempfile.mkdtemp(prefix="bench_record_"))
     try:
-        bare_rate, our_rate = writer_rates(data, folder)
+        bare_rate, our_rate = writer_rates(data, folder, args.messages)
         print(f"writer alone, {len(data)}-byte messages, median of {REPEATS} x "
-              f"{WRITER_MESSAGES}:")
+              f"{args.messages}:")
         print(f"  mcap Writer (bare)   {bare_rate:10.0f} msg/s")
         print(f"  BagWriter            {our_rate:10.0f} msg/s   ratio {our_rate / bare_rate:.2f}")
         results = end_to_end(data, args.rates, args.seconds, folder)
