@@ -175,6 +175,7 @@ def test_not_reached_trials_are_censored_where_they_stopped():
     assert times.median.value == pytest.approx(25.0) and times.median.censored
     assert times.q25.censored and times.q75.censored
     assert times.mean.text() == "≥ 28"
+    assert (times.minimum, times.maximum) == (12, 50)
 
 
 def test_a_quantile_below_every_censored_value_is_exact():

@@ -139,9 +139,9 @@ def _band(ax, distances, times: list[report.TransportTimes], color: str, style: 
     ax.plot(distances[bound], median[bound], "^", color=color, ms=6, mfc="none")
 
 
-def _box_stats(times: report.TransportTimes, values: np.ndarray) -> dict:
+def _box_stats(times: report.TransportTimes) -> dict:
     return {"med": times.median.value, "q1": times.q25.value, "q3": times.q75.value,
-            "whislo": float(values.min()), "whishi": float(values.max()), "fliers": []}
+            "whislo": times.minimum, "whishi": times.maximum, "fliers": []}
 
 
 def fig4e(results: report.Results, distance: float, predictions: Predictions,
@@ -163,11 +163,9 @@ def fig4e(results: report.Results, distance: float, predictions: Predictions,
                 rows.append(_time_row("simulation", key, distance, times))
                 _box(ax, times, trials, distance, position, width, f"C{j}")
                 if key in predictions:
-                    model = predictions[key]
-                    model_times = model.times(distance)
+                    model_times = predictions[key].times(distance)
                     rows.append(_time_row("model", key, distance, model_times))
-                    values = np.nan_to_num(model.samples[distance], nan=model.cap)
-                    ax.bxp([_box_stats(model_times, values)], positions=[position + width],
+                    ax.bxp([_box_stats(model_times)], positions=[position + width],
                            widths=width * 0.8, showfliers=False, manage_ticks=False,
                            boxprops={"color": f"C{j}", "linestyle": "--"},
                            whiskerprops={"color": f"C{j}", "linestyle": "--"},
@@ -188,14 +186,12 @@ def fig4e(results: report.Results, distance: float, predictions: Predictions,
 def _box(ax, times: report.TransportTimes, trials: list[report.Trial], distance: float,
          position: float, width: float, color: str) -> None:
     """One simulated box; not-reached trials also drawn as triangles where censored."""
-    values = np.array([t.periods_to[distance] if t.periods_to[distance] is not None
-                       else t.periods_run for t in trials])
-    ax.bxp([_box_stats(times, values)], positions=[position], widths=width * 0.8,
+    ax.bxp([_box_stats(times)], positions=[position], widths=width * 0.8,
            showfliers=False, manage_ticks=False, patch_artist=True,
            boxprops={"facecolor": color, "alpha": 0.5}, medianprops={"color": "k"})
     censored = [t.periods_run for t in trials if t.periods_to[distance] is None]
     ax.plot([position] * len(censored), censored, "^", color="C3", mfc="none", ms=5)
-    ax.annotate(f"{times.reached}/{times.n}", (position, float(values.max())),
+    ax.annotate(f"{times.reached}/{times.n}", (position, times.maximum),
                 textcoords="offset points", xytext=(0, 4), ha="center", fontsize=6)
 
 

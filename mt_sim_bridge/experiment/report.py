@@ -207,6 +207,8 @@ class TransportTimes:
     q25: Quantity
     q75: Quantity
     outcomes: dict[str, int]
+    minimum: float | None = None   # of the sample, censored values where they stopped
+    maximum: float | None = None
 
     @property
     def censored(self) -> int:
@@ -250,7 +252,8 @@ def transport_times(times: list[float | None], caps: list[float],
     return TransportTimes(
         n, int(n - censored.sum()), Quantity(float(values.mean()), any_censored),
         Quantity(sd, any_censored), _quantile(values, first, 0.5),
-        _quantile(values, first, 0.25), _quantile(values, first, 0.75), dict(counts))
+        _quantile(values, first, 0.25), _quantile(values, first, 0.75), dict(counts),
+        float(values[0]), float(values[-1]))
 
 
 def trial_times(trials: list[Trial], distance: float) -> TransportTimes:
