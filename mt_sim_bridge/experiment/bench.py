@@ -5,7 +5,7 @@ On a fixed small sweep (:data:`BENCH_TRIALS` trials of N = 3 on R_g = 0.17, seed
 the stack's default gait, :data:`PERIODS` gait periods after the start ramp, no early
 arrival) it measures, with medians over ``--runs``:
 
-* **trial against raw**: one in-process trial as a sweep runs it (simulation with the
+* **trial against raw**, for N = 3 and 8: one in-process trial as a sweep runs it (simulation with the
   lock-step order of the nodes, its bag, the analysis of the bag, the row), and the world
   stepped through the same command sequence with nothing else: no bag, no session, no
   monitor, no analysis. Both build their world from scratch; the raw loop's final head
@@ -25,8 +25,10 @@ import statistics
 import sys
 import tempfile
 import time
+from dataclasses import replace
 
 BENCH_TRIALS = 8
+SIZES = (3, 8)   # the single trial against raw stepping: fig4's lightest and heaviest robot
 PERIODS = 4
 V_OPEN = 0.1    # m per cycle: any reference will do, the figures are timings
 TARGET_RAW_RATIO, TARGET_SPEEDUP = 0.9, 1.7
@@ -44,16 +46,11 @@ def run(args: argparse.Namespace) -> int:
         return 2
     trials = bench_trials()
     with tempfile.TemporaryDirectory(prefix="bench_experiment_") as tmp:
-        single = [trial_against_raw(trials[0], os.path.join(tmp, f"single{k}"))
-                  for k in range(args.runs)]
-        job, simulation, raw = (statistics.median(s[k] for s in single) for k in range(3))
-        same = all(s[3] for s in single)
-        print(f"one trial (N = 3, R_g = 0.17, {PERIODS} periods): job {job:.3f} s "
-              f"(simulation and bag {simulation:.3f} s, analysis and row "
-              f"{job - simulation:.3f} s) | raw stepping {raw:.3f} s | same trajectory: "
-              f"{'yes' if same else 'NO'}", flush=True)
-        print(f"raw / trial: {raw / job:.2f} (simulation alone {raw / simulation:.2f}; target "
-              f">= {TARGET_RAW_RATIO}): {_verdict(raw / job >= TARGET_RAW_RATIO)}", flush=True)
+        for n in SIZES:
+            trial = replace(trials[0], n_modules=n)
+            single = [trial_against_raw(trial, os.path.join(tmp, f"N{n}-{k}"))
+                      for k in range(args.runs)]
+            print_single(n, single)
         walls = {}
         for jobs in sorted({1, 2, os.cpu_count() or 1}):
             walls[jobs] = statistics.median(
@@ -67,6 +64,19 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def print_single(n: int, runs) -> None:
+    """The medians of one trial against raw stepping, and the ratio beside its target."""
+    (job, job_cpu), (simulation, _), (raw, raw_cpu) = (
+        (statistics.median(r[k][0] for r in runs), statistics.median(r[k][1] for r in runs))
+        for k in range(3))
+    same = all(r[3] for r in runs)
+    print(f"N = {n}, R_g = 0.17, {PERIODS} periods: trial {job:.3f} s ({job_cpu:.3f} CPU s; "
+          f"simulation and bag alone {simulation:.3f} s) | raw stepping {raw:.3f} s "
+          f"({raw_cpu:.3f} CPU s) | same trajectory: {'yes' if same else 'NO'} | raw / trial "
+          f"{raw / job:.2f} (per CPU s {raw_cpu / job_cpu:.2f}; target >= "
+          f"{TARGET_RAW_RATIO}): {_verdict(raw / job >= TARGET_RAW_RATIO)}", flush=True)
+
+
 def bench_trials():
     from mt_sim_bridge.experiment.trial import TrialSpec
     # 4 m is out of reach in PERIODS periods: every trial steps to the period cap
@@ -74,24 +84,25 @@ def bench_trials():
             for seed in range(BENCH_TRIALS)]
 
 
-def trial_against_raw(trial, out: str) -> tuple[float, float, float, bool]:
-    """Wall seconds of the whole job, of its simulation alone, and of raw stepping of the
-    same trial; and whether the raw loop ended where the trial's odometry did."""
-    from mt_robot.analysis.run import load_run
+def trial_against_raw(trial, out: str):
+    """``(wall, CPU)`` seconds of raw stepping of ``trial``, of its simulation alone (with
+    its bag) and of the whole job, in the order raw, simulation, job; and whether the raw
+    loop ended where the trial's odometry did."""
     from mt_sim_bridge.experiment.measure import run_job
     from mt_sim_bridge.experiment.trial import build_stack, simulate
     stack = build_stack(trial)
-    start = time.perf_counter()
-    row = run_job(trial, out, V_OPEN)
-    job = time.perf_counter() - start
-    start = time.perf_counter()
-    result = simulate(trial, stack, os.path.join(out, "simulation_only"))
-    simulation = time.perf_counter() - start
-    start = time.perf_counter()
-    x = raw_stepping(stack, result.end_ns)
-    raw = time.perf_counter() - start
-    odom = load_run(os.path.join(out, row["bag"])).odom
-    return job, simulation, raw, x == float(odom.x[-1])
+    end_ns = stack.max_sim_time_ns   # the bench's trials all run to the period cap
+    raw, x = _timed(raw_stepping, stack, end_ns)
+    simulation, result = _timed(simulate, trial, stack, os.path.join(out, "simulation_only"))
+    job, _ = _timed(run_job, trial, out, V_OPEN)
+    return job, simulation, raw, result.end_ns == end_ns and x == float(result.run.odom.x[-1])
+
+
+def _timed(function, *args):
+    """``((wall s, CPU s), result)`` of ``function(*args)`` in this process."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    result = function(*args)
+    return (time.perf_counter() - wall, time.process_time() - cpu), result
 
 
 def raw_stepping(stack, end_ns: int) -> float:

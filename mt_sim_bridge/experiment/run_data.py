@@ -34,7 +34,8 @@ class RunCollector:
     def __init__(self, topics: dict[str, str]):
         self.topics = dict(topics)           # name -> type
         self.count = 0
-        self._reader = JointStateReader()
+        # one reader per topic: a reader decodes the names only when they change
+        self._readers = {name: JointStateReader() for name in JOINT_TOPICS}
         self._joints: dict[str, list] = {kind: [] for kind in JOINT_TOPICS.values()}
         self._odom: list[tuple] = []
         self._documents: dict[str, list] = {kind: [] for kind in DOCUMENT_TOPICS.values()}
@@ -43,9 +44,10 @@ class RunCollector:
     def add(self, name: str, data: bytes, log_time: int) -> None:
         self.count += 1
         if name in JOINT_TOPICS:
-            msg = self._reader.read(data)
+            msg = self._readers[name].read(data)
+            # the arrays are read-only views of the (immutable) message bytes: no copy
             self._joints[JOINT_TOPICS[name]].append(
-                (msg.stamp_ns, log_time, msg.names, msg.position.copy(), msg.effort.copy()))
+                (msg.stamp_ns, log_time, msg.names, msg.position, msg.effort))
         elif name == ODOM:
             self._odom.append(odometry_pose(data))
         elif name in DOCUMENT_TOPICS:
@@ -88,18 +90,26 @@ def odometry_pose(data: bytes) -> tuple[int, float, float, float]:
 
 
 def _joint_series(rows: list[tuple]) -> JointSeries | None:
-    """load_run's JointSeries of rows that all name the same joints in the same order."""
+    """load_run's JointSeries of rows that all name the same joints in the same order (a
+    trial's messages of one topic come from one pre-serialized frame), NaN where a field
+    is empty."""
     if not rows:
         return None
     rows = sorted(rows, key=lambda row: row[0])
     names = rows[0][2]
-    position = np.full((len(rows), len(names)), np.nan)
-    effort = np.full((len(rows), len(names)), np.nan)
-    for i, (_, _, _, row_position, row_effort) in enumerate(rows):
-        position[i, :len(row_position)] = row_position
-        effort[i, :len(row_effort)] = row_effort
-    return JointSeries(np.array([row[0] for row in rows], dtype=np.int64), names, position,
-                       effort, np.array([row[1] for row in rows], dtype=np.int64))
+    return JointSeries(np.array([row[0] for row in rows], dtype=np.int64), names,
+                       _columns([row[3] for row in rows], len(names)),
+                       _columns([row[4] for row in rows], len(names)),
+                       np.array([row[1] for row in rows], dtype=np.int64))
+
+
+def _columns(arrays: list[np.ndarray], width: int) -> np.ndarray:
+    """One row per message: its values, or NaN when the message left the field empty."""
+    table = np.full((len(arrays), width), np.nan)
+    filled = [k for k, values in enumerate(arrays) if len(values)]
+    if filled:
+        table[filled] = np.array([arrays[k] for k in filled])
+    return table
 
 
 def _text(data: bytes) -> str:
