@@ -211,3 +211,10 @@ def test_bad_cli_values_are_rejected():
     assert "argument --periods: '0' is not allowed; expected an integer >= 1" in \
         process.output()
     process.stop()
+
+
+@pytest.mark.parametrize("started", [["sim_bridge_node", "gait_node"],
+                                     ["can_driver_node", "gait_node"],
+                                     ["recorder_node", "sim_bridge_node", "gait_node"]])
+def test_the_stacks_own_params_file_passes_the_check(started):
+    check_params_file(config_file("matter_transport.yaml"), started)
