@@ -12,11 +12,12 @@ gait_node:
     autostart: true
     period: 2.0
     body_amplitude: 0.35
-    phase_lag: 1.0
+    phase_lag: 1.5707963267948966  # pi/2: the same flat-ground speed for N = 3..8 (docs/sim.md)
     body_waves: 0.0
     duty_factor: 0.5
-    lift_amplitude: 0.7     # rad: 1.7 cm of foot clearance, enough for R_g = 0.17 blocks
-    cm_amplitude: 0.0
+    lift_amplitude: 0.8     # rad: 7.3 cm of foot clearance (2 R_g L = 6.4 cm at R_g = 0.32)
+    vertical_amplitude: 0.0 # rad: the CM gait's vertical body wave (0: open-loop gait)
+    vertical_phase: 3.141592653589793  # rad: shortens the bacs most (docs/sim.md)
     direction: 1
     leg_phase_offset: 3.141592653589793  # pi: stepping in anti-phase with the body wave (docs/sim.md, Locomotion)
     ramp_time: 1.0

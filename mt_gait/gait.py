@@ -11,11 +11,18 @@ d = +1 (forward) or -1 (backward), and the gait phase psi(t) = d omega t,
 
       phi_is(t) = (psi - i dphi + phi_0 + s pi) mod 2 pi
 
-  and is in stance (lowered, one basic active contact) while
-  ``phi_is in [pi D c, 2 pi D - pi D c)``: a bac of duration ``D (1 - c) tau`` centred on
-  the nominal stance ``[0, 2 pi D)``. c is the contact-modulation (CM) fraction: the
-  vertical wave of the CM gait holds each leg up over the first and last ``c/2`` of its
-  nominal stance. Left and right legs of a module alternate (half a period apart).
+  and is in stance (lowered, one basic active contact) while ``phi_is in [0, 2 pi D)``: a
+  bac of duration ``D tau``. Left and right legs of a module alternate (half a period
+  apart).
+* body pitch joint j, the vertical body wave of the contact-modulation (CM) gait::
+
+      beta_j(t) = A_v sin(2 (psi - j dphi) + phi_v)
+
+  at twice the stepping frequency, because each module's two legs change over twice per
+  period (phase 0 and pi): bending the body there lifts the modules whose legs are about to
+  lift off or have just touched down, so their bacs are shortened by the body itself while
+  the intended schedule stays ``D tau`` (docs/sim.md, "Contact modulation", gives the
+  measured effect and how phi_v was chosen). A_v = 0 is the plain open-loop gait.
 * during swing the lift joint follows a raised cosine, zero with zero slope at touch-down
   and lift-off::
 
@@ -44,11 +51,12 @@ class GaitParams:
 
     period: float = 2.0             # tau, s
     body_amplitude: float = 0.35    # A_b, rad
-    phase_lag: float = 1.0          # dphi, rad between consecutive modules
+    phase_lag: float = math.pi / 2  # dphi, rad between consecutive modules
     body_waves: float = 0.0         # k; > 0 overrides phase_lag with 2 pi k / N
     duty_factor: float = 0.5        # D, fraction of the period in stance
-    lift_amplitude: float = 0.7     # A_l, rad at mid-swing
-    cm_amplitude: float = 0.0       # c, fraction of each stance removed by CM
+    lift_amplitude: float = 0.8     # A_l, rad at mid-swing
+    vertical_amplitude: float = 0.0  # A_v, rad: the CM gait's vertical body wave
+    vertical_phase: float = math.pi  # phi_v, rad: its phase against the stepping
     direction: int = 1              # d, +1 forward, -1 backward
     leg_phase_offset: float = math.pi  # phi_0, rad between body wave and stepping
     ramp_time: float = 1.0          # s, blend from/to the neutral pose and between gaits
@@ -81,17 +89,20 @@ class Gait:
         modules = np.repeat(np.arange(n), 2)
         sides = np.tile([0.0, 1.0], n)
         self._leg_phase0 = -modules * self.phase_lag + params.leg_phase_offset + sides * math.pi
-        cut = math.pi * params.duty_factor * params.cm_amplitude
-        self.stance_start = cut
-        self.stance_end = TWO_PI * params.duty_factor - cut
-        swing_rate = TWO_PI / (TWO_PI - (self.stance_end - self.stance_start))
+        self.stance_end = TWO_PI * params.duty_factor
+        swing_rate = TWO_PI / (TWO_PI - self.stance_end)
         # sample() works in plain floats: for a few dozen joints numpy's per-call cost is
         # most of the work (36 against 15 us for N = 8), and the node ticks at up to 500 Hz
         self._body_terms = [(index[name], -k * self.phase_lag)
-                            for k, name in enumerate(robot.body_joint_names)]
+                            for k, name in enumerate(robot.yaw_joint_names)]
+        self._pitch_terms = [] if params.vertical_amplitude == 0.0 else [
+            (index[name], 2.0 * -k * self.phase_lag + params.vertical_phase)
+            for k, name in enumerate(robot.pitch_joint_names)]
         self._lift_terms = [(index[name], float(phase0))
                             for name, phase0 in zip(robot.lift_joint_names, self._leg_phase0)]
         self._body_gains = (params.body_amplitude, params.body_amplitude * self.omega)
+        self._pitch_gains = (params.vertical_amplitude,
+                             2.0 * params.vertical_amplitude * self.omega)
         self._lift_gains = (0.5 * params.lift_amplitude,
                             0.5 * params.lift_amplitude * self.omega * swing_rate, swing_rate)
 
@@ -102,8 +113,8 @@ class Gait:
 
     @property
     def bac_duration(self) -> float:
-        """Intended duration tau_bac of every bac in seconds: D (1 - c) tau."""
-        return self.params.duty_factor * (1.0 - self.params.cm_amplitude) * self.params.period
+        """Intended duration tau_bac of every bac in seconds: D tau."""
+        return self.params.duty_factor * self.params.period
 
     def leg_phases(self, t: float) -> np.ndarray:
         """Leg phases phi_is in [0, 2 pi), in leg order."""
@@ -119,11 +130,16 @@ class Gait:
             phase = wt + phase0
             positions[j] = amplitude * math.sin(phase)
             velocities[j] = rate * math.cos(phase)
+        amplitude, rate = self._pitch_gains
+        for j, phase0 in self._pitch_terms:
+            phase = 2.0 * wt + phase0
+            positions[j] = amplitude * math.sin(phase)
+            velocities[j] = rate * math.cos(phase)
         lift, lift_rate, swing_rate = self._lift_gains
-        start, end = self.stance_start, self.stance_end
+        end = self.stance_end
         for j, phase0 in self._lift_terms:
             phase = (wt + phase0) % TWO_PI
-            stance = start <= phase < end
+            stance = phase < end
             contacts.append(stance)
             if not stance:  # raised cosine over the swing, angle 0 at lift-off
                 angle = ((phase - end) % TWO_PI) * swing_rate
@@ -263,10 +279,13 @@ def check_gait_params(params: GaitParams, robot: RobotDescription) -> None:
     Single-parameter ranges are enforced by the node's parameter descriptors; these checks
     need the robot description.
     """
-    body_limit = min((j.upper for j in robot.joints if j.kind == "yaw"), default=math.inf)
-    if params.body_amplitude > body_limit:
-        raise ValueError(f"body_amplitude: {params.body_amplitude} rad exceeds the body yaw "
-                         f"joint limit {body_limit} rad")
+    for name, kind, value in (("body_amplitude", "yaw", params.body_amplitude),
+                              ("vertical_amplitude", "pitch", params.vertical_amplitude)):
+        limit = min((min(j.upper, -j.lower) for j in robot.joints if j.kind == kind),
+                    default=math.inf)
+        if value > limit:
+            raise ValueError(f"{name}: {value} rad exceeds the body {kind} joint limit "
+                             f"{limit} rad")
     if params.lift_amplitude > robot.leg.lift_upper:
         raise ValueError(f"lift_amplitude: {params.lift_amplitude} rad exceeds the lift "
                          f"joint limit {robot.leg.lift_upper} rad")

@@ -49,8 +49,10 @@ PARAMETERS = (
               0.05, 0.95),
     ParamSpec("lift_amplitude", DEFAULTS.lift_amplitude, "lift angle A_l at mid-swing", "rad",
               0.0, 1.5),
-    ParamSpec("cm_amplitude", DEFAULTS.cm_amplitude, "contact modulation c: fraction of each "
-              "stance removed", "", 0.0, 0.9),
+    ParamSpec("vertical_amplitude", DEFAULTS.vertical_amplitude, "contact modulation: "
+              "amplitude A_v of the vertical body wave on the pitch joints", "rad", 0.0, 1.5),
+    ParamSpec("vertical_phase", DEFAULTS.vertical_phase, "phase phi_v of the vertical body "
+              "wave against the stepping", "rad", -3.141592653589793, 3.141592653589793),
     ParamSpec("direction", DEFAULTS.direction, "1 forward, -1 backward", "", -1, 1, step=2),
     ParamSpec("leg_phase_offset", DEFAULTS.leg_phase_offset, "phase phi_0 of the stepping "
               "against the body wave", "rad", -3.141592653589793, 3.141592653589793),

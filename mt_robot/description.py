@@ -1,25 +1,32 @@
 """The robot description: the single source of truth for a robot of N modules.
 
 Each module carries a left and a right leg with one actuated lift joint each; consecutive
-modules are joined by an actuated body yaw joint, so a robot of N modules has 3N - 1
-actuated joints. Every leg also has a passive, spring-loaded knee that lets the foot fold
-backward only (the directional compliance of the paper's robots).
+modules are joined by an actuated body yaw joint followed by an actuated body pitch joint
+(through a small bracket link), so a robot of N modules has 4N - 2 actuated joints. Every
+leg also has a passive, spring-loaded knee that lets the foot fold backward only (the
+directional compliance of the paper's robots). The legs are sprawled: in the stance pose
+each leg points down and outward at ``leg.sprawl`` from the vertical, so lifting it (an
+abduction about the body's x axis) swings the foot up and out, as on centipede robots.
 
 Names and order (used by every topic that carries per-joint or per-leg arrays):
 
 * modules ``i = 0 .. N-1`` from head (front, +x) to tail;
 * legs ``leg_<i>_left``, ``leg_<i>_right`` in module order, left first;
 * actuated joints, module by module: ``leg_<i>_left_lift``, ``leg_<i>_right_lift``, then
-  ``body_<i>_yaw`` (module i to module i+1) for every module but the last;
+  ``body_<i>_yaw`` and ``body_<i>_pitch`` (module i to module i+1) for every module but the
+  last;
 * passive joints ``leg_<i>_<side>_knee``; links ``base_link`` (root, rigidly fixed to
-  ``module_0``), ``module_<i>``, ``leg_<i>_<side>`` (upper leg), ``foot_<i>_<side>``.
+  ``module_0``), ``module_<i>``, ``bracket_<i>`` (between the yaw and pitch joints behind
+  module i), ``leg_<i>_<side>`` (upper leg), ``foot_<i>_<side>``.
 
 Sign conventions (REP-103): x forward, y left, z up; a positive lift angle raises the foot
 on either side; a positive body yaw turns the following module counter-clockwise (seen from
-above); a positive knee angle folds the foot backward.
+above); a positive body pitch (about +y) raises the following module; a positive knee angle
+folds the foot backward.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -40,11 +47,13 @@ class ModuleGeometry:
     width: float   # m
     height: float  # m
     mass: float    # kg
+    bracket_mass: float  # kg, the bracket between a yaw and a pitch joint (pitch servo housing)
 
 
 @dataclass(frozen=True)
 class LegGeometry:
     length: float                # m, hip axis to foot centre
+    sprawl: float                # rad, the leg's outward angle from vertical in stance
     radius: float                # m
     mass: float                  # kg (upper and lower leg together)
     foot_radius: float           # m
@@ -74,7 +83,8 @@ class Actuator:
 
 @dataclass(frozen=True)
 class Joint:
-    """One actuated joint: name, kind (``lift`` or ``yaw``), module, limits and actuator."""
+    """One actuated joint: name, kind (``lift``, ``yaw`` or ``pitch``), module, limits and
+    actuator."""
 
     name: str
     kind: str
@@ -115,9 +125,14 @@ class RobotDescription:
         return [f"{leg}_lift" for leg in self.leg_names]
 
     @property
-    def body_joint_names(self) -> list[str]:
+    def yaw_joint_names(self) -> list[str]:
         """Body yaw joints from head to tail (N - 1 of them)."""
         return [f"body_{i}_yaw" for i in range(self.n_modules - 1)]
+
+    @property
+    def pitch_joint_names(self) -> list[str]:
+        """Body pitch joints from head to tail (N - 1 of them)."""
+        return [f"body_{i}_pitch" for i in range(self.n_modules - 1)]
 
     @property
     def knee_joint_names(self) -> list[str]:
@@ -128,6 +143,25 @@ class RobotDescription:
     def foot_link_names(self) -> list[str]:
         """The link that touches the ground for each leg, in leg order."""
         return [f"foot_{i}_{side}" for i in range(self.n_modules) for side in SIDES]
+
+    @property
+    def mass(self) -> float:
+        """Total mass of the robot, kg (modules, brackets, legs and feet)."""
+        m, leg = self.module, self.leg
+        return self.n_modules * (m.mass + 2 * (leg.mass + leg.foot_mass)) \
+            + (self.n_modules - 1) * m.bracket_mass
+
+    @property
+    def stance_height(self) -> float:
+        """Height of the hip axes (and of ``base_link``) above flat ground in the stance
+        pose, m: the sprawled leg's vertical reach plus the foot radius."""
+        return self.leg.length * math.cos(self.leg.sprawl) + self.leg.foot_radius
+
+    def foot_rise(self, lift: float) -> float:
+        """How far the foot centre rises above its stance height at lift angle ``lift``
+        (rad), m (the knee straight)."""
+        sprawl = self.leg.sprawl
+        return self.leg.length * (math.cos(sprawl) - math.cos(sprawl + lift))
 
     @property
     def body_length(self) -> float:
@@ -141,10 +175,11 @@ class RobotDescription:
                 return joint
         raise KeyError(f"unknown joint {name!r}; joints: {self.joint_names}")
 
-    def to_urdf(self) -> str:
-        """Return the URDF of this robot (loadable by pybullet and robot_state_publisher)."""
+    def to_urdf(self, root_mass: float = 0.0) -> str:
+        """Return the URDF of this robot (for robot_state_publisher; pybullet needs a token
+        ``root_mass``, see :mod:`mt_robot.urdf`)."""
         from mt_robot.urdf import robot_urdf
-        return robot_urdf(self)
+        return robot_urdf(self, root_mass)
 
 
 def leg_name(module: int, side: str) -> str:
@@ -166,12 +201,13 @@ def load_robot(n_modules: int, path: str | Path | None = None,
     path = Path(path) if path is not None else config_file("robot.yaml")
     where = f"{path}: robot"
     robot = require(node_parameters(path), "robot", str(path))
-    _check_keys(robot, ("module", "leg", "body_joint", "actuators"), where)
+    _check_keys(robot, ("module", "leg", "body_yaw", "body_pitch", "actuators"), where)
     module = _geometry(ModuleGeometry, require(robot, "module", where), f"{where}.module")
     leg = _leg(require(robot, "leg", where), f"{where}.leg")
-    body = _body_limits(require(robot, "body_joint", where), f"{where}.body_joint")
+    limits = {kind: _body_limits(require(robot, f"body_{kind}", where), f"{where}.body_{kind}")
+              for kind in ("yaw", "pitch")}
     motors = load_motor_table(motors_path)
-    joints = _joints(n_modules, leg, body, require(robot, "actuators", where), motors,
+    joints = _joints(n_modules, leg, limits, require(robot, "actuators", where), motors,
                      f"{where}.actuators")
     return RobotDescription(n_modules, module, leg, joints)
 
@@ -193,12 +229,18 @@ def _geometry(cls, fields: Mapping[str, Any], where: str):
 def _leg(fields: Mapping[str, Any], where: str) -> LegGeometry:
     names = list(LegGeometry.__dataclass_fields__)
     _check_keys(fields, tuple(names), where)
-    values = {name: (number if name == "lift_lower" else positive_number)(fields, name, where)
+    signed = ("lift_lower", "sprawl")
+    values = {name: (number if name in signed else positive_number)(fields, name, where)
               for name in names}
     if not values["lift_lower"] <= 0.0 < values["lift_upper"]:
         raise ConfigError(f"{where}: lift_lower {values['lift_lower']} and lift_upper "
                           f"{values['lift_upper']} must satisfy lift_lower <= 0 < lift_upper "
                           "(0 is the stance pose)")
+    if not 0.0 <= values["sprawl"] < math.pi / 2 or \
+            not 0.0 <= values["sprawl"] + values["lift_lower"]:
+        raise ConfigError(f"{where}.sprawl: {values['sprawl']} is not allowed; expected an "
+                          "angle from 0 (vertical legs) to below pi/2 (horizontal), and "
+                          "sprawl + lift_lower >= 0 (a lowered foot stays on its side)")
     return LegGeometry(**values)
 
 
@@ -211,13 +253,13 @@ def _body_limits(fields: Mapping[str, Any], where: str) -> BodyJointLimits:
     return BodyJointLimits(lower, upper, positive_number(fields, "velocity", where))
 
 
-def _joints(n_modules: int, leg: LegGeometry, body: BodyJointLimits,
+def _joints(n_modules: int, leg: LegGeometry, body: dict[str, BodyJointLimits],
             actuators: Mapping[str, Any], motors: dict[str, MotorModel],
             where: str) -> tuple[Joint, ...]:
-    _check_keys(actuators, ("leg_motor", "body_motor", "buses", "joints_per_bus",
-                            "first_motor_id"), where)
-    leg_motor = _motor(actuators, "leg_motor", motors, where)
-    body_motor = _motor(actuators, "body_motor", motors, where)
+    _check_keys(actuators, ("leg_motor", "yaw_motor", "pitch_motor", "buses",
+                            "joints_per_bus", "first_motor_id"), where)
+    motor_of = {kind: _motor(actuators, f"{kind}_motor", motors, where)
+                for kind in ("leg", "yaw", "pitch")}
     buses = require(actuators, "buses", where)
     if not isinstance(buses, list) or not buses or not all(
             isinstance(bus, str) and bus for bus in buses) or len(set(buses)) != len(buses):
@@ -227,9 +269,9 @@ def _joints(n_modules: int, leg: LegGeometry, body: BodyJointLimits,
     first_id = _integer(actuators, "first_motor_id", 1, MAX_MOTOR_ID, where)
     specs = []
     for i in range(n_modules):
-        specs += [(f"{leg_name(i, side)}_lift", "lift", i, leg_motor) for side in SIDES]
+        specs += [(f"{leg_name(i, side)}_lift", "lift", i, motor_of["leg"]) for side in SIDES]
         if i < n_modules - 1:
-            specs.append((f"body_{i}_yaw", "yaw", i, body_motor))
+            specs += [(f"body_{i}_{kind}", kind, i, motor_of[kind]) for kind in ("yaw", "pitch")]
     if len(specs) > per_bus * len(buses):
         raise ConfigError(f"{where}: {len(specs)} joints do not fit on {len(buses)} bus(es) "
                           f"of joints_per_bus {per_bus}; add buses or raise joints_per_bus")
@@ -240,7 +282,7 @@ def _joints(n_modules: int, leg: LegGeometry, body: BodyJointLimits,
     for index, (name, kind, module, motor) in enumerate(specs):
         bus, slot = divmod(index, per_bus)
         limits = (leg.lift_lower, leg.lift_upper, leg.lift_velocity) if kind == "lift" \
-            else (body.lower, body.upper, body.velocity)
+            else (body[kind].lower, body[kind].upper, body[kind].velocity)
         joints.append(Joint(name, kind, module, *limits,
                             Actuator(motor, buses[bus], first_id + slot)))
     return tuple(joints)

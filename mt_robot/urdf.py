@@ -1,10 +1,16 @@
 """URDF generation for a :class:`~mt_robot.description.RobotDescription`.
 
 Geometry: each module is a box centred on its link frame; module ``i + 1`` hangs behind
-module ``i`` (towards -x) from a yaw joint halfway between their centres. A leg's hip sits
-on the module's side at body mid-height; the upper leg (lift joint) and the lower leg with
-its spherical foot (passive knee) each take half the leg length, pointing straight down in
-the stance pose.
+module ``i`` (towards -x) from a yaw joint and a pitch joint at the same point halfway
+between their centres, joined by the bracket link ``bracket_<i>`` (mass only, no shape).
+A leg's hip sits on the module's side at body mid-height; the upper leg (lift joint) and
+the lower leg with its spherical foot (passive knee) each take half the leg length,
+pointing down and outward at ``leg.sprawl`` from the vertical in the stance pose (the lift
+joint's frame is rolled by the sprawl, so joint angle 0 is the stance).
+
+``base_link`` carries no inertia (KDL, behind robot_state_publisher, refuses a root link
+with one); pybullet takes a massless base for a fixed one, so the simulator asks for its
+copy with a token ``root_mass``.
 """
 from __future__ import annotations
 
@@ -12,29 +18,35 @@ import xml.etree.ElementTree as ET
 
 from mt_robot.description import SIDES, RobotDescription, leg_name
 
-# The root link carries a token mass: pybullet treats a massless base as static.
-ROOT_MASS = 1e-3
 # The knee is stiff towards -fold: its lower limit is 0 (straight leg).
 KNEE_EFFORT = 10.0     # N*m, the hard stop's strength as seen by the simulator
 KNEE_VELOCITY = 20.0   # rad/s
 
 
-def robot_urdf(robot: RobotDescription) -> str:
-    """Return the URDF document of ``robot`` as a string."""
+def robot_urdf(robot: RobotDescription, root_mass: float = 0.0) -> str:
+    """Return the URDF document of ``robot`` as a string; ``root_mass`` > 0 (kg) gives
+    ``base_link`` a token inertia (for pybullet, see the module docstring)."""
     root = ET.Element("robot", name=f"matter_transport_{robot.n_modules}")
-    _link(root, "base_link", ROOT_MASS, (1e-6, 1e-6, 1e-6))
+    if root_mass > 0.0:
+        _link(root, "base_link", root_mass, (1e-6, 1e-6, 1e-6))
+    else:
+        ET.SubElement(root, "link", name="base_link")
     _joint(root, "base_joint", "fixed", "base_link", "module_0", (0.0, 0.0, 0.0))
     for i in range(robot.n_modules):
         _module(root, robot, i)
         for side in SIDES:
             _leg(root, robot, i, side)
     for joint in robot.joints:
+        i = joint.module
+        limits = (joint.lower, joint.upper, joint.effort, joint.velocity)
         if joint.kind == "yaw":
-            joint_x = _centre_x(robot, joint.module) - robot.module.length / 2
-            _joint(root, joint.name, "revolute", f"module_{joint.module}",
-                   f"module_{joint.module + 1}", (joint_x, 0.0, 0.0),
-                   axis=(0, 0, 1), limits=(joint.lower, joint.upper, joint.effort,
-                                           joint.velocity))
+            _bracket(root, robot, i)
+            joint_x = _centre_x(robot, i) - robot.module.length / 2
+            _joint(root, joint.name, "revolute", f"module_{i}", f"bracket_{i}",
+                   (joint_x, 0.0, 0.0), axis=(0, 0, 1), limits=limits)
+        elif joint.kind == "pitch":
+            _joint(root, joint.name, "revolute", f"bracket_{i}", f"module_{i + 1}",
+                   (0.0, 0.0, 0.0), axis=(0, 1, 0), limits=limits)
     ET.indent(root)
     return ET.tostring(root, encoding="unicode", xml_declaration=True)
 
@@ -45,6 +57,15 @@ def _module(root: ET.Element, robot: RobotDescription, i: int) -> None:
     size = (0.9 * m.length, m.width, m.height)  # a gap keeps neighbours from colliding
     _link(root, f"module_{i}", m.mass, _box_inertia(m.mass, size), centre,
           ET.Element("box", size=_fmt(size)))
+
+
+def _bracket(root: ET.Element, robot: RobotDescription, i: int) -> None:
+    """The bracket between module i's yaw joint and its pitch joint: a small cube of the
+    bracket mass at the joints' common point, without a shape (it sits in the gap between
+    the modules)."""
+    mass = robot.module.bracket_mass
+    side = 0.02  # m, the cube whose inertia the bracket gets
+    _link(root, f"bracket_{i}", mass, _box_inertia(mass, (side, side, side)))
 
 
 def _leg(root: ET.Element, robot: RobotDescription, i: int, side: str) -> None:
@@ -58,7 +79,8 @@ def _leg(root: ET.Element, robot: RobotDescription, i: int, side: str) -> None:
           ET.Element("cylinder", radius=_fmt(leg.radius), length=_fmt(half)))
     lift = robot.joint(f"{name}_lift")
     _joint(root, lift.name, "revolute", f"module_{i}", name, hip, axis=(sign, 0, 0),
-           limits=(lift.lower, lift.upper, lift.effort, lift.velocity))
+           limits=(lift.lower, lift.upper, lift.effort, lift.velocity),
+           rpy=(sign * leg.sprawl, 0.0, 0.0))
     foot = f"foot_{i}_{side}"
     lower_mass = leg.mass / 2 + leg.foot_mass
     foot_link = _link(root, foot, lower_mass, _rod_inertia(lower_mass, half, leg.foot_radius),
@@ -97,11 +119,11 @@ def _add_shape(link: ET.Element, origin, geometry: ET.Element) -> None:
 
 
 def _joint(root: ET.Element, name: str, kind: str, parent: str, child: str, origin,
-           axis=None, limits=None) -> None:
+           axis=None, limits=None, rpy=(0.0, 0.0, 0.0)) -> None:
     joint = ET.SubElement(root, "joint", name=name, type=kind)
     ET.SubElement(joint, "parent", link=parent)
     ET.SubElement(joint, "child", link=child)
-    ET.SubElement(joint, "origin", xyz=_fmt(origin), rpy="0 0 0")
+    ET.SubElement(joint, "origin", xyz=_fmt(origin), rpy=_fmt(rpy))
     if axis is not None:
         ET.SubElement(joint, "axis", xyz=_fmt(axis))
     if limits is not None:

@@ -71,7 +71,7 @@ class Calibration:
             "drag": {"force": self.drag_forces.tolist(), "speed": self.drag_speeds.tolist()},
             "n_modules": self.n_modules, "body_length": self.body_length,
             "period": period,
-            "bac_duration": self.gait.duty_factor * (1.0 - self.gait.cm_amplitude) * period,
+            "bac_duration": self.gait.duty_factor * period,
             "gait": self.gait.as_dict(), "world": self.settings.settings(),
         }
 
@@ -87,7 +87,7 @@ def calibrate(robot: RobotDescription, params: GaitParams, settings: WorldSettin
     flat = Terrain.generate(TerrainSpec())
     phase, thrust = measure_thrust(robot, gait, flat, settings, command_rate, periods, settle)
     mean = float(np.mean(thrust))
-    weight = robot_mass(robot) * GRAVITY
+    weight = robot.mass * GRAVITY
     forces = np.array([f * mean for f in DRAG_FRACTIONS]) if mean > 0 \
         else np.array([f * weight for f in DRAG_WEIGHT_FRACTIONS])
     speeds = np.array([measure_speed(robot, gait, flat, settings, command_rate, force,
@@ -120,8 +120,3 @@ def measure_speed(robot, gait, terrain, settings, command_rate, force, periods, 
         driver.run(periods * gait.params.period)
         x1 = world.base_state().position[0]
     return float(x1 - x0) / (periods * gait.params.period)
-
-
-def robot_mass(robot: RobotDescription) -> float:
-    """Total mass of the robot, kg (modules, legs and feet)."""
-    return robot.n_modules * (robot.module.mass + 2 * (robot.leg.mass + robot.leg.foot_mass))

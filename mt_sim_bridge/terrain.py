@@ -133,10 +133,15 @@ class Terrain:
         nx, ny = spec.shape
         x0, _, y0, _ = spec.extent
         px0, px1, py0, py1 = spec.pad
-        lo_x = x0 + spec.block_size * np.arange(nx)
-        lo_y = y0 + spec.block_size * np.arange(ny)
-        in_x = (lo_x < px1) & (lo_x + spec.block_size > px0)
-        in_y = (lo_y < py1) & (lo_y + spec.block_size > py0)
+        size = spec.block_size
+        # A block overlaps the pad when they share more than a rounding error: the block
+        # edges are sums of floats (-1.3 + 15 * 0.1 = 0.19999999999999996), so a block
+        # that only touches the pad's edge must not count.
+        tolerance = 1e-9 * size
+        lo_x = x0 + size * np.arange(nx)
+        lo_y = y0 + size * np.arange(ny)
+        in_x = (lo_x < px1 - tolerance) & (lo_x + size > px0 + tolerance)
+        in_y = (lo_y < py1 - tolerance) & (lo_y + size > py0 + tolerance)
         return in_x[:, None] & in_y[None, :]
 
     @property

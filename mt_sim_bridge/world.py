@@ -12,7 +12,8 @@ Physics, in brief (docs/sim.md has the details):
   :data:`SOLVER`; gravity -9.81 m/s^2 along z. Every setting is applied explicitly, so a
   change of pybullet's defaults cannot change a trajectory silently.
 * **Terrain**: one static box per block, all sharing one collision shape (a heightfield
-  would be triangulated and turn block edges into ramps). The blocks are put to sleep:
+  would be triangulated and turn block edges into ramps), on a floor plane 5 cm below the
+  lowest block top that reaches beyond the terrain's edges. The blocks are put to sleep:
   static bodies never move, and pybullet otherwise updates each one every step.
 * **Actuated joints** (lift, body yaw): pybullet position control with the torque limit of
   each joint's actuator model (``Joint.effort``). pybullet's position gain is the fraction of
@@ -51,6 +52,8 @@ GRAVITY = 9.81  # m/s^2
 DEFAULT_TIME_STEP = 1.0 / 240.0
 # Height of the foot's lowest point above the pad when the robot is placed, m.
 START_CLEARANCE = 0.001
+# base_link's mass in the simulator's URDF, kg: pybullet takes a massless base for a fixed one.
+ROOT_MASS = 1e-3
 # Depth of every block below the lowest block top, m (the blocks are columns).
 BLOCK_BASE_DEPTH = 0.05
 # In servo mode, the mass matrix behind the stable motor law is refreshed this often, s:
@@ -192,6 +195,14 @@ class World:
         blocks = self._call("createMultiBody", baseMass=0.0, baseCollisionShapeIndex=shape,
                             batchPositions=centres.tolist(), useMaximalCoordinates=1)
         self._blocks = list(blocks) if isinstance(blocks, (list, tuple)) else [blocks]
+        # A floor BLOCK_BASE_DEPTH below the lowest block top, everywhere: a robot that
+        # walks off the blocks lands on it instead of falling forever (and the trial ends
+        # with the outcome left_terrain, mt_sim_bridge.outcome).
+        self.floor_height = float(heights.min()) - BLOCK_BASE_DEPTH
+        plane = self._call("createCollisionShape", self._p.GEOM_PLANE, planeNormal=[0, 0, 1])
+        self._blocks.append(self._call("createMultiBody", baseMass=0.0,
+                                       baseCollisionShapeIndex=plane,
+                                       basePosition=[0.0, 0.0, self.floor_height]))
         for block in self._blocks:
             self._call("changeDynamics", block, -1, lateralFriction=1.0, restitution=0.0,
                        rollingFriction=0.0, spinningFriction=0.0,
@@ -199,23 +210,24 @@ class World:
 
     def _build_robot(self) -> None:
         robot, p = self.robot, self._p
-        start = (0.0, 0.0, robot.leg.length + robot.leg.foot_radius + START_CLEARANCE)
+        start = (0.0, 0.0, robot.stance_height + START_CLEARANCE)
         fd, path = tempfile.mkstemp(prefix="matter_transport_", suffix=".urdf")
         try:
             with os.fdopen(fd, "w", encoding="utf-8") as stream:
-                stream.write(robot.to_urdf())
+                stream.write(robot.to_urdf(root_mass=ROOT_MASS))
             flags = p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER
             self._body = self._call("loadURDF", path, start, (0.0, 0.0, 0.0, 1.0),
                                     flags=flags)
         finally:
             os.unlink(path)
-        indices = {self._call("getJointInfo", self._body, j)[1].decode(): j
-                   for j in range(self._call("getNumJoints", self._body))}
+        infos = [self._call("getJointInfo", self._body, j)
+                 for j in range(self._call("getNumJoints", self._body))]
+        indices = {info[1].decode(): info[0] for info in infos}
         self._actuated = [indices[name] for name in robot.joint_names]
         self._knees = [indices[name] for name in robot.knee_joint_names]
-        # a link's index is that of the joint it hangs from; module_0 hangs from base_joint
-        self._module_links = [indices["base_joint"]] + [
-            indices[name] for name in robot.body_joint_names]
+        # a link's index is that of the joint it hangs from (getJointInfo's child link name)
+        link_index = {info[12].decode(): info[0] for info in infos}
+        self._module_links = [link_index[f"module_{i}"] for i in range(robot.n_modules)]
         self._foot_link_leg = {indices[name]: leg for leg, name in
                                enumerate(robot.knee_joint_names)}  # knee child = foot
         for link in [-1, *indices.values()]:

@@ -1,4 +1,5 @@
-"""Gait math: periodicity, duty factor, alternation, CM, ramps, direction, N-invariance."""
+"""Gait math: the equations of mt_gait.gait (written out here, independently of the code),
+periodicity, duty factor, alternation, the vertical wave, ramps, direction, N-invariance."""
 import math
 from dataclasses import replace
 
@@ -53,19 +54,66 @@ def test_left_and_right_alternate():
     np.testing.assert_allclose(np.mod(phases[1::2] - phases[0::2], 2 * math.pi), math.pi)
 
 
-@pytest.mark.parametrize("cm", [0.2, 0.5])
-def test_contact_modulation_shortens_stance_by_the_set_fraction(cm):
-    plain = Gait(ROBOT, GaitParams(duty_factor=0.6))
-    modulated = Gait(ROBOT, GaitParams(duty_factor=0.6, cm_amplitude=cm))
-    ratio = contact_fractions(modulated) / contact_fractions(plain)
-    np.testing.assert_allclose(ratio, 1 - cm, atol=0.01)
-    assert modulated.bac_duration == pytest.approx(0.6 * (1 - cm) * 2.0)
+def _indices(names):
+    return [ROBOT.joint_names.index(n) for n in names]
+
+
+TIMES = np.linspace(0.0, 4.0, 97)
+
+
+def test_body_wave_travels_from_head_to_tail():
+    """theta_j(t) = A_b sin(omega t - j dphi): joint j repeats joint 0 delayed by
+    j dphi / omega (d = +1), so the crest runs head to tail."""
+    params = GaitParams(body_amplitude=0.3, phase_lag=0.7, period=2.0)
+    gait, omega = Gait(ROBOT, params), 2 * math.pi / 2.0
+    yaw = _indices(ROBOT.yaw_joint_names)
+    for t in TIMES:
+        positions = gait.sample(t).positions[yaw]
+        expected = [0.3 * math.sin(omega * t - j * 0.7) for j in range(len(yaw))]
+        np.testing.assert_allclose(positions, expected, atol=1e-12)
+        delayed = [gait.sample(t - j * 0.7 / omega).positions[yaw[0]] for j in range(len(yaw))]
+        np.testing.assert_allclose(positions, delayed, atol=1e-12)
+
+
+def test_each_side_steps_against_the_body_wave():
+    """Leg (i, s) is in stance while (omega t - i dphi + phi_0 + s pi) mod 2 pi < 2 pi D,
+    s = 0 left, 1 right: left and right legs of a module are swapped half a period."""
+    params = GaitParams(phase_lag=0.9, duty_factor=0.5, leg_phase_offset=math.pi)
+    gait, omega = Gait(ROBOT, params), math.pi
+    for t in TIMES:
+        contacts = gait.sample(t).contacts
+        for i in range(ROBOT.n_modules):
+            for s, side in enumerate(("left", "right")):
+                phase = (omega * t - i * 0.9 + math.pi + s * math.pi) % (2 * math.pi)
+                assert contacts[ROBOT.leg_names.index(f"leg_{i}_{side}")] == \
+                    (phase < math.pi), (t, i, side)
+
+
+def test_vertical_wave_follows_its_equation():
+    """beta_j(t) = A_v sin(2 (omega t - j dphi) + phi_v) on the pitch joints; the bac
+    schedule stays D tau."""
+    params = GaitParams(vertical_amplitude=0.25, vertical_phase=0.4, phase_lag=0.6)
+    gait, omega = Gait(ROBOT, params), math.pi
+    pitch = _indices(ROBOT.pitch_joint_names)
+    plain = Gait(ROBOT, GaitParams(phase_lag=0.6))
+    for t in TIMES:
+        sample = gait.sample(t)
+        expected = [0.25 * math.sin(2 * (omega * t - j * 0.6) + 0.4) for j in range(len(pitch))]
+        np.testing.assert_allclose(sample.positions[pitch], expected, atol=1e-12)
+        np.testing.assert_array_equal(sample.contacts, plain.sample(t).contacts)
+    assert gait.bac_duration == plain.bac_duration == pytest.approx(0.5 * 2.0)
+
+
+def test_open_loop_gait_holds_the_pitch_joints_straight():
+    pitch = _indices(ROBOT.pitch_joint_names)
+    gait = Gait(ROBOT, GaitParams())
+    assert all(np.all(gait.sample(t).positions[pitch] == 0.0) for t in TIMES)
 
 
 def test_backward_reverses_the_body_wave():
     forward = Gait(ROBOT, GaitParams(direction=1))
     backward = Gait(ROBOT, GaitParams(direction=-1))
-    body = [ROBOT.joint_names.index(n) for n in ROBOT.body_joint_names]
+    body = _indices(ROBOT.yaw_joint_names)
     for t in (0.1, 0.7, 1.3):
         np.testing.assert_allclose(backward.sample(t).positions[body],
                                    forward.sample(-t).positions[body], atol=1e-12)
@@ -80,7 +128,7 @@ def test_backward_reverses_the_body_wave():
 
 
 def test_velocities_are_the_time_derivative():
-    gait = Gait(ROBOT, GaitParams(cm_amplitude=0.3))
+    gait = Gait(ROBOT, GaitParams(vertical_amplitude=0.3))
     dt = 1e-6
     for t in (0.13, 0.77, 1.51):
         numeric = (gait.sample(t + dt).positions - gait.sample(t - dt).positions) / (2 * dt)
@@ -91,8 +139,8 @@ def test_fixed_phase_lag_keeps_each_module_motion_independent_of_n():
     params = GaitParams(phase_lag=0.8)
     small, large = Gait(load_robot(3), params), Gait(load_robot(8), params)
     for t in (0.2, 0.9):
-        np.testing.assert_allclose(small.sample(t).positions[:5],
-                                   large.sample(t).positions[:5])
+        np.testing.assert_allclose(small.sample(t).positions[:6],
+                                   large.sample(t).positions[:6])
     assert Gait(load_robot(4), replace(params, body_waves=1.0)).phase_lag == \
         pytest.approx(2 * math.pi / 4)
 
@@ -146,7 +194,8 @@ def test_phase_comes_from_the_clock_not_from_ticks():
 
 @pytest.mark.parametrize("change, message", [
     (dict(body_amplitude=1.0), "body_amplitude: 1.0 rad exceeds"),
-    (dict(lift_amplitude=1.2), "lift_amplitude: 1.2 rad exceeds"),
+    (dict(lift_amplitude=1.3), "lift_amplitude: 1.3 rad exceeds"),
+    (dict(vertical_amplitude=0.7), "vertical_amplitude: 0.7 rad exceeds the body pitch joint"),
     (dict(direction=0), "direction: 0 is not allowed"),
 ])
 def test_parameters_beyond_the_robot_are_rejected(change, message):

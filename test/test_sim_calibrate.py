@@ -18,7 +18,23 @@ WALKING = GaitParams(period=1.0, leg_phase_offset=math.pi)
 
 @pytest.fixture(scope="module")
 def result():
-    return calibrate(load_robot(2), WALKING, WorldSettings(), command_rate=100.0, periods=1)
+    return calibrate(load_robot(3), WALKING, WorldSettings(), command_rate=100.0, periods=1)
+
+
+def free_walking_speed(n_modules: int, params: GaitParams) -> float:
+    """Forward speed over the second period on flat ground, measured here without the
+    calibration code: what v_open must be."""
+    from mt_gait.gait import Gait
+    from mt_sim_bridge.driver import GaitDriver
+    from mt_sim_bridge.terrain import TerrainSpec
+    from mt_sim_bridge.world import World
+    robot = load_robot(n_modules)
+    with World(robot, Terrain.generate(TerrainSpec()), WorldSettings()) as world:
+        driver = GaitDriver(world, Gait(robot, params), 100.0)
+        driver.run(params.period)
+        x0 = world.base_state().position[0]
+        driver.run(params.period)
+        return (world.base_state().position[0] - x0) / params.period
 
 
 def test_thrust_over_one_period_and_consistent_drag(result):
@@ -30,7 +46,7 @@ def test_thrust_over_one_period_and_consistent_drag(result):
     np.testing.assert_allclose(result.drag_forces, [0.0, result.mean_thrust / 3,
                                                     2 * result.mean_thrust / 3])
     assert np.all(np.diff(result.drag_speeds) < 0)         # opposing forces slow it down
-    assert result.drag_speeds[0] == result.v_open
+    assert result.v_open == pytest.approx(free_walking_speed(3, WALKING), rel=1e-9)
 
 
 def test_calibration_file_is_what_the_transport_model_reads(result, tmp_path):
@@ -39,7 +55,7 @@ def test_calibration_file_is_what_the_transport_model_reads(result, tmp_path):
     profile, gamma, v_open = load_calibration(path)
     assert (gamma, v_open) == (result.gamma, result.v_open)
     document = yaml.safe_load(path.read_text())
-    assert document["n_modules"] == 2 and document["period"] == 1.0
+    assert document["n_modules"] == 3 and document["period"] == 1.0
     assert document["gait"]["leg_phase_offset"] == math.pi
     assert document["mean_thrust"] == pytest.approx(profile.mean, rel=0.05)
 

@@ -133,7 +133,8 @@ def test_the_world_walks_on_the_motor_law(n_modules):
         # rad/s for a step (its load estimate lags a step), rarely, and nothing more
         speeds = np.array(speeds)
         assert np.mean(speeds > 3 * max(commanded)) < 0.01 and max(speeds) < 60.0
-        assert world.base_xy()[0] - x0 > 0.08       # it walks forward
+        # it walks forward, as fast as in position control (a reversed wave creeps 0.07 m)
+        assert world.base_xy()[0] - x0 > 0.25
         efforts = np.array([j.effort for j in robot.joints])
         assert np.all(np.abs(sample.effort) <= efforts + 1e-9)
         assert np.any(np.abs(sample.effort) > 0.01)
@@ -142,8 +143,8 @@ def test_the_world_walks_on_the_motor_law(n_modules):
 def test_limp_motors_let_the_legs_splay_and_position_control_takes_over_again():
     robot = load_robot(3)
     n = len(robot.joints)
-    legs = [k for k, joint in enumerate(robot.joints) if joint.kind != "yaw"]
-    # (the weight of a standing robot tips its vertical legs either way; held, they stay)
+    legs = [k for k, joint in enumerate(robot.joints) if joint.kind == "lift"]
+    # (the weight of a standing robot splays its sprawled legs further; held, they stay)
     with World(robot, Terrain.generate(TerrainSpec())) as world:
         world.servo(ServoLaw(np.full(n, 20.0), np.full(n, 0.5), *(np.zeros(n),) * 3))
         world.step(240)
@@ -152,7 +153,7 @@ def test_limp_motors_let_the_legs_splay_and_position_control_takes_over_again():
         world.step(240)
         sample = world.joint_sample()
         assert np.all(sample.effort == 0.0)
-        assert np.all(np.abs(sample.position[legs]) > 0.05)   # the weight splays them
+        assert np.all(sample.position[legs] > 0.05)   # the weight splays them outward
         world.command(np.zeros(n))
         world.step(480)
         assert np.all(np.abs(world.joint_sample().position) < 0.02)

@@ -99,3 +99,27 @@ def test_invalid_specs_name_the_field(field, value, message):
     with pytest.raises(SettingError, match=message) as info:
         Terrain.generate(TerrainSpec(**{field: value}))
     assert info.value.name == field
+
+
+@pytest.mark.parametrize("pad_end", [0.2, 0.3, 0.25])
+def test_pad_ends_exactly_at_its_boundary(pad_end):
+    """The default pad ends at x = 0.2 m: block edges are float sums (-1.3 + 15 * 0.1 is
+    0.19999999999999996), and a block that only touches the pad's edge stays rough. A pad
+    edge inside a block flattens that block."""
+    terrain = Terrain.generate(TerrainSpec(rugosity=0.32, seed=3,
+                                           pad=(-1.3, pad_end, -0.3, 0.3)))
+    last_flat = {0.2: 0.15, 0.3: 0.25, 0.25: 0.25}[pad_end]   # centre of the last flat block
+    assert terrain.height_at(last_flat, 0.0) == 0.0
+    assert terrain.height_at(last_flat + 0.1, 0.0) != 0.0
+    assert terrain.height_at(0.0, 0.25) == 0.0 and terrain.height_at(0.0, 0.35) != 0.0
+
+
+@pytest.mark.parametrize("block_size", [0.05, 0.2])
+def test_heights_scale_with_the_block_size(block_size):
+    """sigma = R_g L: the measured rugosity is R_g whatever the block size L."""
+    spec = TerrainSpec(rugosity=0.17, seed=11, block_size=block_size,
+                       extent=(-2.0, 20.0, -5.0, 5.0), pad=(-1.0, 0.1, -0.2, 0.2))
+    terrain = Terrain.generate(spec)
+    assert terrain.measured_rugosity() == pytest.approx(0.17, rel=0.05)
+    assert np.std(terrain.heights[~terrain.pad_mask]) == pytest.approx(0.17 * block_size,
+                                                                       rel=0.05)

@@ -59,10 +59,12 @@ def test_standing_robot_carries_its_weight_on_all_feet():
         world.step(240)
         contacts = world.contact_sample()
         base = world.base_state()
-    mass = robot.n_modules * (robot.module.mass + 2 * (robot.leg.mass + robot.leg.foot_mass))
+    mass = robot.n_modules * (robot.module.mass + 2 * (robot.leg.mass + robot.leg.foot_mass)) \
+        + (robot.n_modules - 1) * robot.module.bracket_mass
+    assert robot.mass == pytest.approx(mass)
     assert contacts.in_contact.all()
     assert contacts.normal_force.sum() == pytest.approx(mass * GRAVITY, rel=0.03)
-    assert base.position[2] == pytest.approx(robot.leg.length + robot.leg.foot_radius, abs=3e-3)
+    assert base.position[2] == pytest.approx(robot.stance_height, abs=3e-3)
 
 
 def test_a_lifted_leg_leaves_contact_with_hysteresis():
@@ -199,3 +201,17 @@ def test_invalid_settings_name_the_field(field, value):
     with pytest.raises(SettingError) as info:
         World(load_robot(1), FLAT, WorldSettings(**{field: value}))
     assert info.value.name == field
+
+
+def test_a_robot_off_the_blocks_lands_on_the_floor():
+    """Beyond the terrain's edge there is a floor 5 cm below the lowest block top: a robot
+    standing over the edge comes to rest on it instead of falling forever."""
+    robot = load_robot(3)
+    tiny = Terrain.generate(TerrainSpec(rugosity=0.0, extent=(-0.05, 0.05, -0.05, 0.05),
+                                        pad=(-0.05, 0.05, -0.05, 0.05)))
+    with World(robot, tiny) as world:
+        assert world.floor_height == pytest.approx(-0.05)
+        world.step(480)
+        base = world.base_state()
+    assert base.position[2] > world.floor_height
+    assert np.linalg.norm(base.linear_velocity) < 0.01
