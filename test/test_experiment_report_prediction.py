@@ -190,6 +190,7 @@ def test_report_with_the_model_uses_the_cache_and_compares(tmp_path):
     out = folder / "report"
     calibrations = read_csv(out / "calibration.csv")
     assert len(calibrations) == 4 and {c["computed_now"] for c in calibrations} == {"0"}
+    assert {c["stack_as_in_the_bags"] for c in calibrations} == {"no bag to check"}
     comparison = read_csv(out / "model_comparison.csv")
     assert len(comparison) == 8
     cell = next(r for r in comparison if (r["gait"], r["rugosity"], r["N"])
@@ -214,3 +215,25 @@ def test_the_key_follows_the_calibration_code(monkeypatch):
     monkeypatch.setattr(prediction, "CALIBRATION_CODE",
                         prediction.CALIBRATION_CODE + ("mt_gait.model.transport",))
     assert inputs.key() != before
+
+
+def test_a_stack_unlike_the_bags_is_named(tmp_path):
+    # the synthetic bag's gait ran with a period of 1 s; the stack in force has another
+    from mt_robot.analysis.synthetic import SyntheticRun, write_synthetic_bag
+    folder = write_results(tmp_path / "sweep")
+    write_synthetic_bag(folder / "bags" / "default-N2-R0.1-s0", SyntheticRun(n_modules=2))
+    results = report.load_results(folder)
+    inputs = prediction.calibration_inputs(SPEC, "default", 2, 2)
+    assert inputs.params.period != 1.0
+    matches, differences = prediction.sweep_match(inputs, results)
+    assert matches == "no"
+    assert f"period = 1.0 in the bag, {inputs.params.period!r} now" in differences
+    assert any(d.startswith("gait parameter(s) ") and "lift_amplitude" in d
+               for d in differences)
+    assert not any("URDF" in d for d in differences)    # the same robot
+    other = prediction.calibration_inputs(SPEC, "default", 4, 2)
+    assert prediction.sweep_match(other, results) == ("no bag to check", [])
+    document = {**inputs.params.as_dict()}
+    assert prediction.stack_differences(inputs, document, inputs.robot.to_urdf()) == []
+    assert prediction.stack_differences(inputs, document, "<robot/>") == [
+        "another robot description (URDF)"]

@@ -40,8 +40,8 @@ from mt_gait.model.calibration import load_calibration
 from mt_gait.model.profiles import TabulatedProfile
 from mt_gait.model.transport import TransportModel, simulate_bacs
 from mt_robot.description import RobotDescription
-from mt_sim_bridge.experiment.report import (Loss, Results, TransportTimes, markdown_table,
-                                             transport_times)
+from mt_sim_bridge.experiment.report import (Loss, Results, TransportTimes, bag_path,
+                                             markdown_table, recorded_stack, transport_times)
 from mt_sim_bridge.world import WorldSettings
 
 #: Bacs each module makes per gait period (its left leg, then its right).
@@ -292,9 +292,42 @@ def model_cap(spec: dict, params: GaitParams, trials) -> float:
     return float(cap) + params.ramp_time / params.period
 
 
+def stack_differences(inputs: CalibrationInputs, gait_document: dict,
+                      urdf: str | None) -> list[str]:
+    """How the stack calibrated now differs from what a trial's bag recorded: its gait
+    parameters (``gait_parameters``) and robot (``robot_description``). The calibration
+    uses the code and configuration in force when the report runs, which need not be those
+    the sweep ran with."""
+    now = inputs.params.as_dict()
+    differences = [f"{name} = {gait_document[name]!r} in the bag, {value!r} now"
+                   for name, value in now.items()
+                   if name in gait_document and gait_document[name] != value]
+    absent = [name for name in now if name not in gait_document]
+    if absent:
+        differences.append(f"gait parameter(s) {', '.join(absent)} not in the bag")
+    if urdf is not None and urdf != inputs.robot.to_urdf():
+        differences.append("another robot description (URDF)")
+    return differences
+
+
+def sweep_match(inputs: CalibrationInputs, results: Results) -> tuple[str, list[str]]:
+    """Whether the calibrated stack is the one the first bag of this gait and N recorded:
+    ``yes``, ``no bag to check`` or ``no``, with the differences."""
+    for key, trials in results.groups().items():
+        if key[0] != inputs.gait or key[2] != inputs.robot.n_modules:
+            continue
+        for trial in trials:
+            bag = bag_path(results, trial)
+            if bag is not None:
+                differences = stack_differences(inputs, *recorded_stack(bag))
+                return ("no" if differences else "yes"), differences
+    return "no bag to check", []
+
+
 @dataclass(frozen=True)
 class CalibrationRecord:
-    """One (gait, N) calibration of a report: its file, the model and what it cost."""
+    """One (gait, N) calibration of a report: its file, the model, what it cost and
+    whether it is of the stack the sweep's bags recorded."""
 
     gait: str
     n_modules: int
@@ -302,24 +335,29 @@ class CalibrationRecord:
     computed: bool
     seconds: float
     model: TransportModel
+    matches: str
 
     def row(self) -> list:
         m = self.model
         return [self.gait, self.n_modules, m.v_open, m.gamma, m.profile.mean, m.c_s,
-                m.c_s / m.v_open, m.tau, int(self.computed), self.seconds, self.path.name]
+                m.c_s / m.v_open, m.tau, int(self.computed), self.seconds, self.matches,
+                self.path.name]
 
 
 CALIBRATION_COLUMNS = ["gait", "N", "v_open", "gamma", "mean_thrust", "c_s",
-                       "c_s_over_v_open", "tau", "computed_now", "seconds", "file"]
+                       "c_s_over_v_open", "tau", "computed_now", "seconds",
+                       "stack_as_in_the_bags", "file"]
 
 
 def calibration_table(records: list[CalibrationRecord]) -> str:
     rows = [[r.gait, r.n_modules, f"{r.model.v_open:.4g}", f"{r.model.gamma:.4g}",
              f"{r.model.profile.mean:.4g}", f"{r.model.c_s:.4g}",
              f"{r.model.c_s / r.model.v_open:.3f}",
-             f"{r.seconds:.1f} s" if r.computed else "cached", r.path.name] for r in records]
+             f"{r.seconds:.1f} s" if r.computed else "cached", r.matches, r.path.name]
+            for r in records]
     return markdown_table(["gait", "N", "v_open (m/s)", "gamma (N s/m)", "mean thrust (N)",
-                           "C_s (m/s)", "C_s / v_open", "calibration", "file"], rows)
+                           "C_s (m/s)", "C_s / v_open", "calibration",
+                           "stack as in the bags", "file"], rows)
 
 
 def predict_sweep(results: Results, losses: dict[tuple[str, float], Loss], periods: int,
@@ -351,7 +389,11 @@ def predict_sweep(results: Results, losses: dict[tuple[str, float], Loss], perio
         except ValueError as error:
             notes.append(f"no model for {gait} N = {n}: {error}")
             continue
-        records.append(CalibrationRecord(gait, n, path, computed, seconds, model))
+        matches, differences = sweep_match(inputs, results)
+        if differences:
+            notes.append(f"the model of {gait} N = {n} is of the stack in force now, not the "
+                         f"one the sweep's bags recorded: {'; '.join(differences)}")
+        records.append(CalibrationRecord(gait, n, path, computed, seconds, model, matches))
         for key in sorted(k for k in cells if k[0] == gait and k[2] == n):
             b = usable.get(key[:2])
             if b is not None:

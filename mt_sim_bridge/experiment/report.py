@@ -408,6 +408,14 @@ def bag_path(results: Results, trial: Trial) -> Path | None:
     return path if (path / "metadata.yaml").exists() else None
 
 
+def recorded_stack(bag: Path) -> tuple[dict, str | None]:
+    """What a trial's bag says it ran: the last ``gait_parameters`` document and the URDF
+    on ``robot_description``."""
+    from mt_robot.analysis.run import load_run
+    run = load_run(bag)
+    return (run.gait_parameters[-1][1] if run.gait_parameters else {}), run.robot_description
+
+
 def cycle_points(bag: Path, trial: Trial) -> list[CyclePoint]:
     """Every cycle of the trial's bag with an observed bac, by the bac analysis
     (``mt_robot.analysis``, the definitions of ``matter-transport analyze``)."""
