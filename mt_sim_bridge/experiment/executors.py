@@ -13,8 +13,8 @@ results do not depend on the executor, the number of jobs or the order.
 """
 from __future__ import annotations
 
-import concurrent.futures
 import multiprocessing
+import signal
 from typing import Iterable, Iterator
 
 from mt_sim_bridge.experiment.measure import run_job
@@ -27,26 +27,39 @@ Result = tuple[TrialSpec, "dict | None", "BaseException | None"]
 
 
 class LocalExecutor:
-    """``jobs`` worker processes on this machine."""
+    """``jobs`` worker processes on this machine. The workers ignore Ctrl-C: the driver
+    terminates them at once (a worker that handled it would start its next queued trial)."""
 
     def __init__(self, jobs: int):
         # pybullet prints a banner when imported: once here, not in every forked worker
         import pybullet  # noqa: F401
         self.jobs = jobs
         # fork: a worker starts in milliseconds and the parent holds no pybullet client
-        self._pool = concurrent.futures.ProcessPoolExecutor(
-            max_workers=jobs, mp_context=multiprocessing.get_context("fork"))
+        self._pool = multiprocessing.get_context("fork").Pool(jobs, initializer=_ignore_sigint)
 
     def run(self, jobs: Iterable[Job]) -> Iterator[Result]:
-        futures = {self._pool.submit(run_job, *job): job[0] for job in jobs}
-        for future in concurrent.futures.as_completed(futures):
-            error = future.exception()
-            yield futures[future], (None if error else future.result()), error
+        yield from self._pool.imap_unordered(_run_job, jobs, chunksize=1)
 
     def close(self, abandon: bool = False) -> None:
-        """Stop the workers, after the trials in flight unless ``abandon`` (after Ctrl-C,
-        which the workers got too: their bags stay partial)."""
-        self._pool.shutdown(wait=not abandon, cancel_futures=True)
+        """Stop the workers: after their trials, or at once if ``abandon`` (their bags stay
+        partial)."""
+        if abandon:
+            self._pool.terminate()
+        else:
+            self._pool.close()
+        self._pool.join()
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_job(job: Job) -> Result:
+    """A job in a worker, its error returned rather than raised (the pool goes on)."""
+    try:
+        return job[0], run_job(*job), None
+    except Exception as err:  # noqa: BLE001 - reported by the sweep, which goes on
+        return job[0], None, err
 
 
 class RayExecutor:
