@@ -75,6 +75,8 @@ def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: fl
     yaw = np.unwrap(odom.yaw)
     periods_to = {d: (None if t is None else t / period) for d, t in report.transport_times}
     loss = report.loss
+    # against the flat-ground reference only: without one (it never moved forward) none
+    ratios = report.velocity_ratios if v_open is not None else np.zeros(0)
     fields = {
         "trial_id": trial.trial_id, "gait": trial.gait, "n_modules": trial.n_modules,
         "rugosity": trial.rugosity, "seed": trial.seed, "distribution": trial.distribution,
@@ -87,10 +89,10 @@ def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: fl
         "b_hat": loss and loss.b_hat, "b_hat_low": loss and loss.low,
         "b_hat_high": loss and loss.high, "tau_u_ratio_mean": _mean(report.ratios),
         "v_open": v_open, "speed_bl_per_cycle": result.summary.bl_per_cycle,
-        "v_over_v_open_mean": _mean(report.velocity_ratios),
+        "v_over_v_open_mean": _mean(ratios),
         "lateral_drift": float(odom.y[-1]) - y0,
         "heading_change": wrap_angle(float(yaw[-1]) - float(np.interp(t0, odom.stamps, yaw))),
-        "v_over_v_open": report.velocity_ratios.tolist(),
+        "v_over_v_open": ratios.tolist(),
         "tau_u_ratio": report.ratios.tolist(),
         "periods_to": {f"{d:g}": periods_to[d] for d in trial.distances},
     })
