@@ -32,7 +32,7 @@ from rclpy.parameter import Parameter
 from mt_robot.paramfile import (ConfigError, RosArguments, parse_ros_arguments,
                                 shared_parameter_names)
 
-#: The ROS arguments :func:`run_node` started this process's node with.
+#: The ROS arguments :func:`init_ros` started this process's node with.
 _process_arguments: RosArguments | None = None
 
 #: Parameters rclpy declares on every node itself, and prefixes of those it declares on
@@ -209,7 +209,7 @@ def refuse_unknown_parameters(node: Node) -> None:
     """Raise :class:`StartupError` when ``node`` was given a parameter it does not declare
     (see the module docstring for ``/**`` keys). Call it once every parameter is declared;
     :func:`run_node` does after building the node, and a node that makes something (a bag
-    folder) calls it before. ROS arguments: those :func:`run_node` was given, or sys.argv."""
+    folder) calls it before. ROS arguments: those :func:`init_ros` was given, or sys.argv."""
     if getattr(node, "_mt_names_checked", False):
         return
     node._mt_names_checked = True
@@ -241,11 +241,8 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None = 
     exit code: 0 after a clean stop (or the node's ``exit_code`` attribute), 2 after a
     start-up error (one line on stderr: bad parameter, unreadable params file, bad ROS
     argument)."""
-    global _process_arguments
-    _process_arguments = parse_ros_arguments(sys.argv if args is None else args)
     node = None
     try:
-        _process_arguments.check_files()
         init_ros(args)
         node = make_node()
         refuse_unknown_parameters(node)
@@ -266,9 +263,15 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None = 
 
 
 def init_ros(args: list[str] | None) -> None:
-    """``rclpy.init``, with rcl's refusal of a ROS argument (bad remap, namespace, params
-    file) as a :class:`StartupError` of one line, without rcl's source locations."""
+    """``rclpy.init`` for a node's process: remembers its ROS arguments (for
+    :func:`refuse_unknown_parameters`), and turns an unreadable params file or rcl's refusal
+    of a ROS argument (bad remap, namespace) into a :class:`StartupError` of one line,
+    without rcl's source locations. A node with a ``main`` of its own calls this instead of
+    ``rclpy.init``."""
     from rclpy._rclpy_pybind11 import RCLError
+    global _process_arguments
+    _process_arguments = parse_ros_arguments(sys.argv if args is None else args)
+    _process_arguments.check_files()
     try:
         rclpy.init(args=args)
     except RCLError as err:
