@@ -287,3 +287,11 @@ def test_the_search_stops_at_the_size_limits(monkeypatch):
     found = quantities.minimal_legs(TransportModel(), 0.9, 10.0, 0.01, 0.99, 100,
                                     max_legs=256)
     assert found.periods == 10 and found.searched == 4 and found.legs is None
+
+
+def test_fig3_past_the_limits_is_refused_with_one_line(tmp_path, capsys):
+    assert run(["fig3", "--out", str(tmp_path / "fig3"), "--trials", "1000000000"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("matter-transport model fig3: --trials 1000000000 is too large for "
+                          "one of its panels: n_trials = 10000000000 is not allowed")
+    assert err.count("\n") == 1

@@ -126,10 +126,14 @@ def run(args: argparse.Namespace) -> int:
         option = "--calibration" if args.calibration else "--thrust-csv"
         print(f"matter-transport model: {option}: {error}", file=sys.stderr)
         return 2
-    return COMMANDS[args.model_command](model, args)
+    try:
+        return COMMANDS[args.model_command](model, args)
+    except ValueError as error:  # a size limit one of fig3's panels passes
+        return _refuse(args.model_command, f"--trials {args.trials} is too large for one of "
+                                           f"its panels: {error}")
 
 
-def _refuse(command: str, error: ValueError) -> int:
+def _refuse(command: str, error: ValueError | str) -> int:
     print(f"matter-transport model {command}: {error}", file=sys.stderr)
     return 2
 
