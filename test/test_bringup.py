@@ -199,6 +199,17 @@ def test_nodes_stopped_by_bringup_are_not_failures(tmp_path, capsys):
     assert supervisor._report(("gait_node", 1), {"gait_node": 1, "sim_bridge_node": -9}) == 1
 
 
+def test_hardware_plan_starts_the_driver_before_the_gait():
+    launches = plan_launches(config_file("matter_transport.yaml"), sim=False, can=True,
+                             record=None, periods=None, n_modules=None, namespace="")
+    assert [launch.name for launch in launches] == ["can_driver_node", "gait_node"]
+    assert launches[0].overrides == {"autostart": True}
+    assert launches[1].overrides == {}
+    with pytest.raises(ConfigError, match="--sim and --can exclude each other"):
+        plan_launches(config_file("matter_transport.yaml"), sim=True, can=True, record=None,
+                      periods=None, n_modules=None, namespace="")
+
+
 def test_periods_need_the_simulator():
     with pytest.raises(ConfigError, match="--periods needs --sim"):
         plan_launches(config_file("matter_transport.yaml"), sim=False, record=None,
