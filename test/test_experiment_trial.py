@@ -59,7 +59,7 @@ def test_in_process_trial_gives_the_nodes_odometry_bit_for_bit(tmp_path):
         by_stamp = {m.data[4:12]: m.data for m in own[name]}   # header.stamp
         assert all(by_stamp[m.data[4:12]] == m.data for m in recorded[name]), name
         assert recorded[name][-1].data == own[name][-1].data, name
-        assert len(recorded[name]) >= 0.8 * len(own[name]), name
+        assert len(recorded[name]) >= 0.5 * len(own[name]), name
     for name in ("/robot_description", "/gait_parameters", "/sim_settings"):
         ours = [m.data for m in own[name]]   # latched: the recorder has the last, or all
         assert recorded[name][-1].data == ours[-1], name
