@@ -238,7 +238,7 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
         gait.publish_parameters(0)
         bag.write("/sim_settings", string_message(
             settings_document(config, session.terrain, robot)), 0)
-        watch = _Watch(trial, stack, session)
+        watch = _Watch(trial, stack.config.terrain.extent, session)
 
         def publish_state() -> None:
             for name, data in zip(("/joint_states", "/contacts/measured", "/odom"),
@@ -248,12 +248,13 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
         publish_state()
         while not session.finished():
             if session.command_due():   # the bridge holds the clock until the tick's command
+                starting = gait.start_ns is None
                 commands.accept_serialized(gait.tick(session.time_ns))
-                if watch.start_ns is None and gait.start_ns is not None:
-                    watch.gait_started(gait.start_ns)
+                if starting and gait.start_ns is not None:   # as the bridge on gait_parameters
+                    session.trial.set_steady_from(gait.start_ns * 1e-9 + stack.gait.ramp_time)
             if session.advance(commands.command):
                 publish_state()
-                if watch.sample(session):
+                if watch.sample(session, gait.start_ns):
                     break
         if session.command_due():   # gait_node sees the last clock value too
             gait.tick(session.time_ns)
@@ -269,32 +270,27 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
 
 
 class _Watch:
-    """Feeds the outcome monitor from the gait's start, with the start position the
-    analysis takes (odometry interpolated at the gait's start time)."""
+    """Feeds the outcome monitor with the state samples from the gait's start; the
+    distance counts from the start position the analysis takes (the odometry interpolated
+    at the gait's start time). The period cap is the session's ``max_sim_time``."""
 
-    def __init__(self, trial: TrialSpec, stack: Stack, session: SimSession):
-        self.extent = stack.config.terrain.extent
+    def __init__(self, trial: TrialSpec, extent, session: SimSession):
+        self.extent = extent
         self.distance = None if trial.reference else max(trial.distances)
-        self.ramp = stack.gait.ramp_time
-        self.start_ns: int | None = None
         self.monitor: OutcomeMonitor | None = None
         self.outcome: str | None = None
         self._previous = (session.time_ns, session.world.base_xy()[0])
 
-    def gait_started(self, start_ns: int) -> None:
-        self.start_ns = start_ns
-
-    def sample(self, session: SimSession) -> bool:
-        """Feed a state sample; True once the trial has an outcome."""
+    def sample(self, session: SimSession, start_ns: int | None) -> bool:
+        """Feed the state sample just published (``start_ns``: the gait's start, None
+        before it); True once the trial has an outcome."""
         x, y = session.world.base_xy()
         now = session.time_ns
-        if self.start_ns is None:
+        if start_ns is None:
             self._previous = (now, x)
             return False
         if self.monitor is None:
-            session.trial.set_steady_from(self.start_ns * 1e-9 + self.ramp)
-            x0 = float(np.interp(self.start_ns, [self._previous[0], now],
-                                 [self._previous[1], x]))
+            x0 = float(np.interp(start_ns, [self._previous[0], now], [self._previous[1], x]))
             self.monitor = OutcomeMonitor(self.extent, self.distance, None, x0)
         self.outcome = self.monitor.update(now * 1e-9, x, y, session.world.module_up_z())
         return self.outcome is not None
