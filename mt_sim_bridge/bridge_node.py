@@ -51,8 +51,6 @@ from mt_sim_bridge.commands import BadCommand, CommandFilter, Throttle  # noqa: 
 from mt_sim_bridge.config import NODE_NAME, SETTINGS, config_from_values  # noqa: E402
 from mt_sim_bridge.session import SimSession  # noqa: E402
 from mt_sim_bridge.state_frames import StateFrames, settings_document  # noqa: E402
-# re-exported for test/test_sim_bridge_node.py until it imports state_frames.in_body_frame
-from mt_sim_bridge.state_frames import in_body_frame as _in_body_frame  # noqa: E402,F401
 
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
@@ -117,6 +115,10 @@ class SimBridgeNode(Node):
         self.contact_pub = self.create_publisher(JointState, "contacts/measured", 10)
         self.odom_pub = self.create_publisher(Odometry, "odom", 10)
         self._settings_pub = self.create_publisher(String, "sim_settings", LATCHED)
+        self._summary_pub = self.create_publisher(String, "trial_summary", LATCHED)
+        self._rejection = ""                # the reason of the last rejected command
+        self._reported_rejections = 0       # rejected commands in the last trial_summary
+        self._summary_throttle = Throttle(WARN_INTERVAL)
         self.create_publisher(String, "robot_description", LATCHED).publish(
             String(data=self.robot.to_urdf()))
         self.publish_settings()
@@ -223,10 +225,16 @@ class SimBridgeNode(Node):
             try:
                 self.filter.accept_serialized(data)
             except BadCommand as err:
+                self._rejection = str(err)
                 if self._warn.ready():
                     self.get_logger().warning(
                         f"rejected joint command ({self.filter.rejected} so far): {err}; "
                         "keeping the last good command")
+        # the warnings are throttled; the latched counts catch up within WARN_INTERVAL, so
+        # a recorder keeps every burst whole
+        if self.filter.rejected != self._reported_rejections \
+                and self._summary_throttle.ready():
+            self.publish_summary()
 
     def handle_reset(self, request: dict) -> None:
         """Rebuild the world with the parameters in force (physics thread)."""
@@ -250,12 +258,22 @@ class SimBridgeNode(Node):
     def flush(self) -> None:
         """Wait (up to :data:`FLUSH_TIMEOUT` s) until every subscriber has the messages
         published so far, so the last ones of a trial are not lost when the node exits."""
-        for publisher in (self.clock_pub, self.joint_pub, self.contact_pub, self.odom_pub):
+        for publisher in (self.clock_pub, self.joint_pub, self.contact_pub, self.odom_pub,
+                          self._summary_pub):
             publisher.wait_for_all_acked(Duration(seconds=FLUSH_TIMEOUT))
 
     def publish_settings(self) -> None:
         self._settings_pub.publish(String(data=settings_document(
             self.session.config, self.session.terrain, self.robot)))
+
+    def publish_summary(self) -> None:
+        """Latch the trial's figures so far (``running``) or final: its outcome, distance,
+        speed, and the rejected joint commands (count and last reason), JSON."""
+        document = self.session.summary(self.gait_period()).as_dict()
+        document.update(rejected_commands=self.filter.rejected,
+                        last_rejection=self._rejection)
+        self._reported_rejections = self.filter.rejected
+        self._summary_pub.publish(String(data=json.dumps(document)))
 
     def warn_waiting(self, waited: float) -> None:
         if self._warn.ready():
@@ -306,6 +324,7 @@ def run_loop(node: SimBridgeNode) -> None:
     session, wake, out = node.session, node.wake, Publisher(node)
     out.publish_clock(session.time_ns)
     out.publish_state()
+    node.publish_summary()
     anchor = None        # (wall, sim) pair realtime pacing follows
     wait_began = None    # wall time the clock began waiting for a command
     repeated = 0.0       # wall time /clock was last republished while waiting
@@ -323,6 +342,7 @@ def run_loop(node: SimBridgeNode) -> None:
                 anchor = gait = None
                 out.publish_clock(session.time_ns)
                 out.publish_state()
+                node.publish_summary()
             if session.finished():
                 break
             if node.paused:
@@ -364,6 +384,7 @@ def run_loop(node: SimBridgeNode) -> None:
         session.trial.add_time(time.perf_counter() - last[0], time.process_time() - last[1])
     if session.finished():
         out.publish_state()
+        node.publish_summary()
         node.get_logger().info(session.summary(node.gait_period()).line())
         node.flush()
 

@@ -11,9 +11,14 @@ from __future__ import annotations
 from mt_robot.description import RobotDescription
 from mt_sim_bridge.commands import Command, LockstepSchedule
 from mt_sim_bridge.config import SimConfig
+from mt_sim_bridge.outcome import OutcomeMonitor
 from mt_sim_bridge.terrain import Terrain
 from mt_sim_bridge.trial import TrialMeter, TrialSummary
 from mt_sim_bridge.world import World
+
+
+#: Trial outcomes of the bridge besides those of :mod:`mt_sim_bridge.outcome`.
+RUNNING, COMPLETED = "running", "completed"
 
 
 class SimSession:
@@ -56,6 +61,8 @@ class SimSession:
         base = world.base_state()
         self.trial = TrialMeter(self.robot.body_length, self.time, base.position[0],
                                 base.position[1])
+        # a trial also ends when the robot rolls over or leaves the blocks
+        self.outcome = OutcomeMonitor(terrain.spec.extent)
 
     def command_due(self) -> bool:
         """True if a command falls due at the current time: the commanding timer fires when
@@ -88,15 +95,29 @@ class SimSession:
         self.control_steps += 1
         if self.trial.needs_sample(self.time):
             self.trial.sample(self.time, *self.world.base_xy())
-        return self.control_steps % self._controls_per_publish == 0
+        publish = self.control_steps % self._controls_per_publish == 0
+        if publish:  # often enough to catch a roll-over, rarely enough to cost nothing
+            self.outcome.update(self.time, *self.world.base_xy(), self.world.module_up_z())
+        return publish
 
     def summary(self, period: float | None) -> TrialSummary:
         """The trial's figures up to now (``period``: the gait period, s, if known)."""
         self.trial.sample(self.time, *self.world.base_xy())
-        return self.trial.summary(period)
+        return self.trial.summary(period, self.trial_outcome())
+
+    def trial_outcome(self) -> str:
+        """How the trial stands: ``rolled_over`` or ``left_terrain`` (the trial ended
+        there), ``completed`` (``max_sim_time`` reached) or ``running``."""
+        if self.outcome.outcome is not None:
+            return self.outcome.outcome
+        return COMPLETED if self._time_is_up() else RUNNING
 
     def finished(self) -> bool:
-        """True once ``max_sim_time`` (if not 0) is reached."""
+        """True once the trial has ended: ``max_sim_time`` (if not 0) reached, or the robot
+        rolled over or left the terrain."""
+        return self.outcome.outcome is not None or self._time_is_up()
+
+    def _time_is_up(self) -> bool:
         limit = self.config.max_sim_time
         return limit > 0 and self.time_ns >= round(limit * 1e9)
 

@@ -12,12 +12,14 @@ the head (``base_link``) and reports
   command (or the start, when the bridge does not wait for one), pauses excluded; in
   lock-step and realtime pacing it includes the waiting;
 * the sim time per CPU second of the bridge process over the same span: what the
-  simulation costs, whatever else loads the machine.
+  simulation costs, whatever else loads the machine;
+* the outcome: how the trial ended (``completed`` at ``max_sim_time``, ``rolled_over``,
+  ``left_terrain``; ``running`` before its end).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 
 @dataclass(frozen=True)
@@ -32,16 +34,23 @@ class TrialSummary:
     real_time_factor: float
     cpu_factor: float      # sim seconds per CPU second of the bridge process
     steady_from: float     # sim time the steady part began, s
+    outcome: str           # completed, rolled_over, left_terrain or running
 
     def line(self) -> str:
         """The one-line report the bridge logs at the end of a trial."""
         cycles = "unknown gait period" if self.bl_per_cycle is None \
             else f"{self.bl_per_cycle:.4f} body lengths per cycle"
-        return (f"trial done: {self.sim_time:.3f} s sim, distance travelled "
+        return (f"trial {self.outcome}: {self.sim_time:.3f} s sim, distance travelled "
                 f"{self.distance:.4f} m along x ({self.lateral:+.4f} m along y), speed "
                 f"{self.speed:.5f} m/s = {cycles} (from t = {self.steady_from:.3f} s), "
                 f"real-time factor {self.real_time_factor:.2f} "
                 f"({self.cpu_factor:.2f} sim s per CPU s)")
+
+    def as_dict(self) -> dict:
+        """The figures as a JSON-ready dict (an infinite factor, for a trial that took no
+        time, as None)."""
+        return {name: None if isinstance(value, float) and math.isinf(value) else value
+                for name, value in asdict(self).items()}
 
 
 class TrialMeter:
@@ -79,7 +88,7 @@ class TrialMeter:
         self.wall_time += wall
         self.cpu_time += cpu
 
-    def summary(self, period: float | None) -> TrialSummary:
+    def summary(self, period: float | None, outcome: str) -> TrialSummary:
         """The figures so far; ``period`` (s) gives the speed in body lengths per cycle."""
         t, x, y = self._last
         t0, xs = self._steady_x if self._steady_x is not None else (t, x)
@@ -88,4 +97,5 @@ class TrialMeter:
         sim = t - self.start_time
         rtf = sim / self.wall_time if self.wall_time > 0 else math.inf
         cpu = sim / self.cpu_time if self.cpu_time > 0 else math.inf
-        return TrialSummary(sim, x - self.x0, y - self.y0, speed, cycles, rtf, cpu, t0)
+        return TrialSummary(sim, x - self.x0, y - self.y0, speed, cycles, rtf, cpu, t0,
+                            outcome)

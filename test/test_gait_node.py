@@ -43,8 +43,8 @@ def test_topics_names_and_rate(gait, ros_node):
     assert types["/robot_description"] == ["std_msgs/msg/String"]
     robot = load_robot(N)
     msg = commands[-1][1]
-    assert list(msg.name) == robot.joint_names and len(msg.name) == 3 * N - 1
-    assert len(msg.position) == len(msg.velocity) == 3 * N - 1
+    assert list(msg.name) == robot.joint_names and len(msg.name) == 4 * N - 2
+    assert len(msg.position) == len(msg.velocity) == 4 * N - 2
     assert list(contacts[-1][1].name) == robot.leg_names
     assert set(contacts[-1][1].position) <= {0.0, 1.0}
     wait_until(lambda: description, 10, "the latched robot_description")
@@ -110,7 +110,7 @@ def get_parameter(ros_node, name):
 @pytest.mark.parametrize("name, value, reason", [
     ("period", 50.0, "out of range"),
     ("n_modules", 6, "read-only"),
-    ("lift_amplitude", 1.2, "lift_amplitude: 1.2 rad exceeds the lift joint limit"),
+    ("lift_amplitude", 1.3, "lift_amplitude: 1.3 rad exceeds the lift joint limit"),
     ("direction", 0, "not a valid step"),
     ("duty_factor", "half", "Wrong parameter type"),
 ])
@@ -136,8 +136,8 @@ def test_good_live_change_is_published(gait, ros_node):
                               "from 1 to 16"),
     (["-p", "direction:=0"], "parameter direction = 0 is not allowed; expected one of [-1, 1]"),
     (["-p", "duty_factor:=fast"], "parameter duty_factor = 'fast' is not allowed"),
-    (["-p", "period:=2"], "parameter period = 2 is not allowed; expected a number from 0.2 to "
-                          "20.0 s (a double parameter: write 2.0, not 2)"),
+    (["-p", "period:=25"], "parameter period = 25.0 is not allowed; expected a number from "
+                           "0.2 to 20.0 s"),
     (["-p", "lift_amplitude:=1.4"], "lift_amplitude: 1.4 rad exceeds the lift joint limit"),
     (["-p", "robot_config:=/nonexistent.yaml"], "cannot read /nonexistent.yaml"),
 ])

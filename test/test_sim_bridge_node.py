@@ -3,6 +3,7 @@
 The lock-step trial runs gait_node and sim_bridge_node as the bring-up does (sim time,
 bridge ends the trial at max_sim_time); a second identical run must give the same odometry.
 """
+import json
 import math
 import re
 import signal
@@ -11,6 +12,7 @@ import numpy as np
 import pytest
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rclpy.duration import Duration
 from rcl_interfaces.srv import SetParameters
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -41,6 +43,7 @@ def run_lockstep_trial() -> dict:
             ("measured", "contacts/measured", JointState),
             ("intended", "contacts/intended", JointState), ("odom", "odom", Odometry))}
         seen["settings"] = observer.collect("sim_settings", String, LATCHED)
+        seen["summary"] = observer.collect("trial_summary", String, LATCHED)
         seen["description"] = observer.collect("robot_description", String, LATCHED)
         # The bridge is paused at t = 0 until the observer has matched gait_node (its latched
         # gait_parameters arrived), so the trial, which may take only a second, is seen whole.
@@ -58,7 +61,8 @@ def run_lockstep_trial() -> dict:
                 code = bridge.wait(timeout=240)   # lock-step slows down with the load
                 seen["gait_output"] = gait.output()
             seen["bridge_code"], seen["bridge_output"] = code, bridge.output()
-        wait_until(lambda: seen["settings"] and seen["description"], 10, "latched topics")
+        wait_until(lambda: seen["settings"] and seen["description"] and seen["summary"]
+                   and '"completed"' in seen["summary"][-1][1].data, 10, "latched topics")
         return seen
     finally:
         observer.close()
@@ -71,13 +75,17 @@ def trial():
 
 def test_trial_ends_at_max_sim_time_with_a_summary(trial):
     assert trial["bridge_code"] == 0, trial["bridge_output"]
-    summary = re.search(r"trial done: ([\d.]+) s sim, distance travelled ([-\d.]+) m.*= "
+    summary = re.search(r"trial completed: ([\d.]+) s sim, distance travelled ([-\d.]+) m.*= "
                         r"([-\d.]+) body lengths per cycle.*real-time factor ([\d.]+)",
                         trial["bridge_output"])
     assert summary, trial["bridge_output"]
     sim, distance, per_cycle, rtf = map(float, summary.groups())
     assert sim == pytest.approx(TRIAL)
-    assert distance > 0.05 and 0.1 < per_cycle < 0.5 and rtf > 0.5
+    assert distance > 0.3 and 0.3 < per_cycle < 1.0 and rtf > 0.5
+    latched = json.loads(trial["summary"][-1][1].data)
+    assert latched["outcome"] == "completed" and latched["sim_time"] == pytest.approx(TRIAL)
+    assert latched["distance"] == pytest.approx(distance, abs=1e-4)
+    assert latched["rejected_commands"] == 0
 
 
 def test_clock_advances_to_the_end_of_the_trial(trial):
@@ -158,7 +166,8 @@ def test_lockstep_runs_are_reproducible(trial):
     assert common[-1] == round(TRIAL * 1e9)
     worst = max(np.abs(first[t] - second[t]).max() for t in common)
     assert worst <= 1e-9, worst
-    assert np.abs(first[common[-1]][:2]).max() > 0.05    # it did move
+    x, y = first[common[-1]][:2]
+    assert x > 0.3 and abs(y) < x / 2                      # it walked forward
 
 
 def set_parameters(observer, **values):
@@ -176,6 +185,7 @@ def test_bad_commands_services_and_live_parameters(ros_node):
     clock = ros_node.collect("/clock", Clock, 10)
     states = ros_node.collect("joint_states", JointState, 10)
     settings = ros_node.collect("sim_settings", String, LATCHED)
+    summary = ros_node.collect("trial_summary", String, LATCHED)
     odom = ros_node.collect("odom", Odometry, 10)
     publisher = ros_node.node.create_publisher(JointState, "joint_commands", 10)
     names = ["leg_0_left_lift", "leg_0_right_lift", "body_0_yaw", "leg_1_left_lift",
@@ -194,7 +204,13 @@ def test_bad_commands_services_and_live_parameters(ros_node):
                     JointState(name=names[:2], position=[0.1]),
                     JointState(name=names[:1], position=[math.nan])):
             publisher.publish(bad)
+        # acknowledged by the bridge's (reliable) subscription: none is lost under load
+        assert publisher.wait_for_all_acked(Duration(seconds=10))
         wait_until(lambda: "rejected joint command" in bridge.output(), 10, "the warning")
+        wait_until(lambda: summary and json.loads(summary[-1][1].data)["rejected_commands"]
+                   == 3, 10, "the whole burst counted in trial_summary")
+        assert json.loads(summary[-1][1].data)["last_rejection"] == \
+            "a position or velocity is not finite"      # the NaN, sent last
         assert now() <= 12_500_000      # wait_for_commander: held at the first command tick
         target = [0.3 if "lift" in name else 0.0 for name in names]
         publisher.publish(JointState(name=names, position=target))
@@ -240,8 +256,8 @@ def test_bad_start_up_parameters_exit_with_one_line(override, message):
 
 
 def test_odometry_twist_is_rotated_into_base_link():
-    """``_in_body_frame`` against the rotation of an axis and angle (Rodrigues' formula)."""
-    from mt_sim_bridge.bridge_node import _in_body_frame
+    """``in_body_frame`` against the rotation of an axis and angle (Rodrigues' formula)."""
+    from mt_sim_bridge.state_frames import in_body_frame
     rng = np.random.default_rng(7)
     for _ in range(20):
         axis = rng.normal(size=3)
@@ -252,8 +268,8 @@ def test_odometry_twist_is_rotated_into_base_link():
                           [-axis[1], axis[0], 0]])
         rotation = np.eye(3) + np.sin(angle) * cross + (1 - np.cos(angle)) * cross @ cross
         vector = rng.normal(size=3)
-        np.testing.assert_allclose(_in_body_frame(quaternion, vector.tolist()),
+        np.testing.assert_allclose(in_body_frame(quaternion, vector.tolist()),
                                    rotation.T @ vector, atol=1e-12)
     yawed_left = [0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)]   # heading +y
-    np.testing.assert_allclose(_in_body_frame(yawed_left, [0.0, 1.0, 0.0]), [1.0, 0.0, 0.0],
+    np.testing.assert_allclose(in_body_frame(yawed_left, [0.0, 1.0, 0.0]), [1.0, 0.0, 0.0],
                                atol=1e-12)

@@ -108,14 +108,14 @@ def test_trial_meter_measures_the_steady_part():
         x = 0.0 if t <= 1.0 else 0.06 * (t - 1.0)   # still during the ramp, then 6 cm/s
         meter.sample(t, x, 0.001 * t)
         meter.add_time(0.001, 0.0005)
-    summary = meter.summary(period=2.0)
+    summary = meter.summary(period=2.0, outcome="completed")
     assert summary.distance == pytest.approx(0.18)
     assert summary.speed == pytest.approx(0.06)
     assert summary.bl_per_cycle == pytest.approx(0.06 * 2.0 / 0.3)
     assert summary.real_time_factor == pytest.approx(10.0)
     assert summary.cpu_factor == pytest.approx(20.0)
     assert "0.4000 body lengths per cycle" in summary.line()
-    assert meter.summary(period=None).bl_per_cycle is None
+    assert meter.summary(period=None, outcome="running").bl_per_cycle is None
 
 
 def test_serialized_commands_are_decoded_checked_and_merged():
