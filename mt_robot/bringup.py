@@ -35,6 +35,7 @@ from mt_robot.description import MAX_MODULES, MIN_MODULES
 from mt_robot.paramfile import (ConfigError, is_shared_section, node_parameters,
                                 params_sections, section_node_name)
 from mt_robot.paths import PACKAGE, config_file
+from mt_robot.stack import NODE_NAMES, node_parameter_names
 
 #: How long a node may take to stop after SIGINT before it gets SIGTERM, then SIGKILL.
 STOP_TIMEOUT = 10.0
@@ -119,9 +120,9 @@ def plan_launches(params: Path, sim: bool, record: Path | None, periods: int | N
     for launch in launches:
         if sim:
             launch.overrides["use_sim_time"] = True
-        if n_modules is not None and launch.name != "recorder_node":
+        if n_modules is not None and "n_modules" in node_parameter_names(launch.name):
             launch.overrides["n_modules"] = n_modules
-        launch.ros_args = ["--ros-args", *common, *launch.ros_args]
+        launch.ros_args = ["--ros-args", *common]
     return launches
 
 
@@ -146,7 +147,6 @@ def check_params_file(params: Path, started: list[str]) -> None:
     configures every mode (the stack's own has a can_driver_node section used with
     ``--can`` only)."""
     from mt_robot.node_support import unknown_parameter_error
-    from mt_robot.stack import NODE_NAMES, node_parameter_names
     sections = params_sections(params)
     robot = _robot_of(params)
     shared = set()
