@@ -148,3 +148,48 @@ def test_bad_ros_arguments_give_one_line_and_exit_2(tmp_path, args, message):
     assert code == 2
     assert message in output and "Traceback" not in output
     assert " at /" not in output.splitlines()[-1]
+
+
+def test_ros2_param_set_with_an_integer_over_the_parameter_service():
+    """What ``ros2 param set /tiny period 3`` sends: an INTEGER value to the node's
+    set_parameters service, served by an executor like any node's."""
+    import threading
+
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.executors import SingleThreadedExecutor
+
+    from test_support.ros import wait_until
+
+    context = Context()
+    rclpy.init(context=context)
+    node = Node("tiny", context=context)
+    declare_parameters(node, TINY)
+    client_node = Node("setter", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    executor.add_node(client_node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        client = client_node.create_client(SetParameters, "/tiny/set_parameters")
+        assert client.wait_for_service(timeout_sec=20)
+        request = SetParameters.Request(parameters=[
+            ParameterMsg(name="period", value=ParameterValue(
+                type=ParameterType.PARAMETER_INTEGER, integer_value=3)),
+            ParameterMsg(name="pacing", value=ParameterValue(
+                type=ParameterType.PARAMETER_STRING, string_value="slow"))])
+        future = client.call_async(request)
+        wait_until(future.done, 20, "the set_parameters response")
+        period, pacing = future.result().results
+        assert period.successful, period.reason
+        assert node.get_parameter("period").value == 3.0
+        assert not pacing.successful and "expected one of fast, realtime, lockstep" in \
+            pacing.reason
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        client_node.destroy_node()
+        rclpy.shutdown(context=context)
+        spinner.join(timeout=2.0)
