@@ -30,7 +30,8 @@ def node_parameters(node: str, robot: RobotDescription | None = None
     (default: the installed robot with its default N)."""
     module = importlib.import_module(NODE_MODULES[node])
     if node == "can_driver_node":
-        return (*module.ROBOT_PARAMETERS, *module.driver_parameters(robot or load_robot(DEFAULT_MODULES)))
+        robot = robot or load_robot(DEFAULT_MODULES)
+        return (*module.ROBOT_PARAMETERS, *module.driver_parameters(robot))
     return module.PARAMETERS
 
 

@@ -90,7 +90,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def make_out_dir(out: Path) -> None:
-    """Create the report folder; ValueError naming --out if it cannot be made (a file is in the way, no such parent, no permission)."""
+    """Create the report folder; ValueError naming --out if it cannot be made (a file is
+    in the way, no such parent, no permission)."""
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
