@@ -2,10 +2,13 @@
 
 :func:`mt_robot.analysis.run.load_run` decodes every message of a bag with rosbags, which
 costs a trial about as much as a fifth of its physics. A trial knows its messages as it
-writes them, so :class:`RunCollector` keeps the same arrays from the same serialized bytes
-(decoded by :class:`mt_robot.wire.JointStateReader` and the Odometry layout) and builds the
+writes them, so :class:`RunCollector` keeps their serialized bytes and builds from them the
 :class:`~mt_robot.analysis.run.RunData` that ``load_run`` would return for the finished bag;
-``test_experiment_trial`` checks that both give the same figures.
+``test_experiment_trial`` checks that both are the same. The JointStates of one topic come
+from one pre-serialized frame (:class:`mt_robot.wire.JointStateFrames`): the same layout
+and length, only the stamp and values differ, so each topic is decoded at once as a table
+of bytes, with the offsets :class:`mt_robot.wire.JointStateReader` finds in its first
+message.
 """
 from __future__ import annotations
 
@@ -34,8 +37,6 @@ class RunCollector:
     def __init__(self, topics: dict[str, str]):
         self.topics = dict(topics)           # name -> type
         self.count = 0
-        # one reader per topic: a reader decodes the names only when they change
-        self._readers = {name: JointStateReader() for name in JOINT_TOPICS}
         self._joints: dict[str, list] = {kind: [] for kind in JOINT_TOPICS.values()}
         self._odom: list[tuple] = []
         self._documents: dict[str, list] = {kind: [] for kind in DOCUMENT_TOPICS.values()}
@@ -44,10 +45,7 @@ class RunCollector:
     def add(self, name: str, data: bytes, log_time: int) -> None:
         self.count += 1
         if name in JOINT_TOPICS:
-            msg = self._readers[name].read(data)
-            # the arrays are read-only views of the (immutable) message bytes: no copy
-            self._joints[JOINT_TOPICS[name]].append(
-                (msg.stamp_ns, log_time, msg.names, msg.position, msg.effort))
+            self._joints[JOINT_TOPICS[name]].append((data, log_time))
         elif name == ODOM:
             self._odom.append(odometry_pose(data))
         elif name in DOCUMENT_TOPICS:
@@ -89,27 +87,34 @@ def odometry_pose(data: bytes) -> tuple[int, float, float, float]:
     return sec * 1_000_000_000 + nanosec, x, y, yaw
 
 
-def _joint_series(rows: list[tuple]) -> JointSeries | None:
-    """load_run's JointSeries of rows that all name the same joints in the same order (a
-    trial's messages of one topic come from one pre-serialized frame), NaN where a field
-    is empty."""
-    if not rows:
+def _joint_series(messages: list[tuple[bytes, int]]) -> JointSeries | None:
+    """load_run's JointSeries of ``(serialized JointState, log time)`` messages of one frame
+    (same layout and length), NaN where a field is empty, sorted by stamp."""
+    if not messages:
         return None
-    rows = sorted(rows, key=lambda row: row[0])
-    names = rows[0][2]
-    return JointSeries(np.array([row[0] for row in rows], dtype=np.int64), names,
-                       _columns([row[3] for row in rows], len(names)),
-                       _columns([row[4] for row in rows], len(names)),
-                       np.array([row[1] for row in rows], dtype=np.int64))
+    first = JointStateReader().read(messages[0][0])
+    table = np.frombuffer(b"".join(data for data, _ in messages), np.uint8).reshape(
+        len(messages), -1)
+    base = np.frombuffer(messages[0][0], np.uint8).__array_interface__["data"][0]
+    stamps = _field(table, 4, "<i4", 1)[:, 0].astype(np.int64) * 1_000_000_000 \
+        + _field(table, 8, "<u4", 1)[:, 0]
+    width = len(first.names)
+
+    def column(values: np.ndarray) -> np.ndarray:
+        if not len(values):
+            return np.full((len(messages), width), np.nan)
+        return _field(table, values.__array_interface__["data"][0] - base, "<f8", width)
+
+    order = np.argsort(stamps, kind="stable")
+    log_times = np.array([log_time for _, log_time in messages], dtype=np.int64)
+    return JointSeries(stamps[order], first.names, column(first.position)[order],
+                       column(first.effort)[order], log_times[order])
 
 
-def _columns(arrays: list[np.ndarray], width: int) -> np.ndarray:
-    """One row per message: its values, or NaN when the message left the field empty."""
-    table = np.full((len(arrays), width), np.nan)
-    filled = [k for k, values in enumerate(arrays) if len(values)]
-    if filled:
-        table[filled] = np.array([arrays[k] for k in filled])
-    return table
+def _field(table: np.ndarray, offset: int, dtype: str, count: int) -> np.ndarray:
+    """``count`` values of ``dtype`` at byte ``offset`` of every row of ``table``."""
+    size = np.dtype(dtype).itemsize * count
+    return np.ascontiguousarray(table[:, offset:offset + size]).view(dtype)
 
 
 def _text(data: bytes) -> str:
