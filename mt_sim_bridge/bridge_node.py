@@ -77,7 +77,8 @@ PARAMETERS = (
     *robot_parameters(),
     *(ParamSpec(s.name, s.default, s.description + ("" if s.applies != "reset" else
                                                     " (applied at the next ~/reset)"),
-                s.unit, s.low, s.high, read_only=s.applies == "fixed") for s in SETTINGS),
+                s.unit, s.low, s.high, read_only=s.applies == "fixed", choices=s.choices)
+      for s in SETTINGS),
 )
 SETTING_NAMES = tuple(s.name for s in SETTINGS)
 IMMEDIATE = tuple(s.name for s in SETTINGS if s.applies == "now")

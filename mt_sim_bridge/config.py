@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from mt_robot.paramfile import ConfigError, node_parameters
 from mt_sim_bridge.terrain import DISTRIBUTIONS, SettingError, Terrain, TerrainSpec
@@ -186,8 +186,9 @@ def _check_setting(setting: Setting, value: Any) -> None:
         ok = isinstance(value, str) and (not setting.choices or value in setting.choices)
         allowed = f"one of {list(setting.choices)}" if setting.choices else "a string"
     elif isinstance(default, list):
-        ok = isinstance(value, (list, tuple)) and len(value) == 4 and all(
-            _is_number(x) for x in value)
+        # any sequence of numbers: rclpy hands a live double-array change as array('d')
+        ok = isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 4 \
+            and all(_is_number(x) for x in value)
         allowed = "a list of 4 numbers [x_min, x_max, y_min, y_max]"
     elif isinstance(default, int):
         ok = isinstance(value, int) and not isinstance(value, bool) \

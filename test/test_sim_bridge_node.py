@@ -172,6 +172,9 @@ def test_lockstep_runs_are_reproducible(trial):
 
 def set_parameters(observer, **values):
     def value(v):
+        if isinstance(v, list):
+            return ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                                  double_array_value=v)
         if isinstance(v, float):
             return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)
         return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=v)
@@ -232,10 +235,13 @@ def test_bad_commands_services_and_live_parameters(ros_node):
         assert not refused[0].successful and "friction" in refused[0].reason
         assert all(r.successful for r in set_parameters(ros_node, rugosity=0.32,
                                                         terrain_seed=5))
+        assert all(r.successful for r in set_parameters(   # rclpy hands it as array('d')
+            ros_node, terrain_extent=[-1.3, 3.0, -0.8, 0.8]))
         before = now()
         response = ros_node.call(Trigger, "/sim_bridge_node/reset", Trigger.Request())
         assert response.success and "R_g = 0.32" in response.message
         wait_until(lambda: '"rugosity": 0.32' in settings[-1][1].data, 5, "new sim_settings")
+        assert '"extent": [-1.3, 3.0, -0.8, 0.8]' in settings[-1][1].data
         assert now() >= before                                  # sim time is monotonic
         wait_until(lambda: stamp_ns(odom[-1][1]) > before, 5, "odometry after the reset")
         assert abs(odom[-1][1].pose.pose.position.x) < 0.01

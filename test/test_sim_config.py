@@ -160,3 +160,14 @@ def test_bench_sim_verdict_names_the_sizes_that_miss_the_ratio(capsys):
     assert lines[1] == "N = 8 real-time factor 5.42 (target >= 10.0): NOT met"
     print_verdict(rows[1:])
     assert capsys.readouterr().out.splitlines()[0].endswith("for every N): met")
+
+
+def test_array_parameters_as_rclpy_hands_them_live():
+    """A live change of a double-array parameter arrives as array('d'), not a list."""
+    from array import array
+    config = config_from_values({**defaults(), "terrain_extent": array("d", [-1.3, 3.0, -0.8,
+                                                                             0.8]),
+                                 "start_pad": array("d", [-1.3, 0.2, -0.3, 0.3])})
+    assert config.terrain.extent == (-1.3, 3.0, -0.8, 0.8)
+    with pytest.raises(SettingError, match="terrain_extent"):
+        config_from_values({**defaults(), "terrain_extent": "-1, 3, -1, 1"})
