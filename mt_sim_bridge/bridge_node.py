@@ -45,7 +45,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 from mt_robot.description import load_robot  # noqa: E402
 from mt_robot.direct_take import MessageWaiter, TakenByOwner, no_callback, take_serialized  # noqa: E402,E501
 from mt_robot.node_support import (ParamSpec, StartupError, declare_parameters,  # noqa: E402
-                                   robot_parameters)
+                                   init_ros, refuse_unknown_parameters, robot_parameters)
 from mt_robot.paramfile import ConfigError  # noqa: E402
 from mt_sim_bridge.commands import BadCommand, CommandFilter, Throttle  # noqa: E402
 from mt_sim_bridge.config import NODE_NAME, SETTINGS, config_from_values  # noqa: E402
@@ -421,11 +421,13 @@ def _pace_realtime(anchor: tuple[float, float] | None, sim_time: float):
 def main(args: list[str] | None = None) -> int:
     """Run the bridge: exit code 0 after a finished trial or Ctrl-C, 2 after a start-up
     error (one line on stderr), 1 if the simulation failed."""
-    rclpy.init(args=args)
+    from rclpy._rclpy_pybind11 import RCLError
     node = None
     spinner = None
     try:
+        init_ros(args)
         node = SimBridgeNode()
+        refuse_unknown_parameters(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         spinner = threading.Thread(target=_spin, args=(executor,), daemon=True)
@@ -436,6 +438,11 @@ def main(args: list[str] | None = None) -> int:
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # Ctrl-C / SIGTERM shut the context down while the physics loop was publishing
+        # ("publisher's context is invalid"): a clean stop. Anything else is a failure.
+        if node is None or node.context.ok():
+            raise
     finally:
         if node is not None:
             node.session.close()

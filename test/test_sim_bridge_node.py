@@ -279,3 +279,18 @@ def test_odometry_twist_is_rotated_into_base_link():
     yawed_left = [0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)]   # heading +y
     np.testing.assert_allclose(in_body_frame(yawed_left, [0.0, 1.0, 0.0]), [1.0, 0.0, 0.0],
                                atol=1e-12)
+
+
+def test_a_signal_while_the_physics_loop_publishes_is_a_clean_stop(ros_node):
+    """Ctrl-C lands while the loop publishes (realtime, no commander to wait for): the
+    bridge exits 0 every time, not with "publisher's context is invalid" (it did in 9 of 13
+    runs of 4-6 s; the old code here failed 1 run in 4)."""
+    clock = ros_node.collect("/clock", Clock, 10)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGINT, signal.SIGINT):
+        clock.clear()
+        with NodeProcess("sim_bridge_node", "--ros-args", "-p", "pacing:=realtime",
+                         "-p", "wait_for_commander:=false") as bridge:
+            wait_until(lambda: len(clock) > 300, 30, "2 s of the running clock")
+            code = bridge.stop(sig)
+            assert code == 0, bridge.output()
+            assert "Traceback" not in bridge.output(), bridge.output()
