@@ -54,9 +54,12 @@ def run(args: argparse.Namespace) -> int:
             import ray  # noqa: F401
         except ImportError:
             return _refuse("--executor ray needs Ray: pip install 'matter_transport[ray]'")
+    try:
+        executor = make_executor(args.executor, args.jobs, args.address)
+    except ConnectionError as err:   # Ray: no cluster at --address
+        return _refuse(f"--address {args.address}: {' '.join(str(err).split())}")
     print(f"{PROGRAM}: spec {spec.name!r} (hash {spec.hash()}): "
           f"{len(spec.grid())} trials into {args.out}", flush=True)
-    executor = make_executor(args.executor, args.jobs, args.address)
     bar = _ProgressBar()
     try:
         summary = run_sweep(spec, results, executor,
