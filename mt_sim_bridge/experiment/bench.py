@@ -5,12 +5,13 @@ On a fixed small sweep (:data:`BENCH_TRIALS` trials of N = 3 on R_g = 0.17, seed
 the stack's default gait, :data:`PERIODS` gait periods after the start ramp, no early
 arrival) it measures, with medians over ``--runs``:
 
-* **trial against raw**, for N = 3 and 8: one in-process trial as a sweep runs it (simulation with the
-  lock-step order of the nodes, its bag, the analysis of the bag, the row), and the world
-  stepped through the same command sequence with nothing else: no bag, no session, no
-  monitor, no analysis. Both build their world from scratch; the raw loop's final head
-  position is checked against the trial's odometry (the same trajectory). The simulation
-  alone (without the analysis) is shown too. Target: raw / trial >= 0.9.
+* **trial against raw**, for N = 3 and 8: one in-process trial as a sweep runs it
+  (simulation in the lock-step order of the nodes, its bag, the analysis, the row), and
+  the world stepped through the same command sequence with nothing else: no bag, no
+  session, no monitor, no analysis. Both build their world from scratch; the raw loop's
+  final head position is checked against the trial's odometry (the same trajectory). The
+  simulation alone (without the analysis) is shown too. Wall and CPU seconds of this
+  process. Target: raw / trial >= 0.9.
 * **jobs**: the sweep's trials on the local executor with 1 and with 2 worker processes;
   trials per minute with the machine's cores, and the speed-up of 2 jobs over 1.
   Target: >= 1.7.

@@ -7,9 +7,9 @@ results do not depend on the executor, the number of jobs or the order.
 
 * :class:`LocalExecutor`: a pool of ``jobs`` worker processes (one trial at a time each).
 * :class:`RayExecutor`: one Ray task per trial (1 CPU each) on the cluster at ``address``,
-  or on a local Ray instance of ``jobs`` CPUs without one (bound to 127.0.0.1). Workers write bags straight to
-  ``out``, which must therefore be the same path on every node (a shared filesystem); the
-  rows come back to the driver, which alone writes the tables.
+  or on a local Ray instance of ``jobs`` CPUs without one (bound to 127.0.0.1). Workers
+  write bags straight to ``out``, which must therefore be the same path on every node (a
+  shared filesystem); the rows come back to the driver, which alone writes the tables.
 """
 from __future__ import annotations
 
@@ -33,9 +33,9 @@ class LocalExecutor:
     def __init__(self, jobs: int):
         # pybullet prints a banner when imported: once here, not in every forked worker
         import pybullet  # noqa: F401
-        self.jobs = jobs
         # fork: a worker starts in milliseconds and the parent holds no pybullet client
-        self._pool = multiprocessing.get_context("fork").Pool(jobs, initializer=_ignore_sigint)
+        self._pool = multiprocessing.get_context("fork").Pool(jobs,
+                                                              initializer=_ignore_sigint)
 
     def run(self, jobs: Iterable[Job]) -> Iterator[Result]:
         yield from self._pool.imap_unordered(_run_job, jobs, chunksize=1)

@@ -4,8 +4,9 @@
 Every figure of a results row (the results schema in README.md, "Experiments") is
 computed by :func:`mt_robot.analysis.report.analyze` from what it reads of the bag the
 trial wrote (collected as the bag was written: :mod:`mt_sim_bridge.experiment.run_data`):
-the bacs, b-hat, tau_u / tau, the cycles and v / v_open, the transport times T_[D]. Positions at the gait's start are the
-odometry interpolated at its start time, as the analysis takes them.
+the bacs, b-hat, tau_u / tau, the cycles and v / v_open, the transport times T_[D].
+Positions at the gait's start are the odometry interpolated at its start time, as the
+analysis takes them.
 """
 from __future__ import annotations
 
