@@ -95,7 +95,7 @@ class GaitNode(Node):
         # The runner is shared by the tick thread and the executor's callbacks.
         self._lock = threading.Lock()
         self._ticker = ClockTicker(self, round(1e9 / values["rate_hz"]), self._tick,
-                                   self._on_tick_error)
+                                   self._on_tick_error, self._on_time_jump)
 
     def destroy_node(self) -> None:
         self._ticker.stop()
@@ -108,6 +108,19 @@ class GaitNode(Node):
         self.get_logger().fatal(f"gait tick failed: {err!r}; shutting down")
         self.exit_code = 1
         rclpy.try_shutdown(context=self.context)
+
+    def _on_time_jump(self, old_ns: int, new_ns: int) -> None:
+        """Sim time went back (a restarted simulator): the gait's clock times are void, so
+        start it again from rest on the new clock, as at start-up if it was running."""
+        with self._lock:
+            was_running = self._autostart or self.runner.running
+            self.runner = GaitRunner(self.robot, self.runner.params)
+            self._autostart = was_running
+            self._publish_parameters()
+        self.get_logger().warning(
+            f"clock jumped back from {old_ns * 1e-9:.6f} s to {new_ns * 1e-9:.6f} s (a "
+            "restarted simulator?): the gait restarts on the new clock"
+            + (" and starts again at its first tick" if was_running else ""))
 
     def _tick(self, now_ns: int) -> None:
         with self._lock:

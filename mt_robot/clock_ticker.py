@@ -11,7 +11,12 @@ services and parameters. The ticker keeps rcl timers' semantics:
 * a late tick runs as soon as possible (at the clock's time then) and missed ticks are
   skipped, never bunched;
 * on sim time it wakes on every ``/clock`` message, on system time it sleeps until the
-  next grid point.
+  next grid point;
+* when the clock goes backwards (a simulator restarted from sim time 0 under a running
+  node, or a system clock stepped back) the grid starts again from the new time, as at
+  creation, and on sim time ``on_jump(old_ns, new_ns)`` is told before the next tick:
+  without it the ticker would wait for the old grid point, and a lock-step simulator for
+  its command, forever.
 
 On sim time the ticker takes ``/clock`` itself, from a subscription of its own that it waits
 on in its thread (:mod:`mt_robot.direct_take`). Through the node's
@@ -47,13 +52,15 @@ class ClockTicker:
     a tick need not read the clock again)."""
 
     def __init__(self, node: Node, period_ns: int, tick: Callable[[int], None],
-                 on_error: Callable[[BaseException], None]):
+                 on_error: Callable[[BaseException], None],
+                 on_jump: Callable[[int, int], None] | None = None):
         self._node = node
         self._clock = node.get_clock()
         self._context = node.context
         self._period = period_ns
         self._tick = tick
         self._on_error = on_error
+        self._on_jump = on_jump
         self._stopped = threading.Event()
         # /clock as rclpy's time source subscribes it: best effort, the newest only
         self._clock_sub = node.create_subscription(
@@ -71,9 +78,15 @@ class ClockTicker:
 
     def _run(self) -> None:
         next_tick = self._first_tick
+        last = None   # the clock's time at the previous look
         while not self._stopped.is_set() and self._context.ok():
             sim_time = self._clock.ros_time_is_active
             now = self._sim_now() if sim_time else time.time_ns()
+            if last is not None and now < last:   # the clock went backwards
+                next_tick = now - now % self._period + self._period
+                if sim_time and self._on_jump is not None:   # not for a system clock step
+                    self._on_jump(last, now)
+            last = now
             if now - next_tick >= self._period:  # more than a period late: skip missed ticks
                 next_tick = now - now % self._period
             if now < next_tick:
@@ -91,7 +104,8 @@ class ClockTicker:
             next_tick += self._period
 
     def _sim_now(self) -> int:
-        """The sim time: the last /clock message's or the node clock's, if later."""
+        """The sim time: the last /clock message's or the node clock's, if later (after a
+        jump back, the node clock follows the new /clock within a spin)."""
         while (data := take_serialized(self._clock_sub)) is not None:
             try:
                 self._sim_ns = ClockFrame.unpack(data)   # in order: best effort, depth 1

@@ -86,3 +86,38 @@ def test_the_ticker_takes_clock_itself_without_the_executor():
         node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
+
+
+def test_a_clock_that_jumps_back_restarts_the_grid_and_says_so():
+    """A simulator restarted from t = 0 under a running node: the ticker ticks on the new
+    grid at once (an old grid point 35 s ahead would wait forever) and reports the jump."""
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("ticker_jump_test", context=context, parameter_overrides=[
+        Parameter("use_sim_time", value=True)])
+    ticks, jumps = [], []
+    ticker = ClockTicker(node, PERIOD_NS, ticks.append, on_error=pytest.fail,
+                         on_jump=lambda old, new: jumps.append((old, new)))
+    clock = node.create_publisher(Clock, "/clock", 10)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    try:
+        def publish(ns):
+            clock.publish(Clock(clock=Time(sec=ns // 10**9, nanosec=ns % 10**9)))
+            wait_until(lambda: node.get_clock().now().nanoseconds == ns, 10, f"clock at {ns}")
+        publish(35_312_500_000)
+        wait_until(lambda: ticks, 10, "a tick at 35.3 s")
+        publish(0)
+        wait_until(lambda: jumps, 10, "the jump report")
+        assert jumps == [(35_312_500_000, 0)]
+        publish(12_500_000)
+        wait_until(lambda: len(ticks) == 2, 10, "the first tick of the new grid")
+        assert ticks == [35_312_500_000, 12_500_000]
+    finally:
+        ticker.stop()
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+        thread.join(timeout=2.0)

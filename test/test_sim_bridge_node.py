@@ -294,3 +294,22 @@ def test_a_signal_while_the_physics_loop_publishes_is_a_clean_stop(ros_node):
             code = bridge.stop(sig)
             assert code == 0, bridge.output()
             assert "Traceback" not in bridge.output(), bridge.output()
+
+
+def test_a_gait_node_outlives_a_restarted_bridge(ros_node):
+    """Kill the bridge mid-trial and start a new one: its sim time starts at 0 again. The
+    surviving gait_node notices the clock jumping back, restarts its gait and its tick grid,
+    and the new lock-step trial runs to its end (it used to wait forever for the command
+    stamped 0.0125 s)."""
+    clock = ros_node.collect("/clock", Clock, 10)
+    sim = ["--ros-args", *COMMON, "-p", "pacing:=lockstep"]
+    with NodeProcess("gait_node", "--ros-args", *COMMON, *GAIT) as gait:
+        with NodeProcess("sim_bridge_node", *sim) as first:
+            wait_until(lambda: clock and clock[-1][1].clock.sec >= 1, 120,
+                       "a second of the first trial")
+            first.stop(signal.SIGKILL)
+        with NodeProcess("sim_bridge_node", *sim, "-p", "max_sim_time:=1.5") as second:
+            assert second.wait(timeout=120) == 0, second.output()
+            assert "trial completed: 1.500 s sim" in second.output()
+        assert "clock jumped back" in gait.output(), gait.output()
+        assert gait.output().count("gait started") == 2, gait.output()
