@@ -202,7 +202,8 @@ def test_records_a_simulated_run_on_sim_time(ros_node, tmp_path):
     measured = ros_node.collect("contacts/measured", JointState, RELIABLE_DEEP)
     bag = tmp_path / "sim"
     sim = ["--ros-args", "-p", "use_sim_time:=true", "-p", "n_modules:=2"]
-    recorder = NodeProcess("recorder_node", *sim, "-p", f"output:={bag}", "-p", NOT_OURS)
+    # the recorder does not load the robot: n_modules would be refused as unknown
+    recorder = NodeProcess("recorder_node", *sim[:3], "-p", f"output:={bag}", "-p", NOT_OURS)
     bridge = NodeProcess("sim_bridge_node", *sim)
     gait = NodeProcess("gait_node", *sim, "-p", "period:=0.6", "-p", "ramp_time:=0.0")
     try:
