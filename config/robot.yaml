@@ -17,7 +17,7 @@
         length: 0.10        # hip axis to foot centre, m
         # Stance angle of the leg from vertical, outward (rad): lifting swings the foot up
         # and out, 7.3 cm at the default lift of 0.8 rad (2 R_g L = 6.4 cm at R_g = 0.32),
-        # and the feet stand 12 cm out from the midline, wider than the 8 cm hip height.
+        # and the feet stand 14 cm out from the midline, wider than the 8 cm hip height.
         sprawl: 0.80
         radius: 0.006       # m
         mass: 0.04          # kg

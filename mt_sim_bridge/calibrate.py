@@ -8,6 +8,11 @@ bridge runs (same :class:`~mt_sim_bridge.world.WorldSettings`):
   the x component of the constraint force is read every physics step; f is the opposite
   of that force (positive when the robot pushes forward), averaged per command period and
   over ``periods`` periods after ``settle`` periods of settling;
+* **each module's thrust** f_i(t) in the same pinned periods: the x component of the
+  ground's force on the module's two feet (they sum to f on average; the pin also carries
+  the body's inertia). Module i moves like module 0 delayed by ``i dphi / omega``, so
+  ``module_profile`` is the mean of the f_i shifted back by that delay: the one module's
+  thrust over a period, which the paper's robots share whatever N;
 * **drag gamma**: the robot walks freely against constant opposing forces F applied at
   ``base_link`` (0 and fractions of the mean thrust); the cycle-averaged speed v(F) over
   ``periods`` periods, after ``settle``, is fitted by least squares to v = v0 - F / gamma;
@@ -48,12 +53,24 @@ class Calibration:
     gait: GaitParams
     phase: np.ndarray          # t / period
     thrust: np.ndarray         # N
+    module_thrust: np.ndarray  # N, (n_modules, samples): each module's f_i over the period
+    phase_lag: float           # rad, the gait's effective lag dphi between modules
     drag_forces: np.ndarray    # N, opposing
     drag_speeds: np.ndarray    # m/s, cycle-averaged
     gamma: float               # N s / m
     v_open: float              # m/s
     body_length: float         # m
     settings: WorldSettings
+
+    @property
+    def module_profile(self) -> np.ndarray:
+        """One module's thrust over a period (N): the f_i aligned on module 0's phase by
+        their delay of i dphi / omega, averaged."""
+        samples = self.module_thrust.shape[1]
+        lag = self.phase_lag / (2.0 * np.pi)   # periods per module
+        aligned = [np.roll(f, -round(i * lag * samples * self.gait.direction))
+                   for i, f in enumerate(self.module_thrust)]
+        return np.mean(aligned, axis=0)
 
     @property
     def mean_thrust(self) -> float:
@@ -65,6 +82,8 @@ class Calibration:
         return {
             "format": FILE_FORMAT, "version": 1,
             "thrust": {"phase": self.phase.tolist(), "force": self.thrust.tolist()},
+            "module_thrust": {"force": self.module_thrust.tolist(),
+                              "profile": self.module_profile.tolist()},
             "gamma": self.gamma, "v_open": self.v_open,
             "mean_thrust": self.mean_thrust,
             "v_open_body_lengths_per_cycle": self.v_open * period / self.body_length,
@@ -85,7 +104,8 @@ def calibrate(robot: RobotDescription, params: GaitParams, settings: WorldSettin
     """Measure thrust, drag and open-loop speed of ``params`` on flat ground."""
     gait = Gait(robot, params)
     flat = Terrain.generate(TerrainSpec())
-    phase, thrust = measure_thrust(robot, gait, flat, settings, command_rate, periods, settle)
+    phase, thrust, module_thrust = measure_thrust(robot, gait, flat, settings, command_rate,
+                                                  periods, settle)
     mean = float(np.mean(thrust))
     weight = robot.mass * GRAVITY
     forces = np.array([f * mean for f in DRAG_FRACTIONS]) if mean > 0 \
@@ -94,20 +114,25 @@ def calibrate(robot: RobotDescription, params: GaitParams, settings: WorldSettin
                                      periods, settle) for force in forces])
     slope = float(np.polyfit(forces, speeds, 1)[0])
     gamma = -1.0 / slope if slope < 0 else float("inf")
-    return Calibration(robot.n_modules, params, phase, thrust, forces, speeds, gamma,
+    return Calibration(robot.n_modules, params, phase, thrust, module_thrust, gait.phase_lag,
+                       forces, speeds, gamma,
                        float(speeds[0]), robot.body_length, settings)
 
 
 def measure_thrust(robot, gait, terrain, settings, command_rate, periods, settle):
-    """(t / period, f) over one period, averaged over ``periods`` pinned periods."""
+    """(t / period, f, f_i per module) over one period, averaged over ``periods`` pinned
+    periods."""
     with World(robot, terrain, settings) as world:
         world.step(PIN_SETTLE_STEPS)
         world.pin_base()
         driver = GaitDriver(world, gait, command_rate)
         driver.run(settle * gait.params.period)
-        force = -driver.run(periods * gait.params.period, lambda w: w.holding_force()[0])
-    per_period = force.reshape(periods, -1).mean(axis=0)
-    return np.arange(len(per_period)) / len(per_period), per_period
+        samples = driver.run(periods * gait.params.period,
+                             lambda w: [-w.holding_force()[0], *w.foot_forces_x()])
+    per_period = samples.reshape(periods, -1, samples.shape[1]).mean(axis=0)
+    legs = per_period[:, 1:]
+    module_thrust = (legs[:, 0::2] + legs[:, 1::2]).T   # a module's left and right feet
+    return np.arange(len(per_period)) / len(per_period), per_period[:, 0], module_thrust
 
 
 def measure_speed(robot, gait, terrain, settings, command_rate, force, periods, settle):

@@ -26,9 +26,10 @@ class GaitDriver:
         self._ticks = 0
 
     def run(self, seconds: float,
-            per_step: Callable[[World], float] | None = None) -> np.ndarray:
+            per_step: Callable[[World], object] | None = None) -> np.ndarray:
         """Advance ``seconds`` of sim time (whole command periods). With ``per_step``,
-        return its value averaged over the physics steps of each command period."""
+        return its value (a number or a sequence of numbers) averaged over the physics
+        steps of each command period."""
         means = []
         world, start = self.world, self._ticks
         for tick in range(start, start + round(seconds / self.command_period)):
@@ -41,6 +42,6 @@ class GaitDriver:
                 if per_step is not None:
                     values.append(per_step(world))
             if per_step is not None:
-                means.append(np.mean(values))
+                means.append(np.mean(values, axis=0))
         self._ticks = start + round(seconds / self.command_period)
         return np.array(means)

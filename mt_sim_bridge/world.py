@@ -369,6 +369,19 @@ class World:
         """Fold angle of each passive knee, leg order, rad."""
         return np.array([s[0] for s in self._call("getJointStates", self._body, self._knees)])
 
+    def foot_forces_x(self) -> list[float]:
+        """World x component of the force the terrain exerts on each leg's foot link (lower
+        leg and foot), leg order, N, in the last step: the leg's share of the thrust."""
+        force = [0.0] * len(self._in_contact)
+        leg_of, body = self._foot_link_leg, self._body
+        for point in self._call("getContactPoints", bodyA=body):
+            leg = leg_of.get(point[3])
+            if leg is not None and point[2] != body:
+                # normal (on B, pointing to the robot) and the two friction directions
+                force[leg] += point[9] * point[7][0] + point[10] * point[11][0] \
+                    + point[12] * point[13][0]
+        return force
+
     def contact_sample(self) -> ContactSample:
         """Contacts sampled at the end of the last :meth:`step` call."""
         return ContactSample(np.array(self._in_contact), np.array(self._normal_force))

@@ -49,6 +49,17 @@ def test_thrust_over_one_period_and_consistent_drag(result):
     assert result.v_open == pytest.approx(free_walking_speed(3, WALKING), rel=1e-9)
 
 
+def test_module_thrusts_add_up_to_the_pinned_thrust(result):
+    """The ground's x force on each module's feet: together the force the pin holds, on
+    average (the pin also carries the body's inertia, sample by sample)."""
+    assert result.module_thrust.shape == (3, 100)
+    total = result.module_thrust.sum(axis=0)
+    assert total.mean() == pytest.approx(result.mean_thrust, rel=0.05)
+    assert np.corrcoef(total, result.thrust)[0, 1] > 0.5
+    # the profile is the modules' thrust aligned by their delay: its mean is theirs
+    assert result.module_profile.mean() == pytest.approx(result.module_thrust.mean())
+
+
 def test_calibration_file_is_what_the_transport_model_reads(result, tmp_path):
     path = tmp_path / "calibration.yaml"
     result.save(path)
@@ -58,6 +69,8 @@ def test_calibration_file_is_what_the_transport_model_reads(result, tmp_path):
     assert document["n_modules"] == 3 and document["period"] == 1.0
     assert document["gait"]["leg_phase_offset"] == math.pi
     assert document["mean_thrust"] == pytest.approx(profile.mean, rel=0.05)
+    assert len(document["module_thrust"]["force"]) == 3
+    assert len(document["module_thrust"]["profile"]) == 100
 
 
 def test_cli_calibrate_writes_the_file(tmp_path, capsys):
