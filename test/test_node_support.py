@@ -193,3 +193,28 @@ def test_ros2_param_set_with_an_integer_over_the_parameter_service():
         client_node.destroy_node()
         rclpy.shutdown(context=context)
         spinner.join(timeout=2.0)
+
+
+@pytest.mark.parametrize("node, args, line", [
+    ("gait_node", ["-p", "perod:=3.0"],
+     "gait_node: parameter 'perod' (did you mean 'period'?) is not a parameter of gait_node"),
+    ("gait_node", ["--params-file", "SECTION:gait_node:n_module: 3"],
+     "gait_node: parameter 'n_module' (did you mean 'n_modules'?)"),
+    ("sim_bridge_node", ["--params-file", "SECTION:sim_bridge_node:rugosty: 0.17"],
+     "sim_bridge_node: parameter 'rugosty' (did you mean 'rugosity'?) is not a parameter "
+     "of sim_bridge_node"),
+    ("gait_node", ["--params-file", "/nonexistent.yaml"],
+     "gait_node: --params-file /nonexistent.yaml: no such readable file"),
+])
+def test_the_stacks_nodes_refuse_typos(tmp_path, node, args, line):
+    """The examples of issue 13 on the real nodes (``SECTION:node:key: value`` stands for a
+    params file with that one key in that node's section)."""
+    if args[1].startswith("SECTION:"):
+        _, section, entry = args[1].split(":", 2)
+        args = [args[0], write_params(tmp_path, f"{section}:\n  ros__parameters:\n    "
+                                                f"{entry}\n")]
+    process = NodeProcess(node, "--ros-args", *args)
+    code = process.wait(timeout=60)
+    output = process.output()
+    process.stop()
+    assert code == 2 and line in output and "Traceback" not in output, output
