@@ -64,6 +64,11 @@ def test_in_process_trial_gives_the_nodes_odometry_bit_for_bit(tmp_path):
         ours = [m.data for m in own[name]]   # latched: the recorder has the last, or all
         assert recorded[name][-1].data == ours[-1], name
         assert all(m.data in ours for m in recorded[name]), name
+    ours, theirs = (json.loads(messages["/trial_summary"][-1].data[8:].rstrip(b"\0"))
+                    for messages in (own, recorded))
+    for wall_clock in ("real_time_factor", "cpu_factor"):   # None here: no wall time
+        assert ours.pop(wall_clock) is None and theirs.pop(wall_clock) > 0
+    assert ours == theirs and ours["outcome"] == "completed"
     for name in TOPICS:   # the recorder offers the profiles of the publishers it saw
         ours, theirs = own_topics[name], topics[name]
         assert (ours.type, ours.definition, ours.type_hash, set(ours.qos_profiles)) == \

@@ -14,8 +14,9 @@ order lock-step pacing imposes on them, so a trial gives the odometry of
   stamped with it; the bridge merges them (:class:`~mt_sim_bridge.commands.CommandFilter`,
   from the serialized bytes, as it takes them) and steps on;
 * every ``publish_rate`` the bridge publishes ``joint_states``, ``contacts/measured`` and
-  ``odom`` (:class:`~mt_sim_bridge.state_frames.StateFrames`); at ``max_sim_time`` the gait
-  ticks once more at the last clock value and the bridge publishes the state again.
+  ``odom`` (:class:`~mt_sim_bridge.state_frames.StateFrames`) and the session's outcome
+  monitor looks at the robot; when the session has finished the gait ticks once more at the
+  last clock value and the bridge publishes the state and ``trial_summary`` again.
 
 The bag holds what ``recorder_node`` records of the stack's topics (:data:`TOPICS`; not
 ``/clock``, which every stamp already carries) on sim time: the same message types, CDR
@@ -27,9 +28,10 @@ the nodes publish before the recorder has subscribed, it holds the whole trial f
 time 0.
 
 The trial ends at ``max_sim_time`` (``period_cap`` gait periods after the start ramp, as
-``bringup --periods``) or earlier, at the first state sample where the
-:class:`~mt_sim_bridge.outcome.OutcomeMonitor` decides (reached the largest distance,
-rolled over, left the terrain).
+``bringup --periods``: ``stalled``) or earlier, at the first state sample where the
+session's :class:`~mt_sim_bridge.outcome.OutcomeMonitor` decides: rolled over, left the
+terrain, or (the one thing the bridge's monitor does not watch) reached the largest
+distance, counted from the head's position at the gait's start.
 """
 from __future__ import annotations
 
@@ -54,7 +56,7 @@ from mt_sim_bridge.commands import CommandFilter
 from mt_sim_bridge.config import SimConfig, read_params_file
 from mt_sim_bridge.experiment.run_data import RunCollector
 from mt_sim_bridge.outcome import STALLED, OutcomeMonitor
-from mt_sim_bridge.session import SimSession
+from mt_sim_bridge.session import COMPLETED, SimSession
 from mt_sim_bridge.state_frames import StateFrames, settings_document
 from mt_sim_bridge.trial import TrialSummary
 
@@ -66,6 +68,7 @@ TOPICS = {
     "/robot_description": ("std_msgs/msg/String", (GAIT_NODE, BRIDGE), LATCHED),
     "/gait_parameters": ("std_msgs/msg/String", (GAIT_NODE,), LATCHED),
     "/sim_settings": ("std_msgs/msg/String", (BRIDGE,), LATCHED),
+    "/trial_summary": ("std_msgs/msg/String", (BRIDGE,), LATCHED),
     "/joint_commands": ("sensor_msgs/msg/JointState", (GAIT_NODE,), VOLATILE),
     "/contacts/intended": ("sensor_msgs/msg/JointState", (GAIT_NODE,), VOLATILE),
     "/joint_states": ("sensor_msgs/msg/JointState", (BRIDGE,), VOLATILE),
@@ -238,14 +241,21 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
         gait.publish_parameters(0)
         bag.write("/sim_settings", string_message(
             settings_document(config, session.terrain, robot)), 0)
-        watch = _Watch(trial, stack.config.terrain.extent, session)
+        watch = _Watch(trial, session)
 
         def publish_state() -> None:
             for name, data in zip(("/joint_states", "/contacts/measured", "/odom"),
                                   frames.state_messages(session.world, session.time_ns)):
                 bag.write(name, data, session.time_ns)
 
+        def publish_summary() -> TrialSummary:
+            summary = session.summary(stack.gait.period)
+            bag.write("/trial_summary", string_message(summary_document(summary)),
+                      session.time_ns)
+            return summary
+
         publish_state()
+        publish_summary()
         while not session.finished():
             if session.command_due():   # the bridge holds the clock until the tick's command
                 starting = gait.start_ns is None
@@ -254,14 +264,13 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
                     session.trial.set_steady_from(gait.start_ns * 1e-9 + stack.gait.ramp_time)
             if session.advance(commands.command):
                 publish_state()
-                if watch.sample(session, gait.start_ns):
-                    break
+                watch.sample(session, gait.start_ns)
         if session.command_due():   # gait_node sees the last clock value too
             gait.tick(session.time_ns)
-        if session.finished():      # the bridge's end of trial: the state once more
-            publish_state()
-        summary = session.summary(stack.gait.period)
-        outcome, end_ns = watch.outcome or STALLED, session.time_ns
+        publish_state()             # the bridge's end of trial: the state once more
+        summary = publish_summary()
+        outcome = session.trial_outcome()
+        outcome, end_ns = STALLED if outcome == COMPLETED else outcome, session.time_ns
     finally:
         session.close()
         bag.close()
@@ -269,28 +278,33 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
                      bag.collector.run_data(bag_dir))
 
 
-class _Watch:
-    """Feeds the outcome monitor with the state samples from the gait's start; the
-    distance counts from the start position the analysis takes (the odometry interpolated
-    at the gait's start time). The period cap is the session's ``max_sim_time``."""
+def summary_document(summary: TrialSummary) -> str:
+    """The JSON text the bridge latches on ``trial_summary`` (no command is ever rejected
+    here)."""
+    return json.dumps({**summary.as_dict(), "rejected_commands": 0, "last_rejection": ""})
 
-    def __init__(self, trial: TrialSpec, extent, session: SimSession):
-        self.extent = extent
+
+class _Watch:
+    """Gives the session, at the first state sample after the gait's start, an outcome
+    monitor that also knows the largest distance, counted from the start position the
+    analysis takes (the odometry interpolated at the gait's start time). A reference trial
+    keeps the session's own monitor: it runs all its periods."""
+
+    def __init__(self, trial: TrialSpec, session: SimSession):
         self.distance = None if trial.reference else max(trial.distances)
-        self.monitor: OutcomeMonitor | None = None
-        self.outcome: str | None = None
         self._previous = (session.time_ns, session.world.base_xy()[0])
 
-    def sample(self, session: SimSession, start_ns: int | None) -> bool:
-        """Feed the state sample just published (``start_ns``: the gait's start, None
-        before it); True once the trial has an outcome."""
+    def sample(self, session: SimSession, start_ns: int | None) -> None:
+        """The state sample just published (``start_ns``: the gait's start, None before)."""
+        if self.distance is None or session.outcome.outcome is not None:
+            return
         x, y = session.world.base_xy()
         now = session.time_ns
         if start_ns is None:
             self._previous = (now, x)
-            return False
-        if self.monitor is None:
-            x0 = float(np.interp(start_ns, [self._previous[0], now], [self._previous[1], x]))
-            self.monitor = OutcomeMonitor(self.extent, self.distance, None, x0)
-        self.outcome = self.monitor.update(now * 1e-9, x, y, session.world.module_up_z())
-        return self.outcome is not None
+            return
+        x0 = float(np.interp(start_ns, [self._previous[0], now], [self._previous[1], x]))
+        monitor = OutcomeMonitor(session.terrain.spec.extent, self.distance, None, x0)
+        monitor.update(now * 1e-9, x, y, session.world.module_up_z())  # this sample too
+        session.outcome = monitor   # the session feeds it from the next sample on
+        self.distance = None
