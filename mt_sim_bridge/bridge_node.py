@@ -93,6 +93,7 @@ class SimBridgeNode(Node):
         # so it does not listen to /clock even when the bring-up sets use_sim_time for all.
         self.set_parameters([RclpyParameter("use_sim_time", RclpyParameter.Type.BOOL, False)])
         values = declare_parameters(self, PARAMETERS)
+        refuse_unknown_parameters(self)   # before the world is built
         self._values = {name: values[name] for name in SETTING_NAMES}
         try:
             config = config_from_values(self._values)
@@ -427,7 +428,6 @@ def main(args: list[str] | None = None) -> int:
     try:
         init_ros(args)
         node = SimBridgeNode()
-        refuse_unknown_parameters(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         spinner = threading.Thread(target=_spin, args=(executor,), daemon=True)

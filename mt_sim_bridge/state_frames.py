@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+
 from mt_robot.description import RobotDescription
 from mt_robot.wire import ClockFrame, JointStateFrames, OdometryFrame
 from mt_sim_bridge.config import SimConfig
@@ -23,7 +25,10 @@ class StateFrames:
 
     def __init__(self, robot: RobotDescription):
         self.clock = ClockFrame()
-        self.joints = JointStateFrames(robot.joint_names, ("position", "velocity", "effort"))
+        # the actuated joints in description order, then the passive knees in leg order,
+        # so robot_state_publisher can show the whole robot
+        self.joints = JointStateFrames(robot.joint_names + robot.knee_joint_names,
+                                       ("position", "velocity", "effort"))
         self.contacts = JointStateFrames(robot.leg_names, ("position", "effort"))
         self.odom = OdometryFrame("odom", "base_link")
 
@@ -33,12 +38,15 @@ class StateFrames:
 
     def state_messages(self, world: World, stamp_ns: int) -> tuple[bytes, bytes, bytes]:
         """``joint_states``, ``contacts/measured`` and ``odom`` of ``world`` now, stamped
-        ``stamp_ns``: measured joints, foot contacts and forces, and the pose of
+        ``stamp_ns``: measured joints (actuated, then the passive knees), foot contacts
+        and forces, and the pose of
         ``base_link`` in ``odom`` (the world frame, where the robot starts) with its twist
         in ``base_link``."""
-        joints = world.joint_sample()
-        joint_states = self.joints.pack(stamp_ns, joints.position, joints.velocity,
-                                        joints.effort)
+        joints, knees = world.joint_sample(), world.knee_sample()
+        joint_states = self.joints.pack(
+            stamp_ns, np.concatenate((joints.position, knees.position)),
+            np.concatenate((joints.velocity, knees.velocity)),
+            np.concatenate((joints.effort, knees.effort)))
         contacts = world.contact_sample()
         measured = self.contacts.pack(stamp_ns, contacts.in_contact, contacts.normal_force)
         base = world.base_state()

@@ -369,6 +369,15 @@ class World:
         """Fold angle of each passive knee, leg order, rad."""
         return np.array([s[0] for s in self._call("getJointStates", self._body, self._knees)])
 
+    def knee_sample(self) -> JointSample:
+        """The passive knees, leg order: fold angle, its rate, and the spring's torque
+        ``-k q - c dq/dt`` (N*m) that each step applies."""
+        states = self._call("getJointStates", self._body, self._knees)
+        positions = np.array([s[0] for s in states])
+        velocities = np.array([s[1] for s in states])
+        torque = -self._stiffness * positions - self.settings.knee_damping * velocities
+        return JointSample(positions, velocities, torque)
+
     def foot_forces_x(self) -> list[float]:
         """World x component of the force the terrain exerts on each leg's foot link (lower
         leg and foot), leg order, N, in the last step: the leg's share of the thrust."""

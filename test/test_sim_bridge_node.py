@@ -110,12 +110,21 @@ def test_joint_states_track_the_commands(trial):
     assert len(commands) > 0.5 * TRIAL * 100, len(commands)
     clock = {m.clock.sec * 1_000_000_000 + m.clock.nanosec for _, m in trial["clock"]}
     assert set(stamps.tolist()) <= clock      # stamped with the bridge's clock values
+    from mt_robot.description import load_robot
+    robot = load_robot(N)
+    # the actuated joints, then the passive knees (for robot_state_publisher)
+    assert list(trial["states"][-1][1].name) == robot.joint_names + robot.knee_joint_names
+    actuated = len(robot.joint_names)
+    knees = np.array([m.position[actuated:] for _, m in trial["states"]])
+    # within the knee limits [0, compliance_upper], up to pybullet's soft limit (0.06 rad seen)
+    assert knees.min() >= -0.1 and knees.max() <= robot.leg.compliance_upper + 0.1
+    assert knees.max() > 0.01                     # the feet fold back while walking
     errors = []
     for _, state in trial["states"]:
         t = stamp_ns(state)
         k = np.searchsorted(stamps, t, side="right") - 1
         if t > 1e9 and k >= 0:     # after the gait's start ramp
-            errors.append(np.abs(np.array(state.position) - commands[k][1]).max())
+            errors.append(np.abs(np.array(state.position[:actuated]) - commands[k][1]).max())
     assert len(errors) > 100, len(errors)
     assert max(errors) < 0.1, max(errors)
 
