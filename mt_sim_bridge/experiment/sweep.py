@@ -45,9 +45,9 @@ def check_stacks(spec: Spec) -> None:
 
 @dataclass
 class SweepSummary:
-    """What a sweep did: trials run now, already done before, failed (id and error)."""
+    """What a sweep did: trials run now, already done before, failed (id and error), and
+    its wall time in seconds."""
 
-    total: int
     ran: int = 0
     skipped: int = 0
     failed: list[tuple[str, str]] = field(default_factory=list)
@@ -66,7 +66,7 @@ def run_sweep(spec: Spec, results: ResultsDir, executor,
     measured = results.v_open()
     todo_refs = [t for key, t in references.items() if key not in measured]
     todo = [t for t in trials if t.trial_id not in done]
-    summary = SweepSummary(total=len(trials), skipped=len(trials) - len(todo))
+    summary = SweepSummary(skipped=len(trials) - len(todo))
     tick = progress(len(todo_refs) + len(todo)) if progress else _nothing
     for trial, fields, error in executor.run((t, str(results.out), None) for t in todo_refs):
         if error is None:
@@ -80,6 +80,7 @@ def run_sweep(spec: Spec, results: ResultsDir, executor,
     for trial in todo:
         if trial not in runnable:
             summary.failed.append((trial.trial_id, "its v_open reference failed"))
+            tick()
     jobs = ((t, str(results.out), measured[v_open_key(t.gait, t.n_modules)]["v_open"])
             for t in runnable)
     for trial, fields, error in executor.run(jobs):
