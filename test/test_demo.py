@@ -43,7 +43,8 @@ def test_make_demo_records_a_trial_and_reports_on_it(tmp_path):
     assert info.complete and info.has_metadata_yaml and not info.being_written
     counts = {topic.name: count for topic, count in info.topics}
     for topic in ("/joint_commands", "/joint_states", "/contacts/intended",
-                  "/contacts/measured", "/odom", "/clock", "/gait_parameters"):
+                  "/contacts/measured", "/odom", "/clock", "/gait_parameters",
+                  "/trial_summary"):
         assert counts.get(topic, 0) > 0, (topic, counts)
     # the trial ran its periods of sim time: ramp + PERIODS periods of the stack's gait
     duration = (info.counts.end_ns - info.counts.start_ns) / 1e9
@@ -51,6 +52,9 @@ def test_make_demo_records_a_trial_and_reports_on_it(tmp_path):
 
     summary = json.loads((out / "report" / "summary.json").read_text())
     assert summary["complete"] and summary["missing"] == []
+    # the bridge's latched trial_summary reaches the report: how the trial ended
+    assert summary["outcome"] == "completed", summary["trial_summary"]
+    assert "trial: completed at t = " in printed
     assert summary["bacs"]["intended"] >= 12 * PERIODS - 12 and summary["bacs"]["observed"]
     assert (out / "report" / "bac_raster.png").read_bytes()[:4] == b"\x89PNG"
     assert (out / "logs" / "gait_node.log").exists()

@@ -123,6 +123,8 @@ def summary(report: Report) -> dict:
             else 0.0,
             "T_D": [{"D": d, "T": t} for d, t in report.transport_times],
         },
+        "outcome": run.trial_summary.get("outcome") if run.trial_summary else None,
+        "trial_summary": run.trial_summary,
         "gait_parameters": gait,
         "sim_settings": run.sim_settings,
         "missing": report.missing,
@@ -142,6 +144,10 @@ def summary_text(report: Report) -> str:
     run, loss, fit = report.run, report.loss, report.fit
     lines = [f"{run.path}: {run.message_count} messages"
              + ("" if run.complete else " (bag not closed: read up to its last complete chunk)")]
+    if run.trial_summary:
+        trial = run.trial_summary
+        lines.append(f"trial: {trial.get('outcome')} at t = {trial.get('sim_time', 0.0):.3f} s "
+                     f"(the simulator's trial_summary)")
     if report.bacs:
         lines.append(f"bacs: {len(report.bacs)} intended on {len(report.legs)} legs, "
                      f"{len(report.observed)} observed"

@@ -2,8 +2,8 @@
 
 Topics (relative to the robot's namespace, see docs/bags.md): ``contacts/intended``,
 ``contacts/measured`` and ``joint_states`` (sensor_msgs/JointState), ``odom``
-(nav_msgs/Odometry), ``gait_parameters`` and ``sim_settings`` (std_msgs/String, JSON) and
-``robot_description`` (std_msgs/String, URDF). Times are the messages' header stamps in
+(nav_msgs/Odometry), ``gait_parameters``, ``sim_settings`` and ``trial_summary``
+(std_msgs/String, JSON) and ``robot_description`` (std_msgs/String, URDF). Times are the messages' header stamps in
 integer nanoseconds (the simulation clock in simulation); the log (receive) time of each
 sample is kept only to order parameter changes against the samples they apply to.
 """
@@ -25,14 +25,15 @@ JOINT_STATES = "joint_states"
 ODOM = "odom"
 GAIT_PARAMETERS = "gait_parameters"
 SIM_SETTINGS = "sim_settings"
+TRIAL_SUMMARY = "trial_summary"
 ROBOT_DESCRIPTION = "robot_description"
 TOPICS = (INTENDED, MEASURED, JOINT_STATES, ODOM, GAIT_PARAMETERS, SIM_SETTINGS,
-          ROBOT_DESCRIPTION)
+          TRIAL_SUMMARY, ROBOT_DESCRIPTION)
 #: The message type each topic must have to be used.
 TOPIC_TYPES = {INTENDED: "sensor_msgs/msg/JointState", MEASURED: "sensor_msgs/msg/JointState",
                JOINT_STATES: "sensor_msgs/msg/JointState", ODOM: "nav_msgs/msg/Odometry",
                GAIT_PARAMETERS: "std_msgs/msg/String", SIM_SETTINGS: "std_msgs/msg/String",
-               ROBOT_DESCRIPTION: "std_msgs/msg/String"}
+               TRIAL_SUMMARY: "std_msgs/msg/String", ROBOT_DESCRIPTION: "std_msgs/msg/String"}
 
 
 @dataclass
@@ -81,6 +82,7 @@ class RunData:
     odom: OdomSeries | None = None
     gait_parameters: list[tuple[int, dict]] = field(default_factory=list)
     sim_settings: dict | None = None
+    trial_summary: dict | None = None   # the simulator's last word on the trial (outcome)
     robot_description: str | None = None
     topics: dict[str, str] = field(default_factory=dict)  # every topic of the bag -> type
     problems: list[str] = field(default_factory=list)
@@ -150,6 +152,8 @@ def load_run(path: str | Path, namespace: str | None = None,
         run.gait_parameters = sorted(chosen[GAIT_PARAMETERS].rows, key=lambda row: row[0])
     if chosen[SIM_SETTINGS] and chosen[SIM_SETTINGS].rows:
         run.sim_settings = max(chosen[SIM_SETTINGS].rows, key=lambda row: row[0])[1]
+    if chosen[TRIAL_SUMMARY] and chosen[TRIAL_SUMMARY].rows:
+        run.trial_summary = max(chosen[TRIAL_SUMMARY].rows, key=lambda row: row[0])[1]
     if chosen[ROBOT_DESCRIPTION] and chosen[ROBOT_DESCRIPTION].rows:
         run.robot_description = max(chosen[ROBOT_DESCRIPTION].rows, key=lambda row: row[0])[1]
     return run
