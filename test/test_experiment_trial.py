@@ -107,8 +107,8 @@ def test_the_collected_run_is_what_load_run_reads_from_the_bag(tmp_path):
         assert np.array_equal(a.effort, b.effort, equal_nan=True), kind
     for field in ("stamps", "x", "y", "yaw"):
         assert np.array_equal(getattr(collected.odom, field), getattr(from_bag.odom, field))
-    for field in ("gait_parameters", "sim_settings", "robot_description", "message_count",
-                  "topics", "complete"):
+    for field in ("gait_parameters", "sim_settings", "trial_summary", "robot_description",
+                  "message_count", "topics", "complete"):
         assert getattr(collected, field) == getattr(from_bag, field), field
     options = Options(v_open=0.05, distances=trial.distances)
     period = stack.gait.period

@@ -25,7 +25,8 @@ from mt_robot.wire import ENCAPSULATION, JointStateReader
 JOINT_TOPICS = {f"/{analysis_run.INTENDED}": "intended", f"/{analysis_run.MEASURED}": "measured",
                 f"/{analysis_run.JOINT_STATES}": "joint_states"}
 DOCUMENT_TOPICS = {f"/{analysis_run.GAIT_PARAMETERS}": "gait_parameters",
-                   f"/{analysis_run.SIM_SETTINGS}": "sim_settings"}
+                   f"/{analysis_run.SIM_SETTINGS}": "sim_settings",
+                   f"/{analysis_run.TRIAL_SUMMARY}": "trial_summary"}
 ODOM = f"/{analysis_run.ODOM}"
 ROBOT_DESCRIPTION = f"/{analysis_run.ROBOT_DESCRIPTION}"
 
@@ -65,8 +66,9 @@ class RunCollector:
             run.odom = OdomSeries(np.array([row[0] for row in rows], dtype=np.int64),
                                   data[:, 0], data[:, 1], data[:, 2])
         run.gait_parameters = sorted(self._documents["gait_parameters"], key=lambda r: r[0])
-        if self._documents["sim_settings"]:
-            run.sim_settings = max(self._documents["sim_settings"], key=lambda r: r[0])[1]
+        for kind in ("sim_settings", "trial_summary"):   # the last one
+            if self._documents[kind]:
+                setattr(run, kind, max(self._documents[kind], key=lambda row: row[0])[1])
         if self._urdf:
             run.robot_description = max(self._urdf, key=lambda row: row[0])[1]
         return run
