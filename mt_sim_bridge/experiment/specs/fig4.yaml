@@ -10,6 +10,6 @@ gaits:
   default: {}
   CM: {vertical_amplitude: 0.3}   # the vertical body wave of the CM gait (docs/sim.md)
 distances: [0.6]
-period_cap: 30
+period_cap: 40          # the capability protocol of docs/sim.md ("Crossing the paper's terrain")
 distribution: uniform
 reference_periods: 6
