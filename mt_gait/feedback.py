@@ -1,0 +1,225 @@
+"""Contact feedback on the vertical body wave (pure: no rclpy).
+
+The idea (He et al., IEEE T-RO 2025, arXiv:2411.07183): binary foot-contact sensors tell how
+much of each intended basic active contact (bac) a leg really spent on the ground; the
+deviation of the robot's mean *actual-to-ideal contact ratio* from its flat-ground value
+measures how rugged the ground is, and a controller sets the vertical body wave's
+amplitude A_v from it: the rougher (the more contact is missing), the larger A_v.
+
+* :class:`ContactEstimator` integrates, per leg, the measured contact time inside each
+  intended bac (a run of intended contact with no contact intended before and after it, as
+  in :mod:`mt_robot.analysis.bacs`) and keeps the last ``window`` bacs per leg: the
+  contact ratio ``tau_u / tau`` per leg and a running b-hat (the fraction of those bacs
+  with no contact at all) with its Clopper-Pearson interval.
+* :class:`FeedbackController` turns the ratios into A_v once per gait period::
+
+      deviation = mean over legs of (r_flat(A_v of the bac) - tau_u / tau)
+      r_flat(A) = reference - reference_slope * A       (the flat-ground ratio at A)
+      A_v      <- clip(A_open + gain * deviation, 0, max_amplitude), moved at most
+                  rate_limit * period per update
+
+  **The sign.** On flat ground the wave itself shortens the bacs (0.90 -> 0.55 at
+  A_v = 0.3 rad, N = 6, docs/sim.md), so comparing the ratio with the A_v = 0 reference
+  would read the controller's own effect as rugged ground: A_v up, contact down, A_v up
+  again, a positive feedback loop that ends at the bound. Each bac is therefore compared
+  with the flat-ground ratio *at the amplitude it ran under*, so the deviation measures
+  the ground, not the wave, and a rugged ground (contact worse than flat ground at the same
+  A_v) raises A_v, as in He et al. The resulting loop has no gain from A_v to itself as
+  long as the wave's effect on contact is the same on rough and flat ground.
+* **Once per period.** A_v changes go through the gait's cross-fade (``ramp_time``); a
+  fade per tick would never finish. One update per gait period, when every leg has had
+  one more bac, lets each fade (1 s by default, the period 2 s) end before the next and
+  gives the estimator a whole new bac per leg each time.
+* **Stale data.** When the latest contact sample is older than :data:`STALE_AFTER` the
+  integration stops (the bac in progress is not measured) and A_v is held; after
+  ``timeout`` s without data it returns to the open-loop value at the rate limit. The
+  gait never waits for contacts.
+"""
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+from dataclasses import dataclass
+from typing import Sequence
+
+#: s: a contact sample older than this is stale. 15 periods of the bridge's 60 Hz
+#: ``contacts/measured`` and 25 of gait_node's 100 Hz tick: no scheduling hiccup of this
+#: machine (single stalls near 90 ms) reaches it, while a stopped publisher does within a
+#: quarter of a 1 s bac.
+STALE_AFTER = 0.25
+
+#: Controller modes, as reported on ``feedback/state`` and in the node's log.
+WAITING, ACTIVE, HOLDING, TIMED_OUT = "waiting", "active", "holding", "timed out"
+MODE_CODES = {WAITING: 0.0, ACTIVE: 1.0, HOLDING: 2.0, TIMED_OUT: 3.0}
+
+
+@dataclass(frozen=True)
+class FeedbackSettings:
+    """The controller's gains and window; node parameters ``feedback_<name>`` (README.md,
+    "Contact feedback", gives the reason for each default)."""
+
+    gain: float = 1.0              # rad of A_v per unit of mean contact-ratio deviation
+    window: int = 4                # bacs per leg the ratios and b-hat are taken over
+    reference: float = 0.90        # flat-ground contact ratio at A_v = 0 (N = 6)
+    reference_slope: float = 1.17  # its fall per rad of A_v (0.90 -> 0.55 at 0.3 rad)
+    max_amplitude: float = 0.3     # rad, the largest A_v it sets
+    rate_limit: float = 0.05       # rad/s, the fastest change of A_v
+    timeout: float = 2.0           # s without contact data before A_v returns to open loop
+
+
+def check_feedback_settings(settings: FeedbackSettings, pitch_limit: float) -> None:
+    """ValueError naming the setting when ``max_amplitude`` exceeds the body pitch joints'
+    limit (``pitch_limit``, rad); the single-value ranges are the node's descriptors."""
+    if settings.max_amplitude > pitch_limit:
+        raise ValueError(f"feedback_max_amplitude: {settings.max_amplitude} rad exceeds the "
+                         f"body pitch joint limit {pitch_limit} rad")
+
+
+class LatestContacts:
+    """The newest contact sample per leg, written by a subscription callback and read by
+    the tick thread (so guarded by a lock)."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._sample: tuple[float, tuple[bool, ...]] | None = None
+
+    def put(self, t: float, contacts: Sequence[bool]) -> None:
+        """Store the sample taken at time ``t`` (s)."""
+        with self._lock:
+            self._sample = (t, tuple(contacts))
+
+    def get(self, t: float) -> tuple[bool, ...] | None:
+        """The newest sample if it is at most :data:`STALE_AFTER` older than ``t``."""
+        with self._lock:
+            sample = self._sample
+        if sample is None or t - sample[0] > STALE_AFTER:
+            return None
+        return sample[1]
+
+
+class ContactEstimator:
+    """Actual-to-ideal contact ratio per leg over the last ``window`` bacs, and b-hat.
+
+    :meth:`update` takes the intended contacts and the measured ones at each tick; between
+    two ticks the measured state of the earlier one holds (zero-order hold, as the
+    analysis's intervals do between samples).
+    """
+
+    def __init__(self, n_legs: int, window: int):
+        self.n_legs = n_legs
+        self._ratios = [deque(maxlen=window) for _ in range(n_legs)]
+        self._open: list[list[float] | None] = [None] * n_legs  # [tau, tau_u] of a bac
+        self._last: tuple[float, Sequence[bool], Sequence[bool] | None] | None = None
+
+    def update(self, t: float, intended: Sequence[bool],
+               measured: Sequence[bool] | None) -> list[tuple[int, float]]:
+        """Advance to time ``t``; ``measured`` is None while contact data is stale. Returns
+        the bacs that ended at ``t`` as ``(leg, tau_u / tau)``."""
+        closed = []
+        if self._last is None:  # a bac already in progress was not seen from its start
+            self._last = (t, intended, measured)
+            return closed
+        last_t, last_intended, last_measured = self._last
+        dt = t - last_t
+        for leg in range(self.n_legs):
+            bac = self._open[leg]
+            if bac is not None and last_intended[leg]:
+                if last_measured is None:
+                    self._open[leg] = bac = None  # a gap in the data: unobserved
+                else:
+                    bac[0] += dt
+                    bac[1] += dt if last_measured[leg] else 0.0
+            if intended[leg] and not last_intended[leg]:
+                self._open[leg] = [0.0, 0.0]
+            elif last_intended[leg] and not intended[leg]:
+                if bac is not None and bac[0] > 0.0:
+                    ratio = bac[1] / bac[0]
+                    self._ratios[leg].append(ratio)
+                    closed.append((leg, ratio))
+                self._open[leg] = None
+        self._last = (t, intended, measured)
+        return closed
+
+    def leg_ratios(self) -> list[float]:
+        """Mean ``tau_u / tau`` of each leg's window (NaN for a leg with no bac yet)."""
+        return [sum(r) / len(r) if r else math.nan for r in self._ratios]
+
+    def counts(self) -> tuple[int, int]:
+        """``(lost, observed)`` bacs in the windows of every leg."""
+        observed = sum(len(r) for r in self._ratios)
+        lost = sum(1 for r in self._ratios for ratio in r if ratio == 0.0)
+        return lost, observed
+
+    def b_hat(self) -> float:
+        """Fraction of the windows' bacs with no contact (NaN before any bac)."""
+        lost, observed = self.counts()
+        return lost / observed if observed else math.nan
+
+    def loss_rate(self, confidence: float = 0.95):
+        """b-hat with its exact interval, :func:`mt_robot.analysis.stats.loss_rate`."""
+        from mt_robot.analysis.stats import loss_rate  # scipy: only when asked for
+        return loss_rate(*self.counts(), confidence)
+
+
+class FeedbackController:
+    """Sets A_v from the contact ratios once per gait period (see the module docstring).
+
+    ``open_loop_amplitude`` is the gait's own A_v (the ``vertical_amplitude`` parameter),
+    where the controller starts and to which it returns without data; ``period`` is the
+    gait period (s) and may be changed between updates.
+    """
+
+    def __init__(self, settings: FeedbackSettings, n_legs: int, open_loop_amplitude: float,
+                 period: float):
+        self.settings = settings
+        self.estimator = ContactEstimator(n_legs, settings.window)
+        self.open_loop_amplitude = open_loop_amplitude
+        self.amplitude = open_loop_amplitude  # A_v in force, rad
+        self.period = period
+        self.mode = WAITING
+        self.deviation = math.nan  # mean deviation behind the last update
+        self.updates = 0           # control updates so far (one per period)
+        self._deviations = [deque(maxlen=settings.window) for _ in range(n_legs)]
+        self._next_update: float | None = None
+        self._last_data: float | None = None
+
+    def reference(self, amplitude: float) -> float:
+        """The flat-ground contact ratio at vertical amplitude ``amplitude``."""
+        return self.settings.reference - self.settings.reference_slope * amplitude
+
+    def update(self, t: float, intended: Sequence[bool],
+               measured: Sequence[bool] | None) -> float:
+        """Take the contacts at time ``t`` (``measured`` None when stale) and return the
+        A_v to command (changed at most once per period)."""
+        for leg, ratio in self.estimator.update(t, intended, measured):
+            self._deviations[leg].append(self.reference(self.amplitude) - ratio)
+        if measured is not None:
+            self._last_data = t
+        if self._next_update is None:
+            self._next_update = t + self.period
+        if t >= self._next_update:
+            missed = math.floor((t - self._next_update) / self.period)
+            self._next_update += (missed + 1) * self.period  # late ticks: stay on the grid
+            self._step(t)
+        return self.amplitude
+
+    def _step(self, t: float) -> None:
+        """One control update: the target A_v for the mode, then the rate limit."""
+        stale_for = math.inf if self._last_data is None else t - self._last_data
+        deviations = [sum(d) / len(d) for d in self._deviations if d]
+        if stale_for > self.settings.timeout:
+            self.mode = WAITING if self._last_data is None else TIMED_OUT
+            target = self.open_loop_amplitude
+        elif stale_for > STALE_AFTER:
+            self.mode, target = HOLDING, self.amplitude
+        elif len(deviations) < len(self._deviations):  # a leg without a bac yet
+            self.mode, target = WAITING, self.amplitude
+        else:
+            self.mode = ACTIVE
+            self.deviation = sum(deviations) / len(deviations)
+            target = self.open_loop_amplitude + self.settings.gain * self.deviation
+        target = min(max(target, 0.0), self.settings.max_amplitude)
+        step = self.settings.rate_limit * self.period
+        self.amplitude = min(max(target, self.amplitude - step), self.amplitude + step)
+        self.updates += 1
