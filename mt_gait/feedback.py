@@ -219,7 +219,7 @@ class FeedbackController:
             self.mode = ACTIVE
             self.deviation = sum(deviations) / len(deviations)
             target = self.open_loop_amplitude + self.settings.gain * self.deviation
-        target = min(max(target, 0.0), self.settings.max_amplitude)
         step = self.settings.rate_limit * self.period
-        self.amplitude = min(max(target, self.amplitude - step), self.amplitude + step)
+        limited = min(max(target, self.amplitude - step), self.amplitude + step)
+        self.amplitude = min(max(limited, 0.0), self.settings.max_amplitude)
         self.updates += 1

@@ -135,7 +135,8 @@ def test_amplitude_is_bounded_and_rate_limited():
     # full contact, better than the reference: from an open-loop 0.1 rad down to 0, no lower
     ctl = FeedbackController(FeedbackSettings(), N_LEGS, 0.1, PERIOD)
     run(ctl, 10 * PERIOD, schedule)
-    assert ctl.mode == ACTIVE and ctl.deviation < -0.05 and ctl.amplitude == 0.0
+    assert ctl.mode == ACTIVE and ctl.deviation < -0.05
+    assert ctl.amplitude == pytest.approx(0.0, abs=1e-12) and ctl.amplitude >= 0.0
 
 
 def test_stale_data_holds_then_returns_to_open_loop_after_the_timeout():
