@@ -186,6 +186,8 @@ def set_parameters(observer, **values):
                                   double_array_value=v)
         if isinstance(v, float):
             return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)
+        if isinstance(v, str):
+            return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v)
         return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=v)
     request = SetParameters.Request(parameters=[
         Parameter(name=name, value=value(v)) for name, v in values.items()])
@@ -322,3 +324,44 @@ def test_a_gait_node_outlives_a_restarted_bridge(ros_node):
             assert "trial completed: 1.500 s sim" in second.output()
         assert "clock jumped back" in gait.output(), gait.output()
         assert gait.output().count("gait started") == 2, gait.output()
+
+
+def test_a_saved_terrain_and_another_friction_through_reset(ros_node, tmp_path):
+    """A terrain saved by ``sim terrain`` replaces the terrain parameters at ``~/reset``
+    (its rugosity, seed, block size and heights, whatever is set live beside it), a live
+    friction applies with it; cleared again, a live block size of 0.2 m gives blocks whose
+    measured rugosity is R_g (heights drawn with sigma = R_g L for that L: 0.305 here)."""
+    from mt_sim_bridge.terrain import Terrain
+    saved = tmp_path / "terrain.json"
+    made = NodeProcess("matter-transport", "sim", "terrain", "--output", str(saved),
+                       "--rugosity", "0.32", "--seed", "4")
+    assert made.wait(timeout=60) == 0, made.output()
+    made.stop()
+    replay = Terrain.load(saved)
+    settings = ros_node.collect("sim_settings", String, LATCHED)
+
+    def reset_to(**values) -> dict:
+        assert all(r.successful for r in set_parameters(ros_node, **values))
+        seen = len(settings)
+        response = ros_node.call(Trigger, "/sim_bridge_node/reset", Trigger.Request())
+        assert response.success, response.message
+        wait_until(lambda: len(settings) > seen, 10, "sim_settings after the reset")
+        return json.loads(settings[-1][1].data)
+
+    with NodeProcess("sim_bridge_node", "--ros-args", "-p", "n_modules:=3",
+                     "-p", "pacing:=realtime", "-p", "wait_for_commander:=false") as bridge:
+        wait_until(lambda: settings, 30, "the first sim_settings")
+        assert json.loads(settings[-1][1].data)["world"]["friction"] == 1.0
+        replayed = reset_to(terrain_file=str(saved), friction=0.4, rugosity=0.1,
+                            terrain_seed=9, block_size=0.2)
+        assert replayed["terrain_file"] == str(saved)
+        assert {key: replayed["terrain"][key] for key in ("rugosity", "seed", "block_size")} \
+            == {"rugosity": 0.32, "seed": 4, "block_size": 0.1}
+        assert replayed["terrain_measured_rugosity"] == replay.measured_rugosity()
+        assert replayed["world"]["friction"] == 0.4
+        generated = reset_to(terrain_file="", rugosity=0.32)
+        assert {key: generated["terrain"][key] for key in ("rugosity", "seed", "block_size")} \
+            == {"rugosity": 0.32, "seed": 9, "block_size": 0.2}
+        assert generated["terrain_measured_rugosity"] == pytest.approx(0.32, rel=0.1)
+        assert generated["world"]["friction"] == 0.4
+        assert bridge.stop(signal.SIGINT) == 0, bridge.output()
