@@ -21,6 +21,17 @@ gait_node:
     direction: 1
     leg_phase_offset: 3.141592653589793  # pi: stepping in anti-phase with the body wave (docs/sim.md, Locomotion)
     ramp_time: 1.0
+    # Contact feedback on the vertical wave (README.md, "Contact feedback"); off: open loop.
+    feedback: false
+    feedback_source: contacts       # contacts (contacts/measured) | effort (joint_states)
+    feedback_effort_threshold: 0.0  # N*m; 0: the analysis's default threshold
+    feedback_gain: 1.0              # rad of A_v per unit of contact-ratio deviation
+    feedback_window: 4              # bacs per leg
+    feedback_reference: 0.9         # flat-ground contact ratio at A_v = 0 (N = 6)
+    feedback_reference_slope: 1.17  # its fall per rad of A_v (0.90 -> 0.55 at 0.3 rad)
+    feedback_max_amplitude: 0.3     # rad
+    feedback_rate_limit: 0.05       # rad/s
+    feedback_timeout: 2.0           # s without contact data: back to vertical_amplitude
 
 # The pybullet bridge (docs/sim.md). Terrain and physics changes apply at ~/reset.
 # max_sim_time is left out on purpose: a value here would override bringup's -p.

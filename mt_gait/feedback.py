@@ -31,9 +31,9 @@ amplitude A_v from it: the rougher (the more contact is missing), the larger A_v
   one more bac, lets each fade (1 s by default, the period 2 s) end before the next and
   gives the estimator a whole new bac per leg each time.
 * **Stale data.** When the latest contact sample is older than :data:`STALE_AFTER` the
-  integration stops (the bac in progress is not measured) and A_v is held; after
-  ``timeout`` s without data it returns to the open-loop value at the rate limit. The
-  gait never waits for contacts.
+  integration stops (the bac in progress is not measured) and A_v is held; ``timeout`` s
+  after the data went stale it returns to the open-loop value at the rate limit. The gait
+  never waits for contacts.
 """
 from __future__ import annotations
 
@@ -201,17 +201,17 @@ class FeedbackController:
         if t >= self._next_update:
             missed = math.floor((t - self._next_update) / self.period)
             self._next_update += (missed + 1) * self.period  # late ticks: stay on the grid
-            self._step(t)
+            self._step(t, measured is not None)
         return self.amplitude
 
-    def _step(self, t: float) -> None:
+    def _step(self, t: float, fresh: bool) -> None:
         """One control update: the target A_v for the mode, then the rate limit."""
         stale_for = math.inf if self._last_data is None else t - self._last_data
         deviations = [sum(d) / len(d) for d in self._deviations if d]
-        if stale_for > self.settings.timeout:
+        if not fresh and stale_for > self.settings.timeout:
             self.mode = WAITING if self._last_data is None else TIMED_OUT
             target = self.open_loop_amplitude
-        elif stale_for > STALE_AFTER:
+        elif not fresh:
             self.mode, target = HOLDING, self.amplitude
         elif len(deviations) < len(self._deviations):  # a leg without a bac yet
             self.mode, target = WAITING, self.amplitude

@@ -4,7 +4,10 @@ A thin shell around :class:`mt_gait.gait.GaitRunner`: declares the parameters, e
 gait at the node clock's time on every tick (so sim time and late ticks are honoured) and
 publishes the setpoints and the intended bac schedule. Ticks come from a
 :class:`~mt_robot.clock_ticker.ClockTicker` thread on the grid of ``1 / rate_hz`` of the node
-clock; the executor serves the services and parameters. See README.md for every topic,
+clock; the executor serves the services and parameters. With ``feedback`` on, the executor
+also takes the measured contacts into a :class:`~mt_gait.feedback.LatestContacts` buffer and
+each tick feeds them with the intended ones to :class:`~mt_gait.feedback.FeedbackController`,
+which sets the vertical wave's amplitude once per period. See README.md for every topic,
 service and parameter.
 """
 from __future__ import annotations
@@ -22,6 +25,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from mt_gait.feedback import (HOLDING, MODE_CODES, TIMED_OUT, FeedbackController, FeedbackSettings,
+                               LatestContacts, check_feedback_settings)
 from mt_gait.gait import GaitParams, GaitRunner, check_gait_params
 from mt_robot.wire import JointStateFrames
 from mt_robot.clock_ticker import ClockTicker
@@ -31,6 +36,7 @@ from mt_robot.node_support import (ParamSpec, StartupError, declare_parameters,
 
 NODE_NAME = "gait_node"
 DEFAULTS = GaitParams()
+FEEDBACK = FeedbackSettings()
 TWO_PI = 6.283185307179586
 
 #: Every parameter of gait_node; the gait's own are the fields of GaitParams.
@@ -58,8 +64,33 @@ PARAMETERS = (
               "against the body wave", "rad", -3.141592653589793, 3.141592653589793),
     ParamSpec("ramp_time", DEFAULTS.ramp_time, "ramp from/to the neutral pose and blend time "
               "of live changes", "s", 0.0, 10.0),
+    ParamSpec("feedback", False, "contact feedback sets vertical_amplitude from the measured "
+              "contacts; false: the open-loop gait", read_only=True),
+    ParamSpec("feedback_source", "contacts", "where measured contacts come from: "
+              "contacts/measured (simulation) or the lift joints' effort in joint_states "
+              "(hardware)", read_only=True, choices=("contacts", "effort")),
+    ParamSpec("feedback_effort_threshold", 0.0, "lift effort above which a leg is in contact; "
+              "0: the analysis's default (twice the unloaded leg's torque)", "N*m", 0.0, 100.0,
+              read_only=True),
+    ParamSpec("feedback_gain", FEEDBACK.gain, "A_v per unit of mean contact-ratio deviation "
+              "from flat ground", "rad", 0.0, 10.0, read_only=True),
+    ParamSpec("feedback_window", FEEDBACK.window, "bacs per leg the contact ratio and b-hat "
+              "are taken over", "", 1, 1000, step=1, read_only=True),
+    ParamSpec("feedback_reference", FEEDBACK.reference, "flat-ground contact ratio at "
+              "A_v = 0", "", 0.0, 1.0, read_only=True),
+    ParamSpec("feedback_reference_slope", FEEDBACK.reference_slope, "fall of the flat-ground "
+              "contact ratio per rad of A_v", "1/rad", 0.0, 10.0, read_only=True),
+    ParamSpec("feedback_max_amplitude", FEEDBACK.max_amplitude, "largest A_v the feedback "
+              "sets", "rad", 0.0, 1.5, read_only=True),
+    ParamSpec("feedback_rate_limit", FEEDBACK.rate_limit, "fastest change of A_v", "rad/s",
+              0.001, 1.0, read_only=True),
+    ParamSpec("feedback_timeout", FEEDBACK.timeout, "time without contact data after which "
+              "A_v returns to vertical_amplitude", "s", 0.1, 60.0, read_only=True),
 )
 GAIT_FIELDS = tuple(f.name for f in fields(GaitParams))
+FEEDBACK_FIELDS = tuple(f.name for f in fields(FeedbackSettings))
+#: ``feedback/state`` carries these after the leg names (``position``: their values).
+STATE_NAMES = ("mean_ratio", "deviation", "b_hat", "vertical_amplitude", "mode")
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
 
@@ -78,6 +109,7 @@ class GaitNode(Node):
             raise StartupError(f"parameter {err}") from None
         self.runner = GaitRunner(self.robot, params)
         self._autostart = values["autostart"]
+        self._feedback = _Feedback(self, values) if values["feedback"] else None
 
         # serialized once, stamped and filled per tick (see mt_robot.wire)
         self._commands = JointStateFrames(self.robot.joint_names, ("position", "velocity"))
@@ -115,6 +147,8 @@ class GaitNode(Node):
         with self._lock:
             was_running = self._autostart or self.runner.running
             self.runner = GaitRunner(self.robot, self.runner.params)
+            if self._feedback is not None:
+                self._feedback.restart(self.runner.params)
             self._autostart = was_running
             self._publish_parameters()
         self.get_logger().warning(
@@ -130,6 +164,8 @@ class GaitNode(Node):
                 self._publish_parameters()
                 self.get_logger().info(f"gait started (N = {self.robot.n_modules})")
             sample = self.runner.sample(now_ns * 1e-9)
+            if self._feedback is not None and self.runner.running:
+                self._feedback.tick(now_ns, sample.contacts)
         self._command_pub.publish(self._commands.pack(now_ns, sample.positions,
                                                       sample.velocities))
         self._contact_pub.publish(self._contacts.pack(now_ns, sample.contacts))
@@ -165,6 +201,8 @@ class GaitNode(Node):
     def _apply_change(self, parameters) -> None:
         with self._lock:
             params = self._changed_params(parameters)
+            if self._feedback is not None:
+                self._feedback.follow(parameters, params)
             if params != self.runner.params:
                 self.runner.set_params(self._now(), params)
                 self._publish_parameters()
@@ -177,6 +215,113 @@ class GaitNode(Node):
                     "running": self.runner.running, "start_time": self.runner.start_time,
                     "joint_names": self.robot.joint_names, "leg_names": self.robot.leg_names}
         self._params_pub.publish(String(data=json.dumps(document)))
+
+
+class _Feedback:
+    """gait_node's contact feedback: the subscription into a :class:`LatestContacts`, the
+    controller run from the tick, and ``feedback/state``."""
+
+    def __init__(self, node: GaitNode, values: dict):
+        self.node = node
+        self.settings = FeedbackSettings(**{name: values[f"feedback_{name}"]
+                                            for name in FEEDBACK_FIELDS})
+        pitch = [min(j.upper, -j.lower) for j in node.robot.joints if j.kind == "pitch"]
+        try:
+            check_feedback_settings(self.settings, min(pitch, default=float("inf")))
+        except ValueError as err:
+            raise StartupError(f"parameter {err}") from None
+        self.contacts = LatestContacts()
+        self.restart(node.runner.params)
+        legs = node.robot.leg_names
+        self._state = JointState(name=[*legs, *STATE_NAMES])
+        self._state_pub = node.create_publisher(JointState, "feedback/state", 10)
+        self._order: tuple[tuple[str, ...], list[int]] | None = None  # message names -> legs
+        if values["feedback_source"] == "contacts":
+            self._wanted, self._topic = tuple(legs), "contacts/measured"
+            node.create_subscription(JointState, self._topic, self._on_measured, 10)
+        else:
+            from mt_robot.analysis.contacts import default_effort_threshold
+            self._threshold = values["feedback_effort_threshold"] or \
+                default_effort_threshold(node.robot.to_urdf(), tuple(legs))
+            self._wanted, self._topic = tuple(f"{leg}_lift" for leg in legs), "joint_states"
+            node.create_subscription(JointState, self._topic, self._on_joint_states, 10)
+        node.get_logger().info(f"contact feedback on, from {self._topic}")
+
+    def restart(self, params: GaitParams) -> None:
+        """A new controller from the gait's open-loop A_v (at start-up, after a clock jump)."""
+        self.controller = FeedbackController(self.settings, 2 * self.node.robot.n_modules,
+                                             params.vertical_amplitude, params.period)
+        self._updates = 0
+
+    def follow(self, changed, params: GaitParams) -> None:
+        """A live change of the gait: a new ``vertical_amplitude`` is the open-loop value and
+        the A_v in force; a new period spaces the updates."""
+        if any(p.name == "vertical_amplitude" for p in changed):
+            self.controller.open_loop_amplitude = params.vertical_amplitude
+            self.controller.amplitude = params.vertical_amplitude
+        self.controller.period = params.period
+
+    def tick(self, now_ns: int, intended) -> None:
+        """Feed one tick to the controller (under the node's lock); on a control update,
+        cross-fade to the new A_v and publish the state."""
+        now = now_ns * 1e-9
+        controller, measured = self.controller, self.contacts.get(now)
+        amplitude = controller.update(now, intended, measured)
+        if controller.updates == self._updates:
+            return
+        self._updates = controller.updates
+        runner = self.node.runner
+        if amplitude != runner.params.vertical_amplitude:
+            runner.set_params(now, replace(runner.params, vertical_amplitude=amplitude))
+            self.node._publish_parameters()
+        if measured is None:
+            what = {HOLDING: "holding", TIMED_OUT: "returning to the open-loop"}.get(
+                controller.mode, "keeping the open-loop")
+            self.node.get_logger().warning(
+                f"contact feedback: no fresh {self._topic}, {what} A_v = {amplitude:.3f} rad "
+                f"(open loop after {self.settings.timeout} s without data)",
+                throttle_duration_sec=10.0)
+        self._publish_state(now_ns)
+
+    def _publish_state(self, now_ns: int) -> None:
+        estimator, controller = self.controller.estimator, self.controller
+        ratios = estimator.leg_ratios()
+        known = [r for r in ratios if r == r]
+        mean = sum(known) / len(known) if known else float("nan")
+        self._state.header.stamp.sec, self._state.header.stamp.nanosec = divmod(now_ns, 10**9)
+        self._state.position = [*ratios, mean, controller.deviation, estimator.b_hat(),
+                                controller.amplitude, MODE_CODES[controller.mode]]
+        self._state_pub.publish(self._state)
+
+    def _columns(self, names) -> list[int] | None:
+        """Index in a message of each wanted name (cached per name list); None, with a
+        throttled warning, when one is missing."""
+        names = tuple(names)
+        if self._order is None or self._order[0] != names:
+            index = {name: k for k, name in enumerate(names)}
+            missing = [name for name in self._wanted if name not in index]
+            if missing:
+                self.node.get_logger().warning(
+                    f"{self._topic} has no entry for {', '.join(missing)}: ignored",
+                    throttle_duration_sec=10.0)
+                return None
+            self._order = (names, [index[name] for name in self._wanted])
+        return self._order[1]
+
+    def _on_measured(self, msg: JointState) -> None:
+        columns = self._columns(msg.name)
+        if columns is not None and len(msg.position) == len(msg.name):
+            self.contacts.put(_seconds(msg), [msg.position[k] >= 0.5 for k in columns])
+
+    def _on_joint_states(self, msg: JointState) -> None:
+        columns = self._columns(msg.name)
+        if columns is not None and len(msg.effort) == len(msg.name):
+            threshold = self._threshold
+            self.contacts.put(_seconds(msg), [abs(msg.effort[k]) >= threshold for k in columns])
+
+
+def _seconds(msg: JointState) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
 def main(args: list[str] | None = None) -> int:
