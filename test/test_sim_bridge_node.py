@@ -365,3 +365,53 @@ def test_a_saved_terrain_and_another_friction_through_reset(ros_node, tmp_path):
         assert generated["terrain_measured_rugosity"] == pytest.approx(0.32, rel=0.1)
         assert generated["world"]["friction"] == 0.4
         assert bridge.stop(signal.SIGINT) == 0, bridge.output()
+
+
+def clock_ns(entry) -> int:
+    """Sim time (ns) of a ``(received, Clock)`` entry of an observer's list."""
+    return entry[1].clock.sec * 1_000_000_000 + entry[1].clock.nanosec
+
+
+def sim_per_wall_second(clock: list, window: float) -> float:
+    """Sim seconds the clock advanced per wall second over the last ``window`` s."""
+    wait_until(lambda: clock and clock[-1][0] - clock[0][0] > window, 30,
+               f"{window} s of /clock")
+    end = clock[-1]
+    start = next(entry for entry in reversed(clock) if end[0] - entry[0] >= window)
+    return (clock_ns(end) - clock_ns(start)) * 1e-9 / (end[0] - start[0])
+
+
+FIRST_TICK = 12_500_000  # ns: the control step at or after gait_node's first tick (0.01 s)
+
+
+def test_fast_pacing_holds_the_first_command_tick_for_a_commander(ros_node):
+    """pacing fast, wait_for_commander true: with a joint_commands publisher and no command
+    the clock stays at the first command tick; one command and it runs faster than the wall
+    clock, not waiting for more (measured: 3-6 sim s per wall s for N = 3 on the loaded VM)."""
+    from mt_robot.description import load_robot
+    names = load_robot(3).joint_names
+    clock = ros_node.collect("/clock", Clock, 1000)
+    publisher = ros_node.node.create_publisher(JointState, "joint_commands", 10)
+    with NodeProcess("sim_bridge_node", "--ros-args", "-p", "n_modules:=3",
+                     "-p", "pacing:=fast") as bridge:
+        wait_until(lambda: publisher.get_subscription_count() > 0, 20, "the bridge")
+        wait_until(lambda: clock and clock[-1][0] - clock[0][0] > 1.5, 20,
+                   "1.5 s of the held clock")
+        assert {clock_ns(entry) for entry in clock[-20:]} <= {FIRST_TICK}, clock[-1]
+        publisher.publish(JointState(name=names, position=[0.0] * len(names)))
+        wait_until(lambda: clock_ns(clock[-1]) > 2_000_000_000, 20, "2 s of sim time")
+        clock.clear()
+        assert sim_per_wall_second(clock, 1.0) > 1.5
+        assert bridge.stop(signal.SIGINT) == 0, bridge.output()
+
+
+def test_fast_pacing_runs_without_a_commander_when_told_not_to_wait(ros_node):
+    """pacing fast, wait_for_commander false: no joint_commands publisher anywhere, and the
+    clock runs faster than the wall clock from the start."""
+    clock = ros_node.collect("/clock", Clock, 1000)
+    with NodeProcess("sim_bridge_node", "--ros-args", "-p", "n_modules:=3",
+                     "-p", "pacing:=fast", "-p", "wait_for_commander:=false") as bridge:
+        wait_until(lambda: clock and clock_ns(clock[-1]) > 2_000_000_000, 30, "2 s of sim time")
+        assert ros_node.node.count_publishers("joint_commands") == 0
+        assert sim_per_wall_second(clock, 1.0) > 1.5
+        assert bridge.stop(signal.SIGINT) == 0, bridge.output()
