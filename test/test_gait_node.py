@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import rclpy.parameter
 from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -147,3 +148,50 @@ def test_bad_startup_parameters_exit_with_one_line(args, message):
     lines = [line for line in process.output().splitlines() if line.strip()]
     assert lines == [f"gait_node: {lines[0].split(': ', 1)[1]}"] and message in lines[0]
     process.stop()
+
+
+def stamp_s(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def yaw_amplitude(commands, yaw: int, start: float, duration: float) -> float:
+    """Largest |command| of joint ``yaw`` stamped in [start, start + duration], once the
+    commands cover that window (waits for them)."""
+    wait_until(lambda: commands and stamp_s(commands[-1][1]) > start + duration, 30,
+               f"joint_commands up to {start + duration:.2f}")
+    return max(abs(m.position[yaw]) for _, m in commands
+               if start <= stamp_s(m) <= start + duration)
+
+
+# every publication of gait_parameters, not only the latest
+EVERY_PARAMETERS = QoSProfile(depth=20, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                              reliability=ReliabilityPolicy.RELIABLE)
+
+
+@pytest.mark.parametrize("gait", [["-p", "autostart:=false", "-p", "ramp_time:=0.3",
+                                   "-p", "period:=1.0"]], indirect=True)
+def test_gait_parameters_on_start_and_stop_and_a_live_amplitude(gait, ros_node):
+    """``~/start`` and ``~/stop`` republish gait_parameters (``running``, ``start_time``);
+    a live ``body_amplitude`` reaches joint_commands: the yaw wave's amplitude follows it
+    after the blend (``ramp_time``)."""
+    yaw = load_robot(N).joint_names.index("body_0_yaw")
+    params = ros_node.collect("gait_parameters", String, EVERY_PARAMETERS)
+    commands = ros_node.collect("joint_commands", JointState, 1000)
+    wait_until(lambda: params and commands, 30, "gait_parameters and joint_commands")
+    assert latest_parameters(params)["running"] is False
+    assert ros_node.call(Trigger, "/gait_node/start", Trigger.Request()).success
+    wait_until(lambda: latest_parameters(params)["running"], 10, "gait_parameters: running")
+    started = latest_parameters(params)["start_time"]
+    assert started is not None
+    before = yaw_amplitude(commands, yaw, started + 0.3, 1.0)
+    assert before == pytest.approx(0.35, abs=0.01)          # the default A_b
+    assert set_parameter(ros_node, "body_amplitude", 0.6).successful
+    wait_until(lambda: latest_parameters(params)["body_amplitude"] == 0.6, 10,
+               "gait_parameters with the new amplitude")
+    changed = time.time()     # gait_node's clock: the system time; the change is in force
+    assert yaw_amplitude(commands, yaw, changed + 0.3, 1.0) == pytest.approx(0.6, abs=0.01)
+    published = len(params)
+    assert ros_node.call(Trigger, "/gait_node/stop", Trigger.Request()).success
+    wait_until(lambda: len(params) > published and not latest_parameters(params)["running"],
+               10, "gait_parameters: stopped")
+    assert latest_parameters(params)["body_amplitude"] == 0.6
