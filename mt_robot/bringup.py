@@ -31,6 +31,7 @@ from pathlib import Path
 
 import yaml
 
+from mt_robot.argtypes import integer
 from mt_robot.description import MAX_MODULES, MIN_MODULES
 from mt_robot.paramfile import (ConfigError, is_shared_section, node_parameters,
                                 params_sections, section_node_name)
@@ -66,9 +67,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "and activated at start-up (autostart)")
     parser.add_argument("--record", type=Path, metavar="DIR",
                         help="also record every topic to the bag directory DIR")
-    parser.add_argument("--periods", type=_positive_int, metavar="N",
+    parser.add_argument("--periods", type=integer(1), metavar="N",
                         help="with --sim: end the trial after N gait periods of sim time")
-    parser.add_argument("--n-modules", type=_n_modules, metavar="N",
+    parser.add_argument("--n-modules", type=integer(MIN_MODULES, MAX_MODULES), metavar="N",
                         help=f"override n_modules for every node that loads the robot "
                              f"({MIN_MODULES}..{MAX_MODULES})")
     parser.add_argument("--namespace", default="", help="ROS namespace of every node")
@@ -330,24 +331,3 @@ def stop_process(process: subprocess.Popen) -> int:
         except subprocess.TimeoutExpired:
             continue
     return process.wait()
-
-
-def _n_modules(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if not MIN_MODULES <= value <= MAX_MODULES:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected an integer from "
-                                         f"{MIN_MODULES} to {MAX_MODULES}")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected an integer >= 1")
-    return value

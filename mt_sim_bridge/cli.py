@@ -20,6 +20,7 @@ import sys
 from dataclasses import fields, replace
 from pathlib import Path
 
+from mt_robot.argtypes import integer
 from mt_robot.paramfile import ConfigError
 
 DEFAULT_CALIBRATION = "sim_calibration.yaml"
@@ -33,9 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                     "in place), the drag gamma (speed against opposing forces) and v_open "
                     "of the configured gait, and write the calibration YAML.")
     _params_option(calibrate)
-    calibrate.add_argument("--n-modules", type=_int_in(1, 16), metavar="N",
+    calibrate.add_argument("--n-modules", type=integer(1, 16), metavar="N",
                            help="override n_modules of the params file")
-    calibrate.add_argument("--periods", type=_int_in(1, 20), default=2, metavar="K",
+    calibrate.add_argument("--periods", type=integer(1, 20), default=2, metavar="K",
                            help="gait periods averaged per measurement (default 2)")
     calibrate.add_argument("--output", type=Path, default=Path(DEFAULT_CALIBRATION),
                            help=f"calibration file to write (default {DEFAULT_CALIBRATION})")
@@ -118,17 +119,6 @@ def _params_option(parser: argparse.ArgumentParser) -> None:
                         help="params file (default: the installed config/matter_transport.yaml)")
 
 
-def _int_in(low: int, high: int):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            value = low - 1
-        if not low <= value <= high:
-            raise argparse.ArgumentTypeError(
-                f"{text!r} is not allowed; expected an integer from {low} to {high}")
-        return value
-    return parse
 
 
 def _fail(message) -> int:

@@ -21,28 +21,18 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+from mt_robot.argtypes import integer  # noqa: E402
+
 REPEATS = 3
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--modules", type=_count(1, 16), default=6,
+    parser.add_argument("--modules", type=integer(1, 16), default=6,
                         help="leg pairs N, 1..16 (default 6)")
-    parser.add_argument("--cycles", type=_count(1, 100_000), default=40,
+    parser.add_argument("--cycles", type=integer(1, 100_000), default=40,
                         help="gait cycles of 1 s at 100 Hz, the size of the bag (default 40)")
 
 
-def _count(low: int, high: int):
-    """An argparse type: an integer from ``low`` to ``high``, else one line naming it."""
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            value = low - 1
-        if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected an integer "
-                                             f"from {low} to {high}")
-        return value
-    return parse
 
 
 def baseline(bag: Path) -> int:

@@ -14,26 +14,13 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mt_robot.argtypes import integer
 from mt_sim_bridge.experiment import report
 
 #: Bags analysed per (gait, R_g, N) for Fig. 4B unless --bags-per-cell says otherwise.
 DEFAULT_BAGS_PER_CELL = 3
 
 
-def _int_from(low: int, high: int | None = None):
-    """An argparse type: an integer from ``low`` (to ``high``)."""
-    allowed = f">= {low}" if high is None else f"from {low} to {high}"
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            value = low - 1
-        if value < low or (high is not None and value > high):
-            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected an integer "
-                                             f"{allowed}")
-        return value
-    return parse
 
 
 def _positive(text: str) -> float:
@@ -59,14 +46,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"distances (default {report.HEADLINE_DISTANCE:g})")
     parser.add_argument("--no-model", action="store_true",
                         help="leave the model out (no calibration, no comparison)")
-    parser.add_argument("--model-trials", type=_int_from(1), default=DEFAULT_TRIALS,
+    parser.add_argument("--model-trials", type=integer(1), default=DEFAULT_TRIALS,
                         metavar="M",
                         help=f"Monte Carlo trials per (gait, R_g, N) (default {DEFAULT_TRIALS})")
-    parser.add_argument("--seed", type=_int_from(0), default=0, metavar="S",
+    parser.add_argument("--seed", type=integer(0), default=0, metavar="S",
                         help="Monte Carlo seed (default 0)")
-    parser.add_argument("--calibration-periods", type=_int_from(1, 20), default=2, metavar="K",
+    parser.add_argument("--calibration-periods", type=integer(1, 20), default=2, metavar="K",
                         help="gait periods averaged per calibration measurement (default 2)")
-    parser.add_argument("--bags-per-cell", type=_int_from(0), default=DEFAULT_BAGS_PER_CELL,
+    parser.add_argument("--bags-per-cell", type=integer(0), default=DEFAULT_BAGS_PER_CELL,
                         metavar="K",
                         help="bags analysed per (gait, R_g, N) for Fig. 4B, 0 for none "
                              f"(default {DEFAULT_BAGS_PER_CELL})")

@@ -14,6 +14,7 @@ import os
 import sys
 from pathlib import Path
 
+from mt_robot.argtypes import integer
 from mt_robot.paramfile import ConfigError
 from mt_sim_bridge.experiment.executors import make_executor
 from mt_sim_bridge.experiment.results import ResultsDir, ResultsError
@@ -28,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"spec YAML file or built-in spec ({', '.join(BUILT_IN)})")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR",
                         help="results folder (created; a folder of the same spec resumes)")
-    parser.add_argument("--jobs", type=_jobs, default=os.cpu_count() or 1, metavar="J",
+    parser.add_argument("--jobs", type=integer(1), default=os.cpu_count() or 1, metavar="J",
                         help="trials run at once (default: this machine's cores; with Ray "
                              "and no --address, the CPUs of the local Ray instance)")
     parser.add_argument("--executor", choices=("local", "ray"), default="local",
@@ -101,13 +102,3 @@ class _ProgressBar:
 def _refuse(message: str) -> int:
     print(f"{PROGRAM}: {message}", file=sys.stderr)
     return 2
-
-
-def _jobs(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected an integer >= 1")
-    return value
