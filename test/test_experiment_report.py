@@ -333,3 +333,10 @@ def test_fig4b_takes_each_cycle_from_the_bag(results_dir, capsys):
     # ... but with two per cell it is, and it is named, not fatal
     assert report_cli.run(parse([str(results_dir), "--no-model", "--bags-per-cell", "2"])) == 0
     assert f"Fig. 4B: bag {broken} left out" in capsys.readouterr().err
+
+
+def test_equal_times_have_no_spread():
+    """Ten flat-ground seeds that all take the same time: sd 0, not numpy's rounding residue
+    (4.68e-16, which made the model's spread '2.5e+14x the simulation's')."""
+    times = report.transport_times([3.3166666666666664] * 10, [40.0] * 10)
+    assert times.sd.value == 0.0
