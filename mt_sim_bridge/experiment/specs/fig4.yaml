@@ -9,7 +9,7 @@ seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
 gaits:
   default: {}
   CM: {vertical_amplitude: 0.3}   # the vertical body wave of the CM gait (docs/sim.md)
-distances: [0.6]
+distances: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]   # 60 cm for Fig. 4E; all of them for Fig. 4C
 period_cap: 40          # the capability protocol of docs/sim.md ("Crossing the paper's terrain")
 distribution: uniform
 reference_periods: 6
