@@ -34,7 +34,7 @@ test: venv
 	$(PY) -m pytest
 
 bench: venv
-	for b in gait model sim can record analyze; do $(MT) bench $$b || exit 1; done
+	for b in gait model sim can record analyze experiment; do $(MT) bench $$b || exit 1; done
 
 clean:
 	rm -rf $(VENV) $(OUT) build install log
