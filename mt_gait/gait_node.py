@@ -25,8 +25,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from mt_gait.feedback import (HOLDING, MODE_CODES, TIMED_OUT, FeedbackController, FeedbackSettings,
-                               LatestContacts, check_feedback_settings)
+from mt_gait.feedback import (HOLDING, MODE_CODES, TIMED_OUT, FeedbackController,
+                               FeedbackSettings, LatestContacts, check_feedback_settings)
 from mt_gait.gait import GaitParams, GaitRunner, check_gait_params
 from mt_robot.wire import JointStateFrames
 from mt_robot.clock_ticker import ClockTicker
