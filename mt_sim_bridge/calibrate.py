@@ -4,8 +4,9 @@ For a gait and a robot of N modules on flat ground (R_g = 0) it measures, in the
 bridge runs (same :class:`~mt_sim_bridge.world.WorldSettings`):
 
 * **thrust f(t)** over one gait period, as the paper defines it: the external force needed
-  to keep the robot in place. ``base_link`` (the head) is pinned by a fixed constraint and
-  the x component of the constraint force is read every physics step; f is the opposite
+  to keep the robot in place. ``base_link`` (the head) is pinned on a pivot (a
+  point-to-point constraint: the robot may turn about it, see ``World.pin_base``) and the
+  x component of the constraint force is read every physics step; f is the opposite
   of that force (positive when the robot pushes forward), averaged per command period and
   over ``periods`` periods after ``settle`` periods of settling;
 * **each module's thrust** f_i(t) in the same pinned periods: the x component of the

@@ -417,19 +417,23 @@ class World:
     # -- calibration helpers --------------------------------------------------------------
 
     def pin_base(self) -> None:
-        """Hold ``base_link`` rigidly where it is now (a fixed constraint to the world)."""
+        """Hold ``base_link``'s origin where it is now (a point-to-point constraint to the
+        world), leaving the robot free to turn about it, as on a pivoted force sensor: a
+        rigid pin would also hold the head module's heading, and a module that cannot turn
+        sweeps its legs through no stroke (its feet then push almost nothing)."""
         if self._pin is not None:
             return
-        position, orientation = self._call("getBasePositionAndOrientation", self._body)
+        position = self._call("getBasePositionAndOrientation", self._body)[0]
         self._pin = self._call("createConstraint", self._body, -1, -1, -1,
-                               self._p.JOINT_FIXED, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
-                               position, childFrameOrientation=orientation)
+                               self._p.JOINT_POINT2POINT, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                               position)
 
     def holding_force(self) -> np.ndarray:
         """World-frame force (N) the pin applied to the robot in the last step."""
         if self._pin is None:
             raise RuntimeError("the base is not pinned")
-        return np.array(self._call("getConstraintState", self._pin)[:3])
+        # pybullet reports a point-to-point constraint's force as applied to the world
+        return -np.array(self._call("getConstraintState", self._pin)[:3])
 
     def close(self) -> None:
         """Disconnect the pybullet client (idempotent)."""

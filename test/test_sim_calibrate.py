@@ -108,3 +108,14 @@ def test_cli_terrain_saves_what_the_bridge_would_build(tmp_path):
     terrain = Terrain.load(output)
     assert terrain.spec.rugosity == 0.32 and terrain.spec.seed == 8
     assert terrain == Terrain.generate(terrain.spec)
+
+
+def test_one_module_pushes_alike_whatever_n():
+    """With a fixed phase lag every module makes the same motion, delayed: its thrust over
+    a period (the modules' f_i aligned by their delay) has about the same size and shape for
+    a short and a long robot (docs/sim.md, "Thrust per module")."""
+    short, long = (calibrate(load_robot(n), GaitParams(), WorldSettings(), command_rate=100.0,
+                             periods=1) for n in (4, 8))
+    a, b = short.module_profile, long.module_profile
+    assert b.mean() == pytest.approx(a.mean(), rel=0.3)    # measured: 1.77 and 2.22 N
+    assert np.corrcoef(a, b)[0, 1] > 0.8
