@@ -16,13 +16,19 @@ import time
 
 import numpy as np
 
+from mt_robot.argtypes import integer
+
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--n-modules", type=int, default=8)
-    parser.add_argument("--rate", type=float, default=500.0, help="tick rate, Hz")
-    parser.add_argument("--duration", type=float, default=20.0, help="seconds per loop")
+    # the ranges of gait_node's n_modules and rate_hz
+    parser.add_argument("--n-modules", type=integer(1, 16), default=8, metavar="N",
+                        help="leg pairs (default 8)")
+    parser.add_argument("--rate", type=integer(1, 1000), default=500, metavar="HZ",
+                        help="tick rate (default 500 Hz)")
+    parser.add_argument("--duration", type=integer(1, 3600), default=20, metavar="S",
+                        help="whole seconds per loop (default 20)")
 
 
 def run(args: argparse.Namespace) -> int:

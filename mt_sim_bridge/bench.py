@@ -6,10 +6,10 @@ time step (1/240 s), with the default gait (``GaitParams()`` at 100 Hz):
 * **raw**: the world stepped in this process with no ROS at all
   (:class:`~mt_sim_bridge.driver.GaitDriver`), timed in 1 s chunks of sim time;
 * **bridge**: ``sim_bridge_node`` (pacing ``fast``) and ``gait_node`` as separate processes,
-  as in a trial, :data:`BRIDGE_RUNS` times; each trial's rate is the bridge's own real-time
-  factor (its trial summary: sim time over wall time from the first command). The bridge
-  is started first and holds its clock until gait_node commands it, so start-up is not
-  counted;
+  as in a trial, ``--runs`` times (default :data:`BRIDGE_RUNS`); each trial's rate is the
+  bridge's own real-time factor (its trial summary: sim time over wall time from the first
+  command). The bridge is started first and holds its clock until gait_node commands it,
+  so start-up is not counted;
 * **lockstep** (for information): one such trial with pacing ``lockstep``, the default of
   the bring-up, whose rate is bounded by the gait node's round trip per command.
 
@@ -38,28 +38,32 @@ import tempfile  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
 
+from mt_robot.argtypes import integer  # noqa: E402
+
 RAW_CHUNK = 1.0       # s of sim time per raw rate sample
 STEPS_PER_SECOND = 240.0  # physics steps per sim second at the default time step
-BRIDGE_RUNS = 3       # fast-pacing bridge trials per N (median)
+BRIDGE_RUNS = 3       # fast-pacing bridge trials per N (median), by default
 STARTUP_TIMEOUT = 30  # s for the gait node to appear
 TARGET_RATIO, TARGET_RTF_N8 = 0.75, 10.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--modules", type=int, nargs="+", default=[3, 6, 8], metavar="N",
-                        help="robot sizes (default 3 6 8)")
+    parser.add_argument("--modules", type=integer(1, 16), nargs="+", default=[3, 6, 8],
+                        metavar="N", help="robot sizes (default 3 6 8)")
     parser.add_argument("--rugosity", type=float, default=0.32, help="R_g (default 0.32)")
-    parser.add_argument("--sim-time", type=float, default=6.0, metavar="S",
-                        help="sim seconds per measurement (default 6)")
+    # whole seconds: the raw rate is timed in 1 s chunks, the first one left out
+    parser.add_argument("--sim-time", type=integer(2, 120), default=6, metavar="S",
+                        help="whole sim seconds per measurement (default 6)")
+    parser.add_argument("--runs", type=integer(1, 20), default=BRIDGE_RUNS, metavar="K",
+                        help=f"bridge trials per N, median (default {BRIDGE_RUNS})")
     parser.add_argument("--no-lockstep", action="store_true",
                         help="skip the lock-step figures")
 
 
 def run(args: argparse.Namespace) -> int:
-    if not all(1 <= n <= 16 for n in args.modules) or not 0 <= args.rugosity <= 2 \
-            or not 2.0 <= args.sim_time <= 120.0:
-        print("bench sim: --modules must be in 1..16, --rugosity in [0, 2] and --sim-time in "
-              "[2, 120] s", file=sys.stderr)
+    if not 0 <= args.rugosity <= 2:
+        print(f"bench sim: --rugosity {args.rugosity:g} is not allowed; expected a number "
+              "from 0 to 2", file=sys.stderr)
         return 2
     import rclpy
     rclpy.init()
@@ -69,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
             raw = raw_rate(n, args.rugosity, args.sim_time)
             try:
                 runs = [bridge_rate(n, args.rugosity, args.sim_time, "fast")
-                        for _ in range(BRIDGE_RUNS)]
+                        for _ in range(args.runs)]
                 bridge = (statistics.median(r[0] for r in runs),
                           statistics.median(r[1] for r in runs))
                 lockstep = None if args.no_lockstep else \

@@ -30,6 +30,7 @@ from dataclasses import replace
 
 import can
 
+from mt_robot.argtypes import integer
 from mt_robot.can.bus import BusConfig, bus_names
 from mt_robot.can.diagnostics import percentile
 from mt_robot.can.driver import Driver, DriverSettings
@@ -44,18 +45,18 @@ COMMAND_RATE = 100.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--duration", type=_positive, default=4.0,
+    parser.add_argument("--duration", type=_up_to(15.0), default=4.0,
                         help="seconds per timed run (default 4, at most 15)")
-    parser.add_argument("--rate", type=_positive, default=150.0,
-                        help="driver cycle rate in Hz (default 150)")
-    parser.add_argument("--actuators", type=int, default=24, choices=range(3, 49),
-                        metavar="N", help="actuators driven (default 24)")
+    parser.add_argument("--rate", type=_up_to(1000.0), default=150.0,
+                        help="driver cycle rate in Hz (default 150, at most 1000)")
+    parser.add_argument("--actuators", type=integer(3, 48), default=24,
+                        metavar="N", help="actuators driven (default 24, 3 to 48)")
     parser.add_argument("--no-node", action="store_true",
                         help="skip the run through can_driver_node and DDS")
 
 
 def run(args: argparse.Namespace) -> int:
-    duration = min(args.duration, 15.0)
+    duration = args.duration
     print(f"bench can: {args.actuators} actuators at {args.rate:g} Hz, {duration:g} s runs")
     codec = bench_codec(max(1_000, int(25_000 * duration)))
     _report("codec", codec, f"target >= {CODEC_TARGET:,} frames/s: "
@@ -156,7 +157,7 @@ def bench_driver(actuators: int, buses: int, rate: float, duration: float) -> di
 
 
 def bench_node(rate: float, duration: float) -> dict:
-    """``can_driver_node`` (23 actuators: 8 modules) composed with the emulator; another
+    """``can_driver_node`` (30 actuators: 8 modules) composed with the emulator; another
     node publishes ``joint_commands`` at 100 Hz. The latency is counted from the node's
     subscription callback (DDS transport is not included)."""
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -173,7 +174,7 @@ def bench_node(rate: float, duration: float) -> dict:
     channel = f"bench-{uuid.uuid4().hex}"
     emulator_bus = can.Bus(interface="virtual", channel=channel)
     emulator = RobotEmulator(robot.joints, {"can0": emulator_bus}).start()
-    contexts, executors = [Context(), Context()], []
+    contexts, executors, spinners = [Context(), Context()], [], []
     for context in contexts:
         rclpy.init(context=context)
     node = CanDriverNode(context=contexts[0], parameter_overrides=[
@@ -185,7 +186,8 @@ def bench_node(rate: float, duration: float) -> dict:
     for context, ros_node in zip(contexts, (node, commander)):
         executors.append(SingleThreadedExecutor(context=context))
         executors[-1].add_node(ros_node)
-        threading.Thread(target=executors[-1].spin, daemon=True).start()
+        spinners.append(threading.Thread(target=executors[-1].spin, daemon=True))
+        spinners[-1].start()
     try:
         node.trigger_configure()
         node.trigger_activate()
@@ -200,6 +202,10 @@ def bench_node(rate: float, duration: float) -> dict:
     finally:
         for executor in executors:
             executor.shutdown(timeout_sec=2.0)
+        # a spin thread still inside rcl at exit aborts the interpreter ("terminate called
+        # without an active exception", about one run in eight)
+        for spinner in spinners:
+            spinner.join(timeout=2.0)
         node.destroy_node()
         commander.destroy_node()
         for context in contexts:
@@ -256,8 +262,15 @@ def _report(title: str, figures: dict, note: str = "") -> None:
         print(f"  -> {note}")
 
 
-def _positive(text: str) -> float:
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected a number > 0")
-    return value
+def _up_to(high: float):
+    """An argparse type: a number in (0, ``high``], else one line naming it."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = 0.0
+        if not 0 < value <= high:
+            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected a number "
+                                             f"> 0 and <= {high:g}")
+        return value
+    return parse
