@@ -1,4 +1,5 @@
 """matter-transport bringup: separate processes from one params file, signals, exit codes."""
+import math
 import os
 import re
 import signal
@@ -229,3 +230,82 @@ def test_bad_cli_values_are_rejected():
                                      ["recorder_node", "sim_bridge_node", "gait_node"]])
 def test_the_stacks_own_params_file_passes_the_check(started):
     check_params_file(config_file("matter_transport.yaml"), started)
+
+
+ROBOTS = {"r1": 3, "r2": 4}   # namespace -> N: the other robot's commands would not fit
+
+
+@pytest.fixture(scope="module")
+def two_robots(tmp_path_factory):
+    """``bringup --sim --namespace r1`` and ``--namespace r2`` at once, lock-step trials of
+    four gait periods, watched by an observer; what it saw, each bringup's exit code and
+    the nodes' logs."""
+    import json
+    from nav_msgs.msg import Odometry
+    from std_msgs.msg import String
+    from test_support.ros import LATCHED, SpinningNode
+    observer = SpinningNode("two_robots_observer")
+    seen = {ns: {"odom": observer.collect(f"/{ns}/odom", Odometry, 1000),
+                 "commands": observer.collect(f"/{ns}/joint_commands", JointState, 1000),
+                 "settings": observer.collect(f"/{ns}/sim_settings", String, LATCHED),
+                 "summary": observer.collect(f"/{ns}/trial_summary", String, LATCHED)}
+            for ns in ROBOTS}
+    logs = {ns: tmp_path_factory.mktemp(ns) for ns in ROBOTS}
+    bringups = {ns: NodeProcess("matter-transport", "bringup", "--sim", "--namespace", ns,
+                                "--n-modules", str(n), "--periods", "4", "--quiet",
+                                "--log-dir", str(logs[ns]))
+                for ns, n in ROBOTS.items()}
+    try:
+        wait_until(lambda: all(seen[ns]["odom"] for ns in ROBOTS), 60, "odom of both robots")
+        topics = {name for name, _ in observer.node.get_topic_names_and_types()}
+        codes = {ns: bringup.wait(timeout=120) for ns, bringup in bringups.items()}
+        wait_until(lambda: all(s["summary"] and json.loads(s["summary"][-1][1].data)["outcome"]
+                               != "running" for s in seen.values()), 10, "both trial summaries")
+    finally:
+        outputs = {ns: bringup.output() for ns, bringup in bringups.items()}
+        for bringup in bringups.values():
+            bringup.stop()
+        observer.close()
+    return {"seen": seen, "topics": topics, "codes": codes, "outputs": outputs,
+            "summaries": {ns: json.loads(s["summary"][-1][1].data) for ns, s in seen.items()},
+            "settings": {ns: json.loads(s["settings"][-1][1].data) for ns, s in seen.items()},
+            "gait_logs": {ns: (logs[ns] / "gait_node.log").read_text() for ns in ROBOTS}}
+
+
+def test_two_namespaced_robots_run_their_trials_without_cross_talk(two_robots):
+    """Both lock-step trials end, every topic of a robot is under its namespace (only
+    ``/clock`` is shared), each bridge took its own gait_node's commands only (the other
+    robot's, of another N, would be rejected and counted) and each robot moved."""
+    for ns, n in ROBOTS.items():
+        assert two_robots["codes"][ns] == 0, two_robots["outputs"][ns]
+        summary = two_robots["summaries"][ns]
+        assert summary["outcome"] == "completed" and summary["rejected_commands"] == 0, summary
+        commands = two_robots["seen"][ns]["commands"]
+        assert commands and {len(m.name) for _, m in commands} == {4 * n - 2}
+        odom = [m.pose.pose.position for _, m in two_robots["seen"][ns]["odom"]]
+        assert math.hypot(odom[-1].x - odom[0].x, odom[-1].y - odom[0].y) > 0.1
+    for topic in ("joint_commands", "joint_states", "odom", "gait_parameters",
+                  "sim_settings", "trial_summary"):
+        assert {f"/r1/{topic}", f"/r2/{topic}"} <= two_robots["topics"]
+        assert f"/{topic}" not in two_robots["topics"]
+
+
+@pytest.mark.xfail(strict=True, reason="both bridges publish the absolute /clock (bridge_node "
+                   "creates its Clock publisher on '/clock'), so each gait_node on sim time "
+                   "reads both robots' sim times interleaved, takes every step back for a "
+                   "restarted simulator and restarts its gait (111 and 125 times in these "
+                   "9 s trials): the robots walked 0.31 and 0.37 m where each alone walks "
+                   "0.79 and 0.82 m")
+def test_two_namespaced_robots_each_keep_their_own_clock(two_robots):
+    for ns in ROBOTS:
+        assert "clock jumped back" not in two_robots["gait_logs"][ns]
+        assert two_robots["summaries"][ns]["distance"] > 0.6   # alone: 0.79 and 0.82 m
+
+
+@pytest.mark.xfail(strict=True, reason="under --namespace the params file's node sections "
+                   "(keyed 'sim_bridge_node', 'gait_node') no longer match the nodes "
+                   "(/r1/sim_bridge_node ...): only /** and bringup's own overrides apply, "
+                   "so the bridge runs R_g = 0 instead of the file's 0.17")
+def test_the_params_file_applies_to_namespaced_robots(two_robots):
+    for ns in ROBOTS:
+        assert two_robots["settings"][ns]["terrain"]["rugosity"] == 0.17
