@@ -29,7 +29,7 @@ class TrialSummary:
     sim_time: float        # s simulated since the start
     distance: float        # m along +x since the start
     lateral: float         # m along y since the start
-    speed: float           # m/s over the steady part
+    speed: float | None    # m/s over the steady part; None if it ended before that began
     bl_per_cycle: float | None
     real_time_factor: float
     cpu_factor: float      # sim seconds per CPU second of the bridge process
@@ -40,9 +40,11 @@ class TrialSummary:
         """The one-line report the bridge logs at the end of a trial."""
         cycles = "unknown gait period" if self.bl_per_cycle is None \
             else f"{self.bl_per_cycle:.4f} body lengths per cycle"
+        speed = f"no steady speed (the trial ended before the gait's start ramp did, at " \
+            f"t = {self.steady_from:.3f} s)" if self.speed is None else \
+            f"speed {self.speed:.5f} m/s = {cycles} (from t = {self.steady_from:.3f} s)"
         return (f"trial {self.outcome}: {self.sim_time:.3f} s sim, distance travelled "
-                f"{self.distance:.4f} m along x ({self.lateral:+.4f} m along y), speed "
-                f"{self.speed:.5f} m/s = {cycles} (from t = {self.steady_from:.3f} s), "
+                f"{self.distance:.4f} m along x ({self.lateral:+.4f} m along y), {speed}, "
                 f"real-time factor {self.real_time_factor:.2f} "
                 f"({self.cpu_factor:.2f} sim s per CPU s)")
 
@@ -92,8 +94,8 @@ class TrialMeter:
         """The figures so far; ``period`` (s) gives the speed in body lengths per cycle."""
         t, x, y = self._last
         t0, xs = self._steady_x if self._steady_x is not None else (t, x)
-        speed = (x - xs) / (t - t0) if t > t0 else 0.0
-        cycles = speed * period / self.body_length if period else None
+        speed = (x - xs) / (t - t0) if t > t0 else None
+        cycles = speed * period / self.body_length if period and speed is not None else None
         sim = t - self.start_time
         rtf = sim / self.wall_time if self.wall_time > 0 else math.inf
         cpu = sim / self.cpu_time if self.cpu_time > 0 else math.inf

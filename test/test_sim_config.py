@@ -171,3 +171,17 @@ def test_array_parameters_as_rclpy_hands_them_live():
     assert config.terrain.extent == (-1.3, 3.0, -0.8, 0.8)
     with pytest.raises(SettingError, match="terrain_extent"):
         config_from_values({**defaults(), "terrain_extent": "-1, 3, -1, 1"})
+
+
+def test_a_trial_that_ends_before_its_steady_part_has_no_speed():
+    """A 5 s trial whose gait ramp ends at 5 s: no steady speed, said so (it used to report
+    'speed 0.00000 m/s (from t = 5.000 s)')."""
+    meter = TrialMeter(body_length=0.3, start_time=0.0, x0=0.0, y0=0.0)
+    meter.set_steady_from(5.0)
+    for k in range(1, 501):
+        meter.sample(k * 0.01, 0.01 * k * 0.01, 0.0)
+    summary = meter.summary(period=2.0, outcome="completed")
+    assert summary.speed is None and summary.bl_per_cycle is None
+    assert "no steady speed (the trial ended before the gait's start ramp did, at t = " \
+        "5.000 s)" in summary.line()
+    assert summary.as_dict()["speed"] is None
