@@ -40,8 +40,10 @@ from __future__ import annotations
 import math
 import threading
 from collections import deque
-from dataclasses import dataclass
-from typing import Sequence
+from dataclasses import dataclass, replace
+from typing import NamedTuple, Sequence
+
+from mt_gait.gait import GaitRunner
 
 #: s: a contact sample older than this is stale. 15 periods of the bridge's 60 Hz
 #: ``contacts/measured`` and 25 of gait_node's 100 Hz tick: no scheduling hiccup of this
@@ -52,6 +54,8 @@ STALE_AFTER = 0.25
 #: Controller modes, as reported on ``feedback/state`` and in the node's log.
 WAITING, ACTIVE, HOLDING, TIMED_OUT = "waiting", "active", "holding", "timed out"
 MODE_CODES = {WAITING: 0.0, ACTIVE: 1.0, HOLDING: 2.0, TIMED_OUT: 3.0}
+#: ``feedback/state`` carries these after the leg names (``position``: their values).
+STATE_NAMES = ("mean_ratio", "deviation", "b_hat", "vertical_amplitude", "mode")
 
 
 @dataclass(frozen=True)
@@ -74,6 +78,60 @@ def check_feedback_settings(settings: FeedbackSettings, pitch_limit: float) -> N
     if settings.max_amplitude > pitch_limit:
         raise ValueError(f"feedback_max_amplitude: {settings.max_amplitude} rad exceeds the "
                          f"body pitch joint limit {pitch_limit} rad")
+
+
+def body_pitch_limit(robot) -> float:
+    """The smallest range of the body pitch joints of ``robot`` (rad; inf without any), the
+    bound ``check_feedback_settings`` takes."""
+    return min((min(j.upper, -j.lower) for j in robot.joints if j.kind == "pitch"),
+               default=math.inf)
+
+
+#: Where gait_node's measured contacts come from (its ``feedback_source`` values): topic.
+SOURCES = {"contacts": "contacts/measured", "effort": "joint_states"}
+
+
+class ContactSource:
+    """Measured contacts from a JointState's names and values, as gait_node reads them.
+
+    ``contacts``: ``contacts/measured``, a leg in contact where ``position >= 0.5``;
+    ``effort``: ``joint_states``, where ``|effort|`` of the leg's ``<leg>_lift`` joint is at
+    least ``threshold`` (N*m; 0: the analysis's default, twice the unloaded leg's torque).
+    """
+
+    def __init__(self, source: str, leg_names: Sequence[str], threshold: float = 0.0,
+                 urdf: str = ""):
+        self.topic = SOURCES[source]
+        self.effort = source == "effort"
+        self.wanted = tuple(f"{leg}_lift" for leg in leg_names) if self.effort \
+            else tuple(leg_names)
+        if self.effort and not threshold:
+            from mt_robot.analysis.contacts import default_effort_threshold
+            threshold = default_effort_threshold(urdf, tuple(leg_names))
+        self.threshold = threshold
+        self._order: tuple[tuple[str, ...], list[int]] | None = None  # names -> columns
+
+    def missing(self, names: Sequence[str]) -> list[str]:
+        """The wanted names that ``names`` lacks."""
+        return [name for name in self.wanted if name not in names]
+
+    def contacts(self, names: Sequence[str], position: Sequence[float],
+                 effort: Sequence[float]) -> list[bool] | None:
+        """Each leg's contact from one message (its columns cached per name list); None
+        when a wanted name or the values are missing."""
+        names = tuple(names)
+        if self._order is None or self._order[0] != names:
+            if self.missing(names):
+                return None
+            index = {name: k for k, name in enumerate(names)}
+            self._order = (names, [index[name] for name in self.wanted])
+        columns = self._order[1]
+        values = effort if self.effort else position
+        if len(values) != len(names):
+            return None
+        if self.effort:
+            return [abs(values[k]) >= self.threshold for k in columns]
+        return [values[k] >= 0.5 for k in columns]
 
 
 class LatestContacts:
@@ -223,3 +281,57 @@ class FeedbackController:
         limited = min(max(target, self.amplitude - step), self.amplitude + step)
         self.amplitude = min(max(limited, 0.0), self.settings.max_amplitude)
         self.updates += 1
+
+
+class TickResult(NamedTuple):
+    """What one :meth:`GaitFeedback.tick` did: a control update ran (``updated``; then
+    ``feedback/state`` is due), and it changed the gait's A_v (``changed``; then
+    ``gait_parameters`` is due)."""
+
+    updated: bool
+    changed: bool
+
+
+class GaitFeedback:
+    """A :class:`FeedbackController` driving a :class:`~mt_gait.gait.GaitRunner`'s A_v:
+    what gait_node does at each tick, and an in-process experiment trial with it
+    (``mt_sim_bridge.experiment.trial``), so both run one code path.
+
+    At each tick the controller takes the intended and the measured contacts; when its
+    once-per-period update sets a new A_v, the runner cross-fades to it through
+    :meth:`~mt_gait.gait.GaitRunner.set_params` from that tick's time.
+    """
+
+    def __init__(self, settings: FeedbackSettings, n_legs: int, params):
+        self.settings, self.n_legs = settings, n_legs
+        self.restart(params)
+
+    def restart(self, params) -> None:
+        """A new controller from the gait parameters ``params``' open-loop A_v and period
+        (at start-up, after a clock jump)."""
+        self.controller = FeedbackController(self.settings, self.n_legs,
+                                             params.vertical_amplitude, params.period)
+        self._updates = 0
+
+    def tick(self, runner: GaitRunner, t: float, intended: Sequence[bool],
+             measured: Sequence[bool] | None) -> TickResult:
+        """Feed the contacts at time ``t`` (``measured`` None when stale) and apply a new
+        A_v to ``runner``."""
+        controller = self.controller
+        amplitude = controller.update(t, intended, measured)
+        if controller.updates == self._updates:
+            return TickResult(False, False)
+        self._updates = controller.updates
+        if amplitude == runner.params.vertical_amplitude:
+            return TickResult(True, False)
+        runner.set_params(t, replace(runner.params, vertical_amplitude=amplitude))
+        return TickResult(True, True)
+
+    def state_values(self) -> list[float]:
+        """``feedback/state``'s ``position``: each leg's ratio, then :data:`STATE_NAMES`."""
+        estimator, controller = self.controller.estimator, self.controller
+        ratios = estimator.leg_ratios()
+        known = [r for r in ratios if r == r]
+        mean = sum(known) / len(known) if known else math.nan
+        return [*ratios, mean, controller.deviation, estimator.b_hat(), controller.amplitude,
+                MODE_CODES[controller.mode]]

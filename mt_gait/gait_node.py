@@ -25,8 +25,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from mt_gait.feedback import (HOLDING, MODE_CODES, TIMED_OUT, FeedbackController,
-                               FeedbackSettings, LatestContacts, check_feedback_settings)
+from mt_gait.feedback import (HOLDING, STATE_NAMES, TIMED_OUT, ContactSource,
+                               FeedbackSettings, GaitFeedback, LatestContacts,
+                               body_pitch_limit, check_feedback_settings)
 from mt_gait.gait import GaitParams, GaitRunner, check_gait_params
 from mt_robot.wire import JointStateFrames
 from mt_robot.clock_ticker import ClockTicker
@@ -89,8 +90,6 @@ PARAMETERS = (
 )
 GAIT_FIELDS = tuple(f.name for f in fields(GaitParams))
 FEEDBACK_FIELDS = tuple(f.name for f in fields(FeedbackSettings))
-#: ``feedback/state`` carries these after the leg names (``position``: their values).
-STATE_NAMES = ("mean_ratio", "deviation", "b_hat", "vertical_amplitude", "mode")
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
 
@@ -225,99 +224,70 @@ class _Feedback:
         self.node = node
         self.settings = FeedbackSettings(**{name: values[f"feedback_{name}"]
                                             for name in FEEDBACK_FIELDS})
-        pitch = [min(j.upper, -j.lower) for j in node.robot.joints if j.kind == "pitch"]
         try:
-            check_feedback_settings(self.settings, min(pitch, default=float("inf")))
+            check_feedback_settings(self.settings, body_pitch_limit(node.robot))
         except ValueError as err:
             raise StartupError(f"parameter {err}") from None
         self.contacts = LatestContacts()
-        self.restart(node.runner.params)
+        self.loop = GaitFeedback(self.settings, 2 * node.robot.n_modules, node.runner.params)
         legs = node.robot.leg_names
         self._state = JointState(name=[*legs, *STATE_NAMES])
         self._state_pub = node.create_publisher(JointState, "feedback/state", 10)
-        self._order: tuple[tuple[str, ...], list[int]] | None = None  # message names -> legs
-        if values["feedback_source"] == "contacts":
-            self._wanted, self._topic = tuple(legs), "contacts/measured"
-            node.create_subscription(JointState, self._topic, self._on_measured, 10)
-        else:
-            from mt_robot.analysis.contacts import default_effort_threshold
-            self._threshold = values["feedback_effort_threshold"] or \
-                default_effort_threshold(node.robot.to_urdf(), tuple(legs))
-            self._wanted, self._topic = tuple(f"{leg}_lift" for leg in legs), "joint_states"
-            node.create_subscription(JointState, self._topic, self._on_joint_states, 10)
+        source = values["feedback_source"]
+        self.source = ContactSource(source, legs, values["feedback_effort_threshold"],
+                                    node.robot.to_urdf() if source == "effort" else "")
+        self._topic = self.source.topic
+        node.create_subscription(JointState, self._topic, self._on_message, 10)
         node.get_logger().info(f"contact feedback on, from {self._topic}")
 
     def restart(self, params: GaitParams) -> None:
-        """A new controller from the gait's open-loop A_v (at start-up, after a clock jump)."""
-        self.controller = FeedbackController(self.settings, 2 * self.node.robot.n_modules,
-                                             params.vertical_amplitude, params.period)
-        self._updates = 0
+        """A new controller from the gait's open-loop A_v (after a clock jump)."""
+        self.loop.restart(params)
 
     def follow(self, changed, params: GaitParams) -> None:
         """A live change of the gait: a new ``vertical_amplitude`` is the open-loop value and
         the A_v in force; a new period spaces the updates."""
+        controller = self.loop.controller
         if any(p.name == "vertical_amplitude" for p in changed):
-            self.controller.open_loop_amplitude = params.vertical_amplitude
-            self.controller.amplitude = params.vertical_amplitude
-        self.controller.period = params.period
+            controller.open_loop_amplitude = params.vertical_amplitude
+            controller.amplitude = params.vertical_amplitude
+        controller.period = params.period
 
     def tick(self, now_ns: int, intended) -> None:
         """Feed one tick to the controller (under the node's lock); on a control update,
-        cross-fade to the new A_v and publish the state."""
+        cross-fade to the new A_v (:class:`~mt_gait.feedback.GaitFeedback`) and publish the
+        state."""
         now = now_ns * 1e-9
-        controller, measured = self.controller, self.contacts.get(now)
-        amplitude = controller.update(now, intended, measured)
-        if controller.updates == self._updates:
+        measured = self.contacts.get(now)
+        result = self.loop.tick(self.node.runner, now, intended, measured)
+        if not result.updated:
             return
-        self._updates = controller.updates
-        runner = self.node.runner
-        if amplitude != runner.params.vertical_amplitude:
-            runner.set_params(now, replace(runner.params, vertical_amplitude=amplitude))
+        if result.changed:
             self.node._publish_parameters()
         if measured is None:
+            controller = self.loop.controller
             what = {HOLDING: "holding", TIMED_OUT: "returning to the open-loop"}.get(
                 controller.mode, "keeping the open-loop")
             self.node.get_logger().warning(
-                f"contact feedback: no fresh {self._topic}, {what} A_v = {amplitude:.3f} rad "
-                f"(open loop after {self.settings.timeout} s without data)",
-                throttle_duration_sec=10.0)
-        self._publish_state(now_ns)
-
-    def _publish_state(self, now_ns: int) -> None:
-        estimator, controller = self.controller.estimator, self.controller
-        ratios = estimator.leg_ratios()
-        known = [r for r in ratios if r == r]
-        mean = sum(known) / len(known) if known else float("nan")
+                f"contact feedback: no fresh {self._topic}, {what} A_v = "
+                f"{controller.amplitude:.3f} rad (open loop after {self.settings.timeout} s "
+                "without data)", throttle_duration_sec=10.0)
         self._state.header.stamp.sec, self._state.header.stamp.nanosec = divmod(now_ns, 10**9)
-        self._state.position = [*ratios, mean, controller.deviation, estimator.b_hat(),
-                                controller.amplitude, MODE_CODES[controller.mode]]
+        self._state.position = self.loop.state_values()
         self._state_pub.publish(self._state)
 
-    def _columns(self, names) -> list[int] | None:
-        """Index in a message of each wanted name (cached per name list); None, with a
-        throttled warning, when one is missing."""
-        names = tuple(names)
-        if self._order is None or self._order[0] != names:
-            index = {name: k for k, name in enumerate(names)}
-            missing = [name for name in self._wanted if name not in index]
-            if missing:
-                self.node.get_logger().warning(
-                    f"{self._topic} has no entry for {', '.join(missing)}: ignored",
-                    throttle_duration_sec=10.0)
-                return None
-            self._order = (names, [index[name] for name in self._wanted])
-        return self._order[1]
-
-    def _on_measured(self, msg: JointState) -> None:
-        columns = self._columns(msg.name)
-        if columns is not None and len(msg.position) == len(msg.name):
-            self.contacts.put(_seconds(msg), [msg.position[k] >= 0.5 for k in columns])
-
-    def _on_joint_states(self, msg: JointState) -> None:
-        columns = self._columns(msg.name)
-        if columns is not None and len(msg.effort) == len(msg.name):
-            threshold = self._threshold
-            self.contacts.put(_seconds(msg), [abs(msg.effort[k]) >= threshold for k in columns])
+    def _on_message(self, msg: JointState) -> None:
+        """Store the message's contacts; a message without every wanted name is ignored,
+        with a throttled warning."""
+        contacts = self.source.contacts(msg.name, msg.position, msg.effort)
+        if contacts is not None:
+            self.contacts.put(_seconds(msg), contacts)
+            return
+        missing = self.source.missing(msg.name)
+        if missing:
+            self.node.get_logger().warning(
+                f"{self._topic} has no entry for {', '.join(missing)}: ignored",
+                throttle_duration_sec=10.0)
 
 
 def _seconds(msg: JointState) -> float:

@@ -18,8 +18,11 @@ key                    meaning                                       default
 =====================  ============================================  ==================
 
 A gait's overrides apply on top of ``gait_node``'s section of the stack's params file
-(``config/matter_transport.yaml``), with ``gait_node``'s own parameter ranges. Every error
-is one line naming the key, the value and what is allowed (:class:`SpecError`).
+(``config/matter_transport.yaml``), with ``gait_node``'s own parameter ranges. They are
+the gait parameters (:class:`~mt_gait.gait.GaitParams`, not ``direction``) and the contact
+feedback's (``feedback: true`` and ``feedback_*``, README.md, "Contact feedback"), which an
+in-process trial runs as gait_node does. Every error is one line naming the key, the value
+and what is allowed (:class:`SpecError`).
 
 The spec in force is the mapping with every default filled in; :meth:`Spec.canonical`
 is its YAML text (sorted keys) and :meth:`Spec.hash` the first 12 hex digits of its
@@ -43,11 +46,13 @@ from mt_robot.description import MAX_MODULES, MIN_MODULES
 from mt_sim_bridge.config import SETTING
 from mt_sim_bridge.terrain import DISTRIBUTIONS
 
-BUILT_IN = ("fig4", "fig4-quick")
+BUILT_IN = ("fig4", "fig4-quick", "feedback-cm")
 GAIT_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 GAIT_FIELDS = tuple(f.name for f in fields(GaitParams))
 #: Gait parameters a spec may not change: experiments measure transport along +x.
 FIXED_GAIT_FIELDS = ("direction",)
+#: gait_node's contact feedback parameters start with this (``feedback``, ``feedback_gain``...).
+FEEDBACK_PREFIX = "feedback"
 MAX_DISTANCE = 100.0     # m
 MAX_PERIOD_CAP = 10000
 
@@ -166,6 +171,8 @@ def _gaits(value: Any) -> tuple[tuple[str, tuple[tuple[str, Any], ...]], ...]:
         raise SpecError(f"gaits = {_show(value)} is not allowed; expected a mapping of gait "
                         "names to mappings of gait parameters, e.g. {default: {}}")
     ranges = gait_ranges()
+    allowed = [f for f in GAIT_FIELDS if f not in FIXED_GAIT_FIELDS] + \
+        [name for name in ranges if name.startswith(FEEDBACK_PREFIX)]
     gaits = []
     for name, overrides in value.items():
         if not isinstance(name, str) or not GAIT_NAME.fullmatch(name):
@@ -179,17 +186,29 @@ def _gaits(value: Any) -> tuple[tuple[str, tuple[tuple[str, Any], ...]], ...]:
         checked = {}
         for key, item in overrides.items():
             where = f"gaits.{name}.{key}"
-            if key not in GAIT_FIELDS or key in FIXED_GAIT_FIELDS:
-                allowed = [f for f in GAIT_FIELDS if f not in FIXED_GAIT_FIELDS]
+            if key not in allowed:
                 raise SpecError(f"{where} is not a gait parameter a spec may set; allowed: "
                                 f"{', '.join(allowed)}")
-            spec = ranges[key]
-            if isinstance(spec.default, float):
-                checked[key] = _number(where, item, spec.low, spec.high)
-            else:
-                checked[key] = _integer(where, item, int(spec.low), int(spec.high))
+            checked[key] = _gait_value(where, item, ranges[key])
         gaits.append((name, tuple(sorted(checked.items()))))
     return tuple(gaits)
+
+
+def _gait_value(where: str, value: Any, spec) -> Any:
+    """``value`` checked against gait_node's parameter spec ``spec`` (its type and range or
+    choices)."""
+    if isinstance(spec.default, bool):
+        if not isinstance(value, bool):
+            raise SpecError(f"{where} = {_show(value)} is not allowed; expected true or false")
+        return value
+    if isinstance(spec.default, str):
+        if value not in spec.choices:
+            raise SpecError(f"{where} = {_show(value)} is not allowed; expected one of "
+                            f"{', '.join(spec.choices)}")
+        return value
+    if isinstance(spec.default, float):
+        return _number(where, value, spec.low, spec.high)
+    return _integer(where, value, int(spec.low), int(spec.high))
 
 
 def _integers(key: str, value: Any, low: int, high: int) -> tuple[int, ...]:

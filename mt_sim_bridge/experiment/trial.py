@@ -27,6 +27,20 @@ timestamp of a live publisher is wall time). Unlike a live recording, which miss
 the nodes publish before the recorder has subscribed, it holds the whole trial from sim
 time 0.
 
+**Contact feedback** (a gait with ``feedback: true``, README.md, "Contact feedback"): the
+tick runs gait_node's :class:`~mt_gait.feedback.GaitFeedback` on the gait sample's intended
+contacts and the newest measured sample: the ``contacts/measured`` (or, with
+``feedback_source: effort``, ``joint_states``) message the bridge last published, decoded
+from its bytes by :class:`~mt_gait.feedback.ContactSource` into a
+:class:`~mt_gait.feedback.LatestContacts` with its stamp, as gait_node's subscription
+stores it. So the controller sees 60 Hz samples at 100 Hz ticks, stale after
+:data:`~mt_gait.feedback.STALE_AFTER`, like the node. The one difference: every sample the
+bridge published before a tick's ``/clock`` is there at that tick, while over DDS the node's
+executor may take it a tick later (it arrives on another thread than the clock). A new A_v
+is cross-faded from the tick's time and republished on ``gait_parameters``, and each control
+update writes ``feedback/state`` (gait_node's message: the leg names, then
+:data:`~mt_gait.feedback.STATE_NAMES`).
+
 The trial ends at ``max_sim_time`` (``period_cap`` gait periods after the start ramp, as
 ``bringup --periods``: ``stalled``) or earlier, at the first state sample where the
 session's :class:`~mt_sim_bridge.outcome.OutcomeMonitor` decides: rolled over, left the
@@ -43,6 +57,9 @@ from typing import Any
 
 import numpy as np
 
+from mt_gait.feedback import (STATE_NAMES, ContactSource, FeedbackSettings, GaitFeedback,
+                               LatestContacts, TickResult, body_pitch_limit,
+                               check_feedback_settings)
 from mt_gait.gait import GaitParams, GaitRunner, check_gait_params
 from mt_robot.analysis.run import RunData
 from mt_robot.bag.qos import QosProfile
@@ -51,7 +68,7 @@ from mt_robot.bag.writer import BagWriter
 from mt_robot.description import RobotDescription, load_robot
 from mt_robot.paramfile import ConfigError, node_parameters
 from mt_robot.paths import config_file
-from mt_robot.wire import ENCAPSULATION, JointStateFrames
+from mt_robot.wire import ENCAPSULATION, JointStateFrames, JointStateReader
 from mt_sim_bridge.commands import CommandFilter
 from mt_sim_bridge.config import SimConfig, read_params_file
 from mt_sim_bridge.experiment.run_data import RunCollector
@@ -75,6 +92,9 @@ TOPICS = {
     "/contacts/measured": ("sensor_msgs/msg/JointState", (BRIDGE,), VOLATILE),
     "/odom": ("nav_msgs/msg/Odometry", (BRIDGE,), VOLATILE),
 }
+#: gait_node's extra topic with contact feedback on.
+FEEDBACK_STATE = "/feedback/state"
+FEEDBACK_TOPICS = {FEEDBACK_STATE: ("sensor_msgs/msg/JointState", (GAIT_NODE,), VOLATILE)}
 
 
 @dataclass(frozen=True)
@@ -106,13 +126,31 @@ class TrialSpec:
 
 
 @dataclass(frozen=True)
+class Feedback:
+    """gait_node's contact feedback settings: the controller's, ``feedback_source`` and
+    ``feedback_effort_threshold`` (N*m; 0: the analysis's default)."""
+
+    settings: FeedbackSettings
+    source: str = "contacts"
+    effort_threshold: float = 0.0
+
+
+@dataclass(frozen=True)
 class Stack:
-    """The robot, gait and simulator settings a trial runs with."""
+    """The robot, gait and simulator settings a trial runs with (``feedback`` None: the
+    open-loop gait)."""
 
     robot: RobotDescription
     gait: GaitParams
     rate_hz: float
     config: SimConfig
+    feedback: Feedback | None = None
+
+    @property
+    def topics(self) -> dict:
+        """The stack's topics as :data:`TOPICS` gives them, ``feedback/state`` with
+        feedback on."""
+        return {**TOPICS, **FEEDBACK_TOPICS} if self.feedback else TOPICS
 
     @property
     def max_sim_time_ns(self) -> int:
@@ -124,13 +162,13 @@ def build_stack(trial: TrialSpec, params: str | Path | None = None) -> Stack:
     ``config/matter_transport.yaml``), bridge pacing lock-step; raises ConfigError naming
     the setting."""
     params = params or config_file("matter_transport.yaml")
-    values = node_parameters(params, GAIT_NODE)
+    values = {**node_parameters(params, GAIT_NODE), **dict(trial.gait_overrides)}
     gait = GaitParams(**{name: values[name] for name in GaitParams.__dataclass_fields__
                          if name in values})
-    gait = replace(gait, **dict(trial.gait_overrides))
     robot = load_robot(trial.n_modules, values.get("robot_config") or None)
     try:
         check_gait_params(gait, robot)
+        feedback = feedback_of(values, robot)
     except ValueError as err:
         raise ConfigError(f"gait {trial.gait}, N = {trial.n_modules}: {err}") from None
     rate_hz = float(values.get("rate_hz", 100.0))
@@ -140,7 +178,20 @@ def build_stack(trial: TrialSpec, params: str | Path | None = None) -> Stack:
     duration = round(gait.ramp_time + trial.period_cap * gait.period, 6)  # bringup --periods
     config = replace(config, terrain=terrain, terrain_file="", pacing="lockstep",
                      command_rate=rate_hz, max_sim_time=duration)
-    return Stack(robot, gait, rate_hz, config)
+    return Stack(robot, gait, rate_hz, config, feedback)
+
+
+def feedback_of(values: dict, robot: RobotDescription) -> Feedback | None:
+    """The contact feedback of gait_node's parameter ``values`` (its defaults where one is
+    missing), None when ``feedback`` is off; ValueError as gait_node refuses it."""
+    if not values.get("feedback", False):
+        return None
+    settings = FeedbackSettings(**{name: values[f"feedback_{name}"]
+                                   for name in FeedbackSettings.__dataclass_fields__
+                                   if f"feedback_{name}" in values})
+    check_feedback_settings(settings, body_pitch_limit(robot))
+    return Feedback(settings, values.get("feedback_source", "contacts"),
+                    float(values.get("feedback_effort_threshold", 0.0)))
 
 
 def gait_parameters_document(runner: GaitRunner, robot: RobotDescription) -> str:
@@ -164,12 +215,13 @@ class TrialBag:
     """The bag of one trial: a channel per topic of :data:`TOPICS` and a sequence number per
     publisher, as the recorder writes them; every message also goes to :attr:`collector`."""
 
-    def __init__(self, directory: Path):
+    def __init__(self, directory: Path, topics: dict = TOPICS):
         self.directory = Path(directory)
         self.writer = BagWriter(directory)
-        self.collector = RunCollector({name: spec[0] for name, spec in TOPICS.items()})
+        self.topics = topics
+        self.collector = RunCollector({name: spec[0] for name, spec in topics.items()})
         self._channels = {}
-        for name, (type_name, publishers, qos) in TOPICS.items():
+        for name, (type_name, publishers, qos) in topics.items():
             topic = installed_topic(name, type_name, tuple(qos for _ in publishers))
             self._channels[name] = self.writer.add_topic(topic)
         self._sequence: dict[tuple[str, str], int] = {}
@@ -177,7 +229,7 @@ class TrialBag:
     def write(self, name: str, data: bytes, time_ns: int, publisher: str | None = None) -> None:
         """Message ``data`` on topic ``name`` published at sim time ``time_ns`` by
         ``publisher`` (default: the topic's only publisher)."""
-        key = (name, publisher or TOPICS[name][1][0])
+        key = (name, publisher or self.topics[name][1][0])
         self._sequence[key] = sequence = self._sequence.get(key, 0) + 1
         self.writer.write(self._channels[name], data, time_ns, time_ns, sequence)
         self.collector.add(name, data, time_ns)
@@ -198,14 +250,49 @@ class SimResult:
     run: RunData
 
 
+class _Feedback:
+    """gait_node's contact feedback: the newest measured sample, the controller driving the
+    runner, and ``feedback/state``."""
+
+    def __init__(self, stack: Stack, bag: TrialBag):
+        robot, feedback = stack.robot, stack.feedback
+        self.bag = bag
+        self.loop = GaitFeedback(feedback.settings, 2 * robot.n_modules, stack.gait)
+        self.source = ContactSource(feedback.source, robot.leg_names, feedback.effort_threshold,
+                                    robot.to_urdf() if feedback.source == "effort" else "")
+        self.topic = f"/{self.source.topic}"
+        self.latest, self.reader = LatestContacts(), JointStateReader()
+        self.state = JointStateFrames((*robot.leg_names, *STATE_NAMES), ("position",))
+
+    def receive(self, name: str, data: bytes) -> None:
+        """A message the bridge published: the source topic's contacts are stored with its
+        stamp, as the node's subscription stores them."""
+        if name == self.topic:
+            message = self.reader.read(data)
+            contacts = self.source.contacts(message.names, message.position, message.effort)
+            if contacts is not None:
+                self.latest.put(message.stamp_ns * 1e-9, contacts)
+
+    def tick(self, runner: GaitRunner, now_ns: int, intended) -> TickResult:
+        """One tick of the controller (it may change ``runner``'s A_v)."""
+        now = now_ns * 1e-9
+        return self.loop.tick(runner, now, intended, self.latest.get(now))
+
+    def publish_state(self, now_ns: int) -> None:
+        self.bag.write(FEEDBACK_STATE, self.state.pack(now_ns, self.loop.state_values()),
+                       now_ns)
+
+
 class _Gait:
-    """gait_node's ticks: the runner, its autostart and its two per-tick messages."""
+    """gait_node's ticks: the runner, its autostart, the contact feedback and the per-tick
+    messages."""
 
     def __init__(self, stack: Stack, bag: TrialBag):
         self.robot, self.bag = stack.robot, bag
         self.runner = GaitRunner(stack.robot, stack.gait)
         self.commands = JointStateFrames(stack.robot.joint_names, ("position", "velocity"))
         self.contacts = JointStateFrames(stack.robot.leg_names, ("position",))
+        self.feedback = _Feedback(stack, bag) if stack.feedback else None
         self.start_ns: int | None = None
 
     def publish_parameters(self, time_ns: int) -> None:
@@ -220,6 +307,12 @@ class _Gait:
             self.runner.start(now_ns * 1e-9)
             self.publish_parameters(now_ns)
         sample = self.runner.sample(now_ns * 1e-9)
+        if self.feedback is not None and self.runner.running:   # as gait_node's tick
+            result = self.feedback.tick(self.runner, now_ns, sample.contacts)
+            if result.changed:
+                self.publish_parameters(now_ns)
+            if result.updated:
+                self.feedback.publish_state(now_ns)
         command = self.commands.pack(now_ns, sample.positions, sample.velocities)
         self.bag.write("/joint_commands", command, now_ns)
         self.bag.write("/contacts/intended", self.contacts.pack(now_ns, sample.contacts),
@@ -230,7 +323,7 @@ class _Gait:
 def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
     """Run ``trial`` with ``stack`` and write its bag to ``bag_dir`` (created)."""
     robot, config = stack.robot, stack.config
-    bag = TrialBag(bag_dir)
+    bag = TrialBag(bag_dir, stack.topics)
     session = SimSession(robot, config, config.load_terrain())
     try:
         frames, commands = StateFrames(robot), CommandFilter(robot.joint_names)
@@ -247,6 +340,8 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
             for name, data in zip(("/joint_states", "/contacts/measured", "/odom"),
                                   frames.state_messages(session.world, session.time_ns)):
                 bag.write(name, data, session.time_ns)
+                if gait.feedback is not None:
+                    gait.feedback.receive(name, data)
 
         def publish_summary() -> TrialSummary:
             summary = session.summary(stack.gait.period)
