@@ -46,7 +46,7 @@ from mt_robot.description import MAX_MODULES, MIN_MODULES
 from mt_sim_bridge.config import SETTING
 from mt_sim_bridge.terrain import DISTRIBUTIONS
 
-BUILT_IN = ("fig4", "fig4-quick", "feedback-cm")
+BUILT_IN = ("fig4", "fig4-quick", "feedback", "feedback-cm")
 GAIT_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 GAIT_FIELDS = tuple(f.name for f in fields(GaitParams))
 #: Gait parameters a spec may not change: experiments measure transport along +x.
