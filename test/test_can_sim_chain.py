@@ -95,6 +95,8 @@ def test_joint_states_follow_the_gait_through_can_and_the_simulator(chain, ros_n
     wait_until(lambda: len(states) > 300 and len(commands) > 300, 60,
                "3 s of joint_states from the driver")
     assert list(states[-1][1].name) == ROBOT.joint_names
+    # only this chain's gait: a node leaked into this domain by another run may publish too
+    commands = [(t, m) for t, m in commands if list(m.name) == ROBOT.joint_names]
     # match each measured state with the command of the same instant (stamps)
     command_at = {(m.header.stamp.sec, m.header.stamp.nanosec // 10_000_000): m
                   for _, m in commands}

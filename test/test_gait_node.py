@@ -156,11 +156,12 @@ def stamp_s(msg) -> float:
 
 def yaw_amplitude(commands, yaw: int, start: float, duration: float) -> float:
     """Largest |command| of joint ``yaw`` stamped in [start, start + duration], once the
-    commands cover that window (waits for them)."""
+    commands cover that window (waits for them); only those of this test's robot (a
+    gait_node leaked into this domain by another run may publish too)."""
     wait_until(lambda: commands and stamp_s(commands[-1][1]) > start + duration, 30,
                f"joint_commands up to {start + duration:.2f}")
     return max(abs(m.position[yaw]) for _, m in commands
-               if start <= stamp_s(m) <= start + duration)
+               if len(m.name) == 4 * N - 2 and start <= stamp_s(m) <= start + duration)
 
 
 # every publication of gait_parameters, not only the latest
