@@ -8,6 +8,9 @@
   the gaits side by side.
 * ``fig4e``: box plots of T_[D] per N, one panel per R_g, each gait's box beside the
   first's and the model's dashed box beside each.
+* ``speed``: each gait's mean speed (body lengths per cycle) across seeds per N, with the
+  standard deviation across seeds as error bars, one panel per R_g (the contact feedback
+  comparison, docs/experiments.md).
 * ``figS5``: the empirical CDF of tau_u / tau per R_g against the model's
   G(u) = (1 - b) u + b at b = b-hat, one panel per gait.
 
@@ -261,4 +264,26 @@ def figS5(results: report.Results, losses: dict[tuple[str, float], report.Loss],
     _save(fig, paths[0])
     write_csv(paths[1], ["gait", "rugosity", "tau_u_ratio", "empirical_cdf", "model_G",
                          "b_hat"], rows)
+    return paths
+
+
+def speed(results: report.Results, out: Path) -> list[Path]:
+    """Mean speed across seeds per N and gait, sd as error bars, one panel per R_g."""
+    comparisons = report.speed_comparisons(results)
+    fig, axes = _panels(len(results.rugosities))
+    for ax, rugosity in zip(axes, results.rugosities):
+        for j, gait in enumerate(results.gaits):
+            mine = [c for c in comparisons if c.gait == gait and c.rugosity == rugosity
+                    and c.speeds.mean is not None]
+            offset = 0.08 * (j - (len(results.gaits) - 1) / 2)   # the bars side by side
+            ax.errorbar([c.n_modules + offset for c in mine], [c.speeds.mean for c in mine],
+                        yerr=[c.speeds.sd or 0.0 for c in mine], fmt="o-", capsize=3,
+                        color=f"C{j}", label=gait)
+        ax.set_xticks(results.sizes)
+        ax.set(xlabel="N (leg pairs)", ylabel="mean speed (body lengths per cycle)",
+               title=f"speed: R_g = {rugosity:g} (bars: sd across seeds)")
+        ax.legend(fontsize=7)
+    paths = [out / "speed.png", out / "speed.csv"]
+    _save(fig, paths[0])
+    write_csv(paths[1], report.SPEED_COLUMNS, report.speed_rows(results))
     return paths

@@ -59,6 +59,7 @@ class Trial:
     bag: str
     v_over_v_open: tuple[float, ...] = ()
     tau_u_ratio: tuple[float, ...] = ()
+    speed_bl_per_cycle: float | None = None   # the bridge's steady speed, body lengths/cycle
 
     @property
     def group(self) -> tuple[str, float, int]:
@@ -119,7 +120,8 @@ def _trial(document: dict, distances: tuple[float, ...], path: Path) -> Trial:
             v_open=_float(document.get("v_open")),
             bag=document.get("bag") or "",
             v_over_v_open=tuple(float(v) for v in document.get("v_over_v_open") or ()),
-            tau_u_ratio=tuple(float(v) for v in document.get("tau_u_ratio") or ()))
+            tau_u_ratio=tuple(float(v) for v in document.get("tau_u_ratio") or ()),
+            speed_bl_per_cycle=_float(document.get("speed_bl_per_cycle")))
     except (KeyError, TypeError, ValueError) as error:
         raise ResultsError(f"{path}: trial {document.get('trial_id')!r}: bad or missing value "
                            f"({type(error).__name__}: {error})") from None
@@ -300,6 +302,160 @@ def losses(results: Results) -> dict[tuple[str, float], Loss]:
 def speed_ratios(trials: list[Trial]) -> np.ndarray:
     """Every cycle's v / v_open over ``trials``."""
     return np.array([v for t in trials for v in t.v_over_v_open], dtype=float)
+
+
+@dataclass(frozen=True)
+class Speeds:
+    """The trials' speeds (``speed_bl_per_cycle``, body lengths per cycle) across seeds:
+    how many have one, their mean, sample standard deviation and variance."""
+
+    n: int
+    mean: float | None
+    sd: float | None
+    variance: float | None
+
+
+def trial_speeds(trials: list[Trial]) -> Speeds:
+    """Mean and spread across ``trials`` of their speeds (a trial without one left out)."""
+    values = np.array([t.speed_bl_per_cycle for t in trials
+                       if t.speed_bl_per_cycle is not None], dtype=float)
+    if not len(values):
+        return Speeds(0, None, None, None)
+    variance = float(values.var(ddof=1)) if len(values) > 1 else None
+    return Speeds(len(values), float(values.mean()), None if variance is None
+                  else math.sqrt(variance), variance)
+
+
+@dataclass(frozen=True)
+class SpeedComparison:
+    """One gait's speeds in a cell (R_g, N) against the baseline gait's (the first of
+    :attr:`Results.gaits`): the relative gain of the mean speed, mean / baseline mean - 1,
+    and the relative reduction of the variance across seeds, 1 - variance / baseline's."""
+
+    gait: str
+    rugosity: float
+    n_modules: int
+    speeds: Speeds
+    baseline: Speeds
+
+    @property
+    def gain(self) -> float | None:
+        if self.speeds.mean is None or not self.baseline.mean:
+            return None
+        return self.speeds.mean / self.baseline.mean - 1.0
+
+    @property
+    def variance_reduction(self) -> float | None:
+        if self.speeds.variance is None or not self.baseline.variance:
+            return None
+        return 1.0 - self.speeds.variance / self.baseline.variance
+
+
+def speed_comparisons(results: Results) -> list[SpeedComparison]:
+    """Every cell's speeds per gait against the baseline's in the same R_g and N."""
+    groups, baseline = results.groups(), results.gaits[0]
+    return [SpeedComparison(gait, rugosity, n, trial_speeds(trials),
+                            trial_speeds(groups.get((baseline, rugosity, n), [])))
+            for (gait, rugosity, n), trials in groups.items()]
+
+
+SPEED_COLUMNS = ["gait", "rugosity", "N", "trials", "mean_bl_per_cycle", "sd", "variance",
+                 "baseline", "gain_over_baseline", "variance_reduction_over_baseline"]
+
+
+def speed_rows(results: Results) -> list[list]:
+    """The speed table as CSV rows (SPEED_COLUMNS); empty cells where a figure is
+    unknown."""
+    baseline = results.gaits[0]
+    return [[c.gait, c.rugosity, c.n_modules, c.speeds.n]
+            + ["" if v is None else v for v in (c.speeds.mean, c.speeds.sd, c.speeds.variance)]
+            + [baseline] + ["" if v is None else v for v in (c.gain, c.variance_reduction)]
+            for c in speed_comparisons(results)]
+
+
+def _percent(value: float | None) -> str:
+    return "–" if value is None else f"{100 * value:+.0f} %"
+
+
+def speed_table(results: Results) -> str:
+    """The markdown table of the speed per gait, R_g and N, against the baseline gait."""
+    rows = [[c.gait, f"{c.rugosity:g}", c.n_modules, c.speeds.n, _fmt(c.speeds.mean, 3),
+             _fmt(c.speeds.sd, 2), _fmt(c.speeds.variance, 2), _percent(c.gain),
+             _percent(c.variance_reduction)]
+            for c in speed_comparisons(results)]
+    baseline = results.gaits[0]
+    return markdown_table(["gait", "R_g", "N", "trials", "mean speed (bl per cycle)", "sd",
+                           "variance", f"speed vs {baseline}",
+                           f"variance reduction vs {baseline}"], rows)
+
+
+SPEED_NOTE = (
+    "Speed: each trial's `speed_bl_per_cycle` (the bridge's steady speed after the start "
+    "ramp, until the trial ended, in body lengths per gait cycle); mean, sd and variance "
+    "across the seeds of a cell. The gain is mean / the baseline gait's mean − 1 and the "
+    "variance reduction 1 − variance / the baseline's, in the same R_g and N.")
+
+
+#: The topic of gait_node's contact feedback state and where its A_v is (README.md).
+FEEDBACK_STATE, AMPLITUDE = "/feedback/state", "vertical_amplitude"
+
+
+def feedback_amplitudes(bag: Path) -> np.ndarray:
+    """The A_v in force after each control update of a trial's bag (``feedback/state``, in
+    stamp order; empty without feedback)."""
+    from mt_robot.bag.reader import BagReader
+    from mt_robot.wire import JointStateReader
+    reader, updates = JointStateReader(), []
+    with BagReader(bag) as bag_reader:
+        for message in bag_reader.messages([FEEDBACK_STATE]):
+            state = reader.read(message.data)
+            updates.append((state.stamp_ns, float(state.position[state.names.index(AMPLITUDE)])))
+    return np.array([a for _, a in sorted(updates)], dtype=float)
+
+
+@dataclass(frozen=True)
+class FeedbackCell:
+    """A_v of the feedback trials of a (gait, R_g, N) with a bag: the mean over the trials
+    of the mean over each trial's updates, and the range of the final A_v."""
+
+    gait: str
+    rugosity: float
+    n_modules: int
+    trials: int
+    mean: float
+    final_low: float
+    final_high: float
+
+
+def feedback_cells(results: Results) -> list[FeedbackCell]:
+    """Every cell whose bags hold ``feedback/state``."""
+    cells = []
+    for (gait, rugosity, n), trials in results.groups().items():
+        series = [feedback_amplitudes(bag) for bag in
+                  (bag_path(results, t) for t in trials) if bag is not None]
+        series = [a for a in series if len(a)]
+        if series:
+            finals = [a[-1] for a in series]
+            cells.append(FeedbackCell(gait, rugosity, n, len(series),
+                                      float(np.mean([a.mean() for a in series])),
+                                      min(finals), max(finals)))
+    return cells
+
+
+FEEDBACK_COLUMNS = ["gait", "rugosity", "N", "trials", "mean_vertical_amplitude",
+                    "final_low", "final_high"]
+
+
+def feedback_rows(cells: list[FeedbackCell]) -> list[list]:
+    return [[c.gait, c.rugosity, c.n_modules, c.trials, c.mean, c.final_low, c.final_high]
+            for c in cells]
+
+
+def feedback_table(cells: list[FeedbackCell]) -> str:
+    return markdown_table(["gait", "R_g", "N", "trials", "mean A_v (rad)",
+                           "final A_v range (rad)"],
+                          [[c.gait, f"{c.rugosity:g}", c.n_modules, c.trials, f"{c.mean:.3f}",
+                            f"{c.final_low:.3f} – {c.final_high:.3f}"] for c in cells])
 
 
 # ---------------------------------------------------------------- tables

@@ -1,0 +1,180 @@
+"""Contact feedback in the experiment engine: a spec's ``feedback`` gait (validated as
+gait_node's parameters), the in-process trial running gait_node's controller
+(mt_gait.feedback.GaitFeedback) on the bridge's contacts, its ``feedback/state``, its
+determinism, and the report's speed comparison (mt_sim_bridge.experiment.report,
+figures)."""
+import json
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from mt_gait.feedback import STATE_NAMES
+from mt_robot.analysis.run import load_run
+from mt_robot.bag.reader import BagReader
+from mt_robot.cli import main
+from mt_robot.description import load_robot
+from mt_robot.wire import JointStateReader
+from mt_sim_bridge.experiment import figures, report
+from mt_sim_bridge.experiment.measure import run_job
+from mt_sim_bridge.experiment.spec import load_spec, parse_spec
+from mt_sim_bridge.experiment.trial import TrialSpec, build_stack, simulate
+
+N, SEED, PERIODS = 4, 1, 4
+FEEDBACK = (("feedback", True),)
+MINIMAL = {"n_modules": [3], "rugosity": [0.0]}
+
+
+def feedback_trial(rugosity: float) -> TrialSpec:
+    """A short feedback trial that runs all its periods (its distance is never reached)."""
+    return TrialSpec("feedback", FEEDBACK, N, rugosity, SEED, "uniform", (4.0,), PERIODS)
+
+
+def states(bag) -> list:
+    """The bag's ``feedback/state`` messages, decoded."""
+    reader = JointStateReader()
+    with BagReader(bag) as bags:
+        return [reader.read(m.data) for m in bags.messages(["/feedback/state"])]
+
+
+def amplitudes(bag) -> list[float]:
+    """A_v of every ``gait_parameters`` document of the bag, in order."""
+    return [document["vertical_amplitude"] for _, document in load_run(bag).gait_parameters]
+
+
+@pytest.fixture(scope="module")
+def rough(tmp_path_factory):
+    """A feedback trial on R_g = 0.32: its result and bag."""
+    bag = tmp_path_factory.mktemp("rough") / "bag"
+    trial = feedback_trial(0.32)
+    return simulate(trial, build_stack(trial), bag), bag
+
+
+# ---------------------------------------------------------------- spec
+
+
+def test_a_feedback_gait_takes_gait_nodes_feedback_parameters():
+    spec = parse_spec({**MINIMAL, "gaits": {"fb": {"feedback": True, "feedback_gain": 2,
+                                                   "feedback_window": 6,
+                                                   "feedback_source": "effort"}}})
+    assert spec.overrides("fb") == {"feedback": True, "feedback_gain": 2.0,
+                                    "feedback_window": 6, "feedback_source": "effort"}
+    stack = build_stack(TrialSpec("fb", tuple(sorted(spec.overrides("fb").items())), 3, 0.0,
+                                  0, "uniform", (0.6,), 2))
+    assert stack.feedback.settings.gain == 2.0 and stack.feedback.settings.window == 6
+    assert stack.feedback.source == "effort"
+    assert stack.feedback.settings.rate_limit == 0.05   # the params file's, as gait_node's
+    assert build_stack(TrialSpec("d", (), 3, 0.0, 0, "uniform", (0.6,), 2)).feedback is None
+
+
+@pytest.mark.parametrize("gait, words", [
+    ({"feedback": 1}, ["gaits.fb.feedback = 1", "expected true or false"]),
+    ({"feedback": True, "feedback_gain": 11}, ["gaits.fb.feedback_gain = 11", "0 to 10"]),
+    ({"feedback": True, "feedback_window": 2.5},
+     ["gaits.fb.feedback_window = 2.5", "an integer from 1 to 1000"]),
+    ({"feedback": True, "feedback_source": "laser"},
+     ["gaits.fb.feedback_source = 'laser'", "one of contacts, effort"]),
+    ({"feedback": True, "feedback_gian": 1.0}, ["gaits.fb.feedback_gian is not a gait "
+                                                "parameter", "feedback_gain"]),
+    ({"feedback": True, "feedback_max_amplitude": 1.2},
+     ["feedback_max_amplitude: 1.2 rad exceeds the body pitch joint limit"]),
+])
+def test_a_bad_feedback_setting_is_one_line_and_exit_2(tmp_path, capsys, gait, words):
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump({**MINIMAL, "gaits": {"fb": gait}}))
+    assert main(["experiment", "run", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("experiment run: ")
+    for word in words:
+        assert word in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_built_in_feedback_spec():
+    spec = load_spec("feedback")
+    assert spec.n_modules == (3, 4, 5, 6, 7, 8) and spec.rugosity == (0.17, 0.32)
+    assert spec.seeds == tuple(range(10)) and 0.6 in spec.distances
+    assert dict(spec.gaits) == {"default": (), "CM": (("vertical_amplitude", 0.3),),
+                                "feedback": (("feedback", True),)}
+    assert len(spec.grid()) == 360
+    sweep = load_spec("feedback-cm")   # where the CM gait's A_v comes from
+    assert sweep.n_modules == (6,) and sweep.rugosity == (0.32,)
+    assert sweep.distances == spec.distances and sweep.period_cap == spec.period_cap
+
+
+# ---------------------------------------------------------------- the trial
+
+
+def test_feedback_raises_the_amplitude_on_rough_ground(rough):
+    result, bag = rough
+    assert result.outcome == "stalled"
+    messages = states(bag)
+    legs = load_robot(N).leg_names
+    assert messages and all(m.names == (*legs, *STATE_NAMES) for m in messages)
+    assert len(messages) >= PERIODS - 1   # one per period from a period after the start
+    final = messages[-1].position[len(legs) + STATE_NAMES.index("vertical_amplitude")]
+    assert final >= 0.15
+    # every new A_v is cross-faded and republished on gait_parameters, as gait_node does
+    published = amplitudes(bag)
+    assert published[0] == 0.0 and published[-1] == pytest.approx(final)
+    assert max(np.diff(published)) <= 0.05 * 2.0 + 1e-12   # the rate limit times a period
+
+
+def test_feedback_stays_at_the_open_loop_amplitude_on_flat_ground(tmp_path):
+    trial = feedback_trial(0.0)
+    simulate(trial, build_stack(trial), tmp_path / "bag")
+    values = [m.position[2 * N + STATE_NAMES.index("vertical_amplitude")]
+              for m in states(tmp_path / "bag")]
+    assert len(values) >= PERIODS - 1 and max(values) < 0.05
+
+
+def test_the_feedback_bag_is_what_load_run_reads(rough):
+    result, bag = rough
+    from_bag = load_run(bag)
+    assert result.run.topics == from_bag.topics and "/feedback/state" in from_bag.topics
+    assert result.run.gait_parameters == from_bag.gait_parameters
+    assert report.feedback_amplitudes(bag).tolist() == [
+        m.position[2 * N + STATE_NAMES.index("vertical_amplitude")] for m in states(bag)]
+
+
+def test_a_feedback_trial_is_deterministic(tmp_path):
+    trial = TrialSpec("feedback", FEEDBACK, 3, 0.32, 2, "uniform", (0.2,), 3)
+    rows = [run_job(trial, str(tmp_path / name), 0.1) for name in ("a", "b")]
+    for row in rows:
+        del row["wall_s"], row["cpu_s"]
+    assert json.dumps(rows[0], sort_keys=True) == json.dumps(rows[1], sort_keys=True)
+
+
+# ---------------------------------------------------------------- the report
+
+
+def trial(gait: str, n: int, seed: int, speed: float | None) -> report.Trial:
+    return report.Trial(f"{gait}-N{n}-R0.3-s{seed}", gait, n, 0.3, seed, "reached", 10.0,
+                        {0.6: 10.0}, 0.1, "", speed_bl_per_cycle=speed)
+
+
+def test_speed_comparison_against_the_baseline(tmp_path):
+    trials = [trial("default", 4, s, v) for s, v in enumerate((0.1, 0.2, 0.3))] \
+        + [trial("fb", 4, s, v) for s, v in enumerate((0.3, 0.3, 0.4, None))]
+    results = report.Results(tmp_path, trials, (0.6,), spec={"gaits": {"fb": {"feedback": 1}}})
+    base, fb = report.speed_comparisons(results)
+    # default: mean 0.2, variance ((0.1)^2 + 0 + (0.1)^2) / 2 = 0.01
+    assert (base.speeds.n, base.speeds.mean) == (3, pytest.approx(0.2))
+    assert base.speeds.variance == pytest.approx(0.01) and base.gain == pytest.approx(0.0)
+    # fb (the trial without a speed left out): mean 1/3, variance 1/300; gain 2/3, -2/3
+    assert fb.speeds.n == 3 and fb.speeds.mean == pytest.approx(1 / 3)
+    assert fb.speeds.sd == pytest.approx(math.sqrt(1 / 300))
+    assert fb.gain == pytest.approx(2 / 3) and fb.variance_reduction == pytest.approx(2 / 3)
+    table = report.speed_table(results)
+    assert "| fb | 0.3 | 4 | 3 | 0.333 |" in table and "+67 %" in table
+    paths = figures.speed(results, tmp_path)
+    rows = (tmp_path / "speed.csv").read_text().splitlines()
+    assert paths[0].stat().st_size > 0 and len(rows) == 3
+    assert rows[2].startswith("fb,0.3,4,3,0.333")
+
+
+def test_no_speed_and_a_single_seed_have_no_spread(tmp_path):
+    assert report.trial_speeds([trial("d", 3, 0, None)]) == report.Speeds(0, None, None, None)
+    one = report.trial_speeds([trial("d", 3, 0, 0.2)])
+    assert (one.n, one.mean, one.sd, one.variance) == (1, 0.2, None, None)
