@@ -20,7 +20,10 @@ PERIODS = 3
 
 def demo_commands(out: Path) -> list[list[str]]:
     """The demo recipe as ``make`` would run it (venv taken as made), ``--periods`` cut."""
-    listing = subprocess.run(["make", "-n", "-o", ".venv/.installed", "demo", f"OUT={out}"],
+    # --no-print-directory: under another make (make test) the listing would also hold
+    # "make[1]: Entering directory" lines
+    listing = subprocess.run(["make", "-n", "--no-print-directory", "-o", ".venv/.installed",
+                              "demo", f"OUT={out}"],
                              cwd=ROOT, capture_output=True, text=True, check=True).stdout
     commands = [shlex.split(line) for line in listing.splitlines() if line.strip()]
     periods = [c for c in commands if "--periods" in c]

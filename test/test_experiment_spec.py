@@ -90,7 +90,9 @@ def test_built_in_specs_load(name):
 def test_fig4_is_the_papers_protocol():
     spec = load_spec("fig4")
     assert spec.n_modules == (3, 4, 5, 6, 7, 8) and spec.rugosity == (0.0, 0.17, 0.32)
-    assert spec.seeds == tuple(range(10)) and spec.distances == (0.6,)
+    assert spec.seeds == tuple(range(10)) and max(spec.distances) == 0.6
+    assert spec.distances == (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)      # Fig. 4C: T_[D] against D
+    assert spec.period_cap == 40
     assert len(spec.grid()) == 6 * 3 * 10 * 2
 
 

@@ -106,7 +106,7 @@ def test_sim_launch_runs_a_trial_and_records_it(install, tmp_path):
         process.stop()
     output = process.output()
     assert code == 0, output
-    summary = re.search(r"trial done: 4\.000 s sim, distance travelled ([-\d.]+) m along x",
+    summary = re.search(r"trial completed: 4\.000 s sim, distance travelled ([-\d.]+) m along x",
                         output)
     assert summary and float(summary.group(1)) > 0.05, output
     counts = {topic.name: count for topic, count in bag_info(bag).topics}

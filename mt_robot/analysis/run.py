@@ -3,9 +3,10 @@
 Topics (relative to the robot's namespace, see docs/bags.md): ``contacts/intended``,
 ``contacts/measured`` and ``joint_states`` (sensor_msgs/JointState), ``odom``
 (nav_msgs/Odometry), ``gait_parameters``, ``sim_settings`` and ``trial_summary``
-(std_msgs/String, JSON) and ``robot_description`` (std_msgs/String, URDF). Times are the messages' header stamps in
-integer nanoseconds (the simulation clock in simulation); the log (receive) time of each
-sample is kept only to order parameter changes against the samples they apply to.
+(std_msgs/String, JSON) and ``robot_description`` (std_msgs/String, URDF). Times are the
+messages' header stamps in integer nanoseconds (the simulation clock in simulation); the
+log (receive) time of each sample is kept only to order parameter changes against the
+samples they apply to.
 """
 from __future__ import annotations
 
