@@ -1,5 +1,4 @@
 """matter-transport bringup: separate processes from one params file, signals, exit codes."""
-import math
 import os
 import re
 import signal
@@ -235,6 +234,29 @@ def test_the_stacks_own_params_file_passes_the_check(started):
 ROBOTS = {"r1": 3, "r2": 4}   # namespace -> N: the other robot's commands would not fit
 
 
+# every node's own topics, outside any namespace
+GLOBAL_TOPICS = {"/clock", "/rosout", "/parameter_events"}
+
+
+def robot_topics(node, name: str, namespace: str) -> dict[str, set[str]]:
+    """The topics node ``namespace/name`` publishes and subscribes to, once it has any
+    of its own (waits for discovery)."""
+    from rclpy._rclpy_pybind11 import NodeNameNonExistentError
+    def topics() -> dict[str, set[str]]:
+        return {"publishes": {t for t, _ in node.get_publisher_names_and_types_by_node(
+                    name, namespace)} - GLOBAL_TOPICS,
+                "subscribes": {t for t, _ in node.get_subscriber_names_and_types_by_node(
+                    name, namespace)} - GLOBAL_TOPICS}
+
+    def discovered() -> bool:
+        try:
+            return bool(topics()["publishes"])
+        except NodeNameNonExistentError:   # not discovered yet
+            return False
+    wait_until(discovered, 30, f"the topics of {namespace}/{name}")
+    return topics()
+
+
 @pytest.fixture(scope="module")
 def two_robots(tmp_path_factory):
     """``bringup --sim --namespace r1`` and ``--namespace r2`` at once, lock-step trials of
@@ -257,7 +279,8 @@ def two_robots(tmp_path_factory):
                 for ns, n in ROBOTS.items()}
     try:
         wait_until(lambda: all(seen[ns]["odom"] for ns in ROBOTS), 60, "odom of both robots")
-        topics = {name for name, _ in observer.node.get_topic_names_and_types()}
+        graph = {(ns, node): robot_topics(observer.node, node, f"/{ns}")
+                 for ns in ROBOTS for node in ("sim_bridge_node", "gait_node")}
         codes = {ns: bringup.wait(timeout=120) for ns, bringup in bringups.items()}
         wait_until(lambda: all(s["summary"] and json.loads(s["summary"][-1][1].data)["outcome"]
                                != "running" for s in seen.values()), 10, "both trial summaries")
@@ -266,15 +289,15 @@ def two_robots(tmp_path_factory):
         for bringup in bringups.values():
             bringup.stop()
         observer.close()
-    return {"seen": seen, "topics": topics, "codes": codes, "outputs": outputs,
+    return {"seen": seen, "graph": graph, "codes": codes, "outputs": outputs,
             "summaries": {ns: json.loads(s["summary"][-1][1].data) for ns, s in seen.items()},
             "settings": {ns: json.loads(s["settings"][-1][1].data) for ns, s in seen.items()},
             "gait_logs": {ns: (logs[ns] / "gait_node.log").read_text() for ns in ROBOTS}}
 
 
 def test_two_namespaced_robots_run_their_trials_without_cross_talk(two_robots):
-    """Both lock-step trials end, every topic of a robot is under its namespace (only
-    ``/clock`` is shared), each bridge took its own gait_node's commands only (the other
+    """Both lock-step trials end, every topic of a robot's nodes is under its namespace
+    (but ``/clock``, ``/rosout``, ``/parameter_events``), each bridge took its own gait_node's commands only (the other
     robot's, of another N, would be rejected and counted) and each robot moved."""
     for ns, n in ROBOTS.items():
         assert two_robots["codes"][ns] == 0, two_robots["outputs"][ns]
@@ -282,20 +305,25 @@ def test_two_namespaced_robots_run_their_trials_without_cross_talk(two_robots):
         assert summary["outcome"] == "completed" and summary["rejected_commands"] == 0, summary
         commands = two_robots["seen"][ns]["commands"]
         assert commands and {len(m.name) for _, m in commands} == {4 * n - 2}
-        odom = [m.pose.pose.position for _, m in two_robots["seen"][ns]["odom"]]
-        assert math.hypot(odom[-1].x - odom[0].x, odom[-1].y - odom[0].y) > 0.1
-    for topic in ("joint_commands", "joint_states", "odom", "gait_parameters",
-                  "sim_settings", "trial_summary"):
-        assert {f"/r1/{topic}", f"/r2/{topic}"} <= two_robots["topics"]
-        assert f"/{topic}" not in two_robots["topics"]
+        # odom is relative to the start: its last pose is where the trial ended
+        last = two_robots["seen"][ns]["odom"][-1][1].pose.pose.position
+        assert last.x > 0.05 and last.x == pytest.approx(summary["distance"], abs=0.01)
+    for (ns, node), topics in two_robots["graph"].items():
+        every = topics["publishes"] | topics["subscribes"]
+        assert all(topic.startswith(f"/{ns}/") for topic in every), (ns, node, topics)
+    bridge, gait = (two_robots["graph"]["r2", node] for node in ("sim_bridge_node",
+                                                                "gait_node"))
+    assert {"/r2/joint_commands", "/r2/gait_parameters"} <= bridge["subscribes"]
+    assert {"/r2/joint_states", "/r2/odom", "/r2/trial_summary"} <= bridge["publishes"]
+    assert {"/r2/joint_commands", "/r2/gait_parameters"} <= gait["publishes"]
 
 
 @pytest.mark.xfail(strict=True, reason="both bridges publish the absolute /clock (bridge_node "
                    "creates its Clock publisher on '/clock'), so each gait_node on sim time "
                    "reads both robots' sim times interleaved, takes every step back for a "
-                   "restarted simulator and restarts its gait (111 and 125 times in these "
-                   "9 s trials): the robots walked 0.31 and 0.37 m where each alone walks "
-                   "0.79 and 0.82 m")
+                   "restarted simulator and restarts its gait (88 to 125 times in these 9 s "
+                   "trials): the robots walked 0.14 to 0.37 m (five runs) where each alone "
+                   "walks 0.79 and 0.82 m")
 def test_two_namespaced_robots_each_keep_their_own_clock(two_robots):
     for ns in ROBOTS:
         assert "clock jumped back" not in two_robots["gait_logs"][ns]
