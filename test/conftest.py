@@ -41,3 +41,13 @@ def ros_node():
         yield node
     finally:
         node.close()
+
+
+@pytest.fixture(autouse=True)
+def _stop_leftover_processes():
+    """Stop every node process a test started and left running (a failed assertion before
+    its stop): an orphaned node would talk into the next run that draws its domain id."""
+    yield
+    from test_support.processes import RUNNING
+    for process in list(RUNNING):
+        process.stop(timeout=5.0)

@@ -10,6 +10,9 @@ from pathlib import Path
 
 # The console scripts of the editable install live next to the interpreter.
 BIN_DIR = Path(sys.executable).parent
+#: Every NodeProcess started and not yet stopped: a test that fails between start and stop
+#: must not leave a node running in its ROS domain (conftest stops these after each test).
+RUNNING: list["NodeProcess"] = []
 
 
 class NodeProcess:
@@ -28,6 +31,7 @@ class NodeProcess:
         self.process = subprocess.Popen(
             [command, *args], stdout=self._log, stderr=subprocess.STDOUT,
             env={**os.environ, **(env or {})}, cwd=cwd)
+        RUNNING.append(self)
 
     def output(self) -> str:
         """Everything the process printed so far."""
@@ -41,6 +45,8 @@ class NodeProcess:
 
     def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
         """Send ``sig`` (Ctrl-C by default) and return the exit code; kill after ``timeout``."""
+        if self in RUNNING:
+            RUNNING.remove(self)
         if self.process.poll() is None:
             self.process.send_signal(sig)
             try:
