@@ -33,7 +33,7 @@ import yaml
 
 from mt_robot.argtypes import integer
 from mt_robot.description import MAX_MODULES, MIN_MODULES
-from mt_robot.paramfile import (ConfigError, is_shared_section, node_parameters,
+from mt_robot.paramfile import (ConfigError, is_shared_section, node_parameters, read_yaml,
                                 params_sections, section_node_name)
 from mt_robot.paths import PACKAGE, config_file
 from mt_robot.stack import NODE_NAMES, node_parameter_names
@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
                                  periods=args.periods, n_modules=args.n_modules,
                                  namespace=args.namespace)
         check_params_file(params, [launch.name for launch in launches])
-        prepare_log_dir(log_dir, launches, args.namespace)
+        prepare_log_dir(log_dir, launches, args.namespace, params)
     except ConfigError as err:
         print(f"bringup: {err}", file=sys.stderr)
         return 2
@@ -185,24 +185,40 @@ def _robot_of(params: Path):
     return load_robot(n_modules, shared.get("robot_config") or None)
 
 
-def prepare_log_dir(log_dir: Path, launches: list[NodeLaunch], namespace: str) -> None:
+def prepare_log_dir(log_dir: Path, launches: list[NodeLaunch], namespace: str,
+                    params: Path) -> None:
     """Create the log folder and write bring-up's own params file into it, keyed by each
-    node's full name and passed after the user's file, so its values win."""
+    node's full name and passed after the user's file, so its values win. Under a
+    namespace it also carries the user's own section of each node (``gait_node:`` does not
+    name ``/r1/gait_node``, so rcl would not apply it), below bring-up's values."""
     try:
         log_dir.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise ConfigError(f"--log-dir {log_dir} is not allowed: {err.strerror}") from None
     prefix = check_namespace(namespace) if namespace else ""
-    document = {f"{prefix}/{launch.name}": {"ros__parameters": launch.overrides}
-                for launch in launches if launch.overrides}
+    sections = {launch.name: {**(own_section(params, launch.name) if prefix else {}),
+                              **launch.overrides} for launch in launches}
+    document = {f"{prefix}/{name}": {"ros__parameters": values}
+                for name, values in sections.items() if values}
     if not document:
         return
     path = log_dir / OVERRIDES_FILE
     path.write_text("# Written by matter-transport bringup: its own settings, which win over "
                     "the params file.\n" + yaml.safe_dump(document, sort_keys=False))
     for launch in launches:
-        if launch.overrides:
+        if sections[launch.name]:
             launch.ros_args += ["--params-file", str(path)]
+
+
+def own_section(params: Path, node_name: str) -> dict:
+    """The ``ros__parameters`` of the params file's section for ``node_name`` alone (not
+    ``/**``, which reaches a namespaced node anyway)."""
+    document = read_yaml(params) or {}
+    merged: dict = {}
+    for section, body in document.items():
+        if str(section).strip("/") == node_name and isinstance(body, dict):
+            merged.update(body.get("ros__parameters") or {})
+    return merged
 
 
 def trial_duration(params: Path, periods: int) -> float:

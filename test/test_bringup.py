@@ -81,12 +81,16 @@ def test_launch_plan_for_a_recorded_simulated_trial(tmp_path):
 def test_bringup_settings_go_last_keyed_by_full_node_name(tmp_path):
     launches = plan_launches(config_file("matter_transport.yaml"), sim=True, record=None,
                              periods=3, n_modules=4, namespace="robot1")
-    prepare_log_dir(tmp_path / "logs", launches, "robot1")
+    params = config_file("matter_transport.yaml")
+    prepare_log_dir(tmp_path / "logs", launches, "robot1", params)
     path = tmp_path / "logs" / OVERRIDES_FILE
     document = yaml.safe_load(path.read_text())
-    assert document["/robot1/gait_node"]["ros__parameters"] == {"use_sim_time": True,
+    # the user's own gait_node section, then bringup's values (which win)
+    own = yaml.safe_load(params.read_text())["gait_node"]["ros__parameters"]
+    assert document["/robot1/gait_node"]["ros__parameters"] == {**own, "use_sim_time": True,
                                                                 "n_modules": 4}
     assert document["/robot1/sim_bridge_node"]["ros__parameters"]["max_sim_time"] == 7.0
+    assert document["/robot1/sim_bridge_node"]["ros__parameters"]["rugosity"] == 0.17
     for launch in launches:
         assert launch.ros_args[-2:] == ["--params-file", str(path)]
 
@@ -330,10 +334,8 @@ def test_two_namespaced_robots_each_keep_their_own_clock(two_robots):
         assert two_robots["summaries"][ns]["distance"] > 0.6   # alone: 0.79 and 0.82 m
 
 
-@pytest.mark.xfail(strict=True, reason="under --namespace the params file's node sections "
-                   "(keyed 'sim_bridge_node', 'gait_node') no longer match the nodes "
-                   "(/r1/sim_bridge_node ...): only /** and bringup's own overrides apply, "
-                   "so the bridge runs R_g = 0 instead of the file's 0.17")
 def test_the_params_file_applies_to_namespaced_robots(two_robots):
+    """The file's `sim_bridge_node:` section (R_g = 0.17) reaches /r1/sim_bridge_node too:
+    bringup carries it under the namespaced name (it ran R_g = 0 before)."""
     for ns in ROBOTS:
         assert two_robots["settings"][ns]["terrain"]["rugosity"] == 0.17
