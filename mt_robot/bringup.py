@@ -106,7 +106,10 @@ def plan_launches(params: Path, sim: bool, record: Path | None, periods: int | N
                           "actuators")
     common = ["--params-file", str(params)]
     if namespace:
-        common += ["-r", f"__ns:={check_namespace(namespace)}"]
+        absolute = check_namespace(namespace)
+        common += ["-r", f"__ns:={absolute}"]
+        if sim:   # each simulated robot its own sim time: /clock is absolute in ROS 2
+            common += ["-r", f"/clock:={absolute}/clock"]
     launches = []
     if record is not None:
         launches.append(NodeLaunch("recorder_node", overrides={"output": str(record)}))

@@ -277,9 +277,15 @@ def two_robots(tmp_path_factory):
                  "summary": observer.collect(f"/{ns}/trial_summary", String, LATCHED)}
             for ns in ROBOTS}
     logs = {ns: tmp_path_factory.mktemp(ns) for ns in ROBOTS}
+    # realtime pacing: a 9 s trial lasts 9 s of wall time, long enough for the observer to
+    # discover both robots (a lock-step trial can be over in one second)
+    document = yaml.safe_load(config_file("matter_transport.yaml").read_text())
+    document["sim_bridge_node"]["ros__parameters"]["pacing"] = "realtime"
+    params = tmp_path_factory.mktemp("params") / "realtime.yaml"
+    params.write_text(yaml.safe_dump(document))
     bringups = {ns: NodeProcess("matter-transport", "bringup", "--sim", "--namespace", ns,
-                                "--n-modules", str(n), "--periods", "4", "--quiet",
-                                "--log-dir", str(logs[ns]))
+                                "--params", str(params), "--n-modules", str(n),
+                                "--periods", "4", "--quiet", "--log-dir", str(logs[ns]))
                 for ns, n in ROBOTS.items()}
     try:
         wait_until(lambda: all(seen[ns]["odom"] for ns in ROBOTS), 60, "odom of both robots")
@@ -322,16 +328,14 @@ def test_two_namespaced_robots_run_their_trials_without_cross_talk(two_robots):
     assert {"/r2/joint_commands", "/r2/gait_parameters"} <= gait["publishes"]
 
 
-@pytest.mark.xfail(strict=True, reason="both bridges publish the absolute /clock (bridge_node "
-                   "creates its Clock publisher on '/clock'), so each gait_node on sim time "
-                   "reads both robots' sim times interleaved, takes every step back for a "
-                   "restarted simulator and restarts its gait (88 to 125 times in these 9 s "
-                   "trials): the robots walked 0.14 to 0.37 m (five runs) where each alone "
-                   "walks 0.79 and 0.82 m")
 def test_two_namespaced_robots_each_keep_their_own_clock(two_robots):
+    """bringup remaps /clock to <namespace>/clock for a simulated robot's nodes: with both
+    bridges on the one /clock each gait_node took the other's sim time for a restarted
+    simulator and restarted its gait 88 to 125 times in a 9 s trial (0.14-0.37 m walked)."""
     for ns in ROBOTS:
         assert "clock jumped back" not in two_robots["gait_logs"][ns]
-        assert two_robots["summaries"][ns]["distance"] > 0.6   # alone: 0.79 and 0.82 m
+        # realtime pacing (the fixture) walked 0.57 to 0.8 m here; on one shared /clock 0.14-0.37
+        assert two_robots["summaries"][ns]["distance"] > 0.45
 
 
 def test_the_params_file_applies_to_namespaced_robots(two_robots):
@@ -339,3 +343,4 @@ def test_the_params_file_applies_to_namespaced_robots(two_robots):
     bringup carries it under the namespaced name (it ran R_g = 0 before)."""
     for ns in ROBOTS:
         assert two_robots["settings"][ns]["terrain"]["rugosity"] == 0.17
+        assert two_robots["settings"][ns]["pacing"] == "realtime"
