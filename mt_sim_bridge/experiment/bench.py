@@ -23,10 +23,11 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import tempfile
 import time
 from dataclasses import replace
+
+from mt_robot.argtypes import integer
 
 BENCH_TRIALS = 8
 SIZES = (3, 8)   # the single trial against raw stepping: fig4's lightest and heaviest robot
@@ -36,15 +37,11 @@ TARGET_RAW_RATIO, TARGET_SPEEDUP = 0.9, 1.7
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--runs", type=int, default=3,
+    parser.add_argument("--runs", type=integer(1, 20), default=3, metavar="K",
                         help="repetitions of each measurement (median; default 3, 1..20)")
 
 
 def run(args: argparse.Namespace) -> int:
-    if not 1 <= args.runs <= 20:
-        print(f"bench experiment: --runs {args.runs} is not allowed; expected an integer "
-              "from 1 to 20", file=sys.stderr)
-        return 2
     trials = bench_trials()
     with tempfile.TemporaryDirectory(prefix="bench_experiment_") as tmp:
         for n in SIZES:
