@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from mt_gait.feedback import STATE_NAMES
+from mt_gait.feedback import STATE_NAMES, ContactSource
 from mt_robot.analysis.run import load_run
 from mt_robot.bag.reader import BagReader
 from mt_robot.cli import main
@@ -127,6 +127,38 @@ def test_feedback_stays_at_the_open_loop_amplitude_on_flat_ground(tmp_path):
     values = [m.position[2 * N + STATE_NAMES.index("vertical_amplitude")]
               for m in states(tmp_path / "bag")]
     assert len(values) >= PERIODS - 1 and max(values) < 0.05
+
+
+def test_feedback_state_is_gait_nodes_message(rough):
+    """The bag's feedback/state is the JointState gait_node publishes as rclpy serializes
+    it (the node sets the stamp, the names and ``position``): the same fields. Not the
+    same bytes: rclpy leaves alignment padding unset and adds 8 bytes after the last
+    field, where the trial writes zeros and nothing."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    _, bag = rough
+    with BagReader(bag) as bags:
+        raw = [m.data for m in bags.messages(["/feedback/state"])]
+    for data, state in zip(raw, states(bag)):
+        message = JointState(name=list(state.names), position=state.position.tolist())
+        message.header.stamp.sec, message.header.stamp.nanosec = divmod(state.stamp_ns, 10**9)
+        theirs = serialize_message(message)
+        ours, decoded = JointStateReader().read(data), JointStateReader().read(theirs)
+        assert (ours.stamp_ns, ours.frame_id, ours.names) == \
+            (decoded.stamp_ns, decoded.frame_id, decoded.names)
+        assert np.array_equal(ours.position, decoded.position, equal_nan=True)
+        assert len(ours.velocity) == len(ours.effort) == len(decoded.effort) == 0
+
+
+def test_contact_source_reads_a_message_by_names():
+    source = ContactSource("contacts", ("a", "b"))
+    assert source.contacts(("b", "a"), (0.2, 0.7), ()) == [True, False]   # by name
+    assert source.contacts(("a",), (1.0,), ()) is None and source.missing(("a",)) == ["b"]
+    assert source.contacts(("a", "b"), (1.0,), ()) is None                # values missing
+    effort = ContactSource("effort", ("a", "b"), threshold=0.5)
+    assert effort.topic == "joint_states"
+    assert effort.contacts(("a_lift", "b_lift", "a_yaw"), (), (-0.6, 0.4, 9.0)) == \
+        [True, False]
 
 
 def test_the_feedback_bag_is_what_load_run_reads(rough):
