@@ -12,6 +12,10 @@ services and parameters. The ticker keeps rcl timers' semantics:
   skipped, never bunched;
 * on sim time it wakes on every ``/clock`` message, on system time it sleeps until the
   next grid point;
+* on sim time, when ``/clock`` keeps arriving with the time of the last tick for
+  :data:`RESEND_AFTER` wall seconds, that tick runs again with the same time: a lock-step
+  simulator republishes its clock while it waits for the tick's message, and the first
+  one may have been published before discovery had matched it;
 * when the clock goes backwards (a simulator restarted from sim time 0 under a running
   node, or a system clock stepped back) the grid starts again from the new time, as at
   creation, and on sim time ``on_jump(old_ns, new_ns)`` is told before the next tick:
@@ -44,6 +48,10 @@ from mt_robot.wire import ClockFrame
 
 #: Longest wait between two looks at the clock (s): bounds the reaction to a shutdown.
 MAX_WAIT = 0.1
+#: Wall seconds sim time may stand still at the last tick before that tick is sent again:
+#: a lock-step simulator holds its clock there until the tick's message arrives, and a
+#: message published before the publisher matched the simulator's subscription is lost.
+RESEND_AFTER = 0.5
 
 
 class ClockTicker:
@@ -69,6 +77,7 @@ class ClockTicker:
             callback_group=TakenByOwner(), raw=True)
         self._waiter = MessageWaiter(node, self._clock_sub)
         self._sim_ns = 0   # the time of the last /clock message taken
+        self._clock_messages = 0   # /clock messages taken so far
         created = self._clock.now().nanoseconds
         # The grid starts at creation: looking first at a later clock (the first /clock of a
         # lock-step simulator may already be past the first grid point) must not skip it.
@@ -79,6 +88,7 @@ class ClockTicker:
     def _run(self) -> None:
         next_tick = self._first_tick
         last = None   # the clock's time at the previous look
+        ticked = (None, 0.0, 0)   # clock time, wall (monotonic) time, /clock messages taken
         while not self._stopped.is_set() and self._context.ok():
             sim_time = self._clock.ros_time_is_active
             now = self._sim_now() if sim_time else time.time_ns()
@@ -89,7 +99,10 @@ class ClockTicker:
             last = now
             if now - next_tick >= self._period:  # more than a period late: skip missed ticks
                 next_tick = now - now % self._period
-            if now < next_tick:
+            # a simulator still republishing its clock at the last tick is waiting for it
+            resend = sim_time and now == ticked[0] and self._clock_messages > ticked[2] \
+                and time.monotonic() - ticked[1] >= RESEND_AFTER
+            if now < next_tick and not resend:
                 if sim_time:
                     self._waiter.wait(MAX_WAIT)   # until the next /clock message
                 else:
@@ -101,7 +114,9 @@ class ClockTicker:
                 if self._context.ok():
                     self._on_error(err)
                 return
-            next_tick += self._period
+            ticked = (now, time.monotonic(), self._clock_messages)
+            if not resend:
+                next_tick += self._period
 
     def _sim_now(self) -> int:
         """The sim time: the last /clock message's or the node clock's, if later (after a
@@ -109,6 +124,7 @@ class ClockTicker:
         while (data := take_serialized(self._clock_sub)) is not None:
             try:
                 self._sim_ns = ClockFrame.unpack(data)   # in order: best effort, depth 1
+                self._clock_messages += 1
             except ValueError:
                 pass   # a malformed message: the next one brings the time
         return max(self._sim_ns, self._clock.now().nanoseconds)

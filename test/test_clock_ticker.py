@@ -121,3 +121,27 @@ def test_a_clock_that_jumps_back_restarts_the_grid_and_says_so():
         node.destroy_node()
         rclpy.shutdown(context=context)
         thread.join(timeout=2.0)
+
+
+def test_a_tick_is_sent_again_while_the_clock_waits_for_it(ticking):
+    """A lock-step simulator holds its clock at the tick time until the tick's message
+    arrives, republishing /clock; if that message was lost (published before discovery
+    matched), the tick runs again with the same time after RESEND_AFTER wall seconds."""
+    import time
+    from mt_robot.clock_ticker import RESEND_AFTER
+    publish, ticks = ticking
+    publish(12_500_000)
+    wait_until(lambda: ticks == [12_500_000], 10, "the first tick")
+    began = time.monotonic()
+    while len(ticks) < 2 and time.monotonic() - began < 10 * RESEND_AFTER:
+        publish(12_500_000)     # the simulator's repeats of the standing clock
+        time.sleep(0.05)
+    assert ticks == [12_500_000, 12_500_000]
+    assert time.monotonic() - began >= RESEND_AFTER * 0.9
+    publish(20_833_333)
+    wait_until(lambda: len(ticks) == 3, 10, "the next grid tick")
+    assert ticks[-1] == 20_833_333
+    quiet_until = time.monotonic() + 2 * RESEND_AFTER   # a silent clock (no simulator)
+    while time.monotonic() < quiet_until:
+        assert len(ticks) == 3                          # nothing is sent again
+        time.sleep(0.05)
