@@ -15,11 +15,13 @@ from mt_robot.analysis.run import load_run
 from mt_robot.bag.reader import BagReader
 from mt_robot.cli import main
 from mt_robot.description import load_robot
+from mt_robot.paths import config_file
 from mt_robot.wire import JointStateReader
 from mt_sim_bridge.experiment import figures, report
 from mt_sim_bridge.experiment.measure import run_job
 from mt_sim_bridge.experiment.spec import load_spec, parse_spec
 from mt_sim_bridge.experiment.trial import TrialSpec, build_stack, simulate
+from test_support.processes import NodeProcess
 
 N, SEED, PERIODS = 4, 1, 4
 FEEDBACK = (("feedback", True),)
@@ -168,6 +170,36 @@ def test_the_feedback_bag_is_what_load_run_reads(rough):
     assert result.run.gait_parameters == from_bag.gait_parameters
     assert report.feedback_amplitudes(bag).tolist() == [
         m.position[2 * N + STATE_NAMES.index("vertical_amplitude")] for m in states(bag)]
+
+
+def test_the_in_process_controller_follows_the_nodes(tmp_path):
+    """The same feedback trial through ``bringup --sim --record``: the control updates at
+    the same sim times, with A_v and the mean contact ratio within the nodes' own spread
+    (two such runs differed by up to 0.012 in the ratio and 0.009 rad in A_v: over DDS a
+    contact sample reaches the node's executor a tick early or late against its clock)."""
+    params = yaml.safe_load(config_file("matter_transport.yaml").read_text())
+    params["sim_bridge_node"]["ros__parameters"].update(rugosity=0.32, terrain_seed=SEED)
+    params["gait_node"]["ros__parameters"].update(feedback=True)
+    params_path = tmp_path / "params.yaml"
+    params_path.write_text(yaml.safe_dump(params))
+    bringup = NodeProcess("matter-transport", "bringup", "--sim", "--params", str(params_path),
+                          "--n-modules", str(N), "--periods", str(PERIODS), "--record",
+                          str(tmp_path / "nodes"), "--log-dir", str(tmp_path / "logs"),
+                          "--quiet")
+    try:
+        assert bringup.wait(timeout=180) == 0, bringup.output()
+    finally:
+        bringup.stop()
+    trial = TrialSpec("fb", (), N, 0.32, SEED, "uniform", (4.0,), PERIODS)
+    simulate(trial, build_stack(trial, params_path), tmp_path / "in_process")
+    nodes, ours = states(tmp_path / "nodes"), states(tmp_path / "in_process")
+    assert [m.stamp_ns for m in nodes] == [m.stamp_ns for m in ours] and len(ours) >= 3
+    for name in ("mean_ratio", "vertical_amplitude"):
+        column = 2 * N + STATE_NAMES.index(name)
+        theirs = np.array([m.position[column] for m in nodes])
+        mine = np.array([m.position[column] for m in ours])
+        assert np.allclose(theirs, mine, atol=0.02, equal_nan=True), name
+    assert ours[-1].position[2 * N + STATE_NAMES.index("vertical_amplitude")] > 0.1
 
 
 def test_a_feedback_trial_is_deterministic(tmp_path):
