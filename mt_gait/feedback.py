@@ -30,6 +30,10 @@ amplitude A_v from it: the rougher (the more contact is missing), the larger A_v
   fade per tick would never finish. One update per gait period, when every leg has had
   one more bac, lets each fade (1 s by default, the period 2 s) end before the next and
   gives the estimator a whole new bac per leg each time.
+* :class:`GaitFeedback` is what runs it from a gait's ticks, for gait_node and for an
+  in-process experiment trial alike: the controller fed each tick, a new A_v applied to the
+  :class:`~mt_gait.gait.GaitRunner` (cross-faded), and the ``feedback/state`` values;
+  :class:`ContactSource` reads the measured contacts from a JointState's names and values.
 * **Stale data.** When the latest contact sample is older than :data:`STALE_AFTER` the
   integration stops (the bac in progress is not measured) and A_v is held; ``timeout`` s
   after the data went stale it returns to the open-loop value at the rate limit. The gait
