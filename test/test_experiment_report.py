@@ -213,7 +213,7 @@ def test_pooled_loss_counts_every_lost_bac(results_dir):
 def test_report_without_model_writes_every_file(results_dir, capsys):
     assert report_cli.run(parse([str(results_dir), "--no-model"])) == 0
     out = results_dir / "report"
-    for figure in ("fig4b", "fig4c", "fig4d", "fig4e", "figS5"):
+    for figure in ("fig4b", "fig4c", "fig4d", "fig4e", "figS5", "speed"):
         image = matplotlib.image.imread(out / f"{figure}.png")
         assert image.ndim == 3 and image.shape[0] > 100
         assert (out / f"{figure}.csv").exists()
@@ -253,6 +253,8 @@ def test_summary_has_the_tables_with_the_counts(results_dir):
     assert "19 trials" in text
     assert "Outcomes: 15 reached, 2 stalled, 1 rolled over, 1 left terrain." in text
     assert "Left out (`--no-model`)." in text
+    assert "## Speed per gait, R_g and N" in text
+    assert "A_v of the feedback gaits" not in text      # the fixture has no feedback gait
 
 
 def test_figure_csvs_hold_the_plotted_data(results_dir):

@@ -83,8 +83,11 @@ def test_the_grid_trial_ids_and_references():
 @pytest.mark.parametrize("name", BUILT_IN)
 def test_built_in_specs_load(name):
     spec = load_spec(name)
-    assert spec.name == name and {g for g, _ in spec.gaits} == {"default", "CM"}
-    assert all(dict(overrides) for g, overrides in spec.gaits if g == "CM")
+    gaits = dict(spec.gaits)
+    assert spec.name == name and not gaits["default"]     # the open-loop gait as it is
+    assert all(overrides for g, overrides in gaits.items() if g != "default")
+    if name.startswith("fig4") or name == "feedback":
+        assert dict(gaits["CM"])["vertical_amplitude"] > 0
 
 
 def test_fig4_is_the_papers_protocol():

@@ -428,9 +428,13 @@ class FeedbackCell:
 
 
 def feedback_cells(results: Results) -> list[FeedbackCell]:
-    """Every cell whose bags hold ``feedback/state``."""
+    """Every cell of a feedback gait (``feedback: true`` in the spec) whose bags hold
+    ``feedback/state``; other gaits' bags are not opened."""
+    overrides = results.spec.get("gaits") or {}
     cells = []
     for (gait, rugosity, n), trials in results.groups().items():
+        if not (overrides.get(gait) or {}).get("feedback"):
+            continue
         series = [feedback_amplitudes(bag) for bag in
                   (bag_path(results, t) for t in trials) if bag is not None]
         series = [a for a in series if len(a)]

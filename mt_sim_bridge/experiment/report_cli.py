@@ -120,6 +120,12 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
     made.files += figures.fig4d(results, out)
     made.files += figures.fig4e(results, distance, predictions, out)
     made.files += figures.figS5(results, losses, out)
+    made.files += figures.speed(results, out)
+    feedback = report.feedback_cells(results)
+    if feedback:
+        made.files.append(report.write_rows(out / "feedback_amplitude.csv",
+                                            report.FEEDBACK_COLUMNS,
+                                            report.feedback_rows(feedback)))
     made.files.append(report.write_rows(out / "transport_times.csv", report.TIME_COLUMNS,
                                         report.time_rows(results, distance)))
     made.files.append(report.write_rows(out / "b_hat.csv", report.LOSS_COLUMNS,
@@ -134,7 +140,7 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
         made.files.append(report.write_rows(out / "model_comparison.csv",
                                             prediction.COMPARISON_COLUMNS,
                                             [c.row() for c in comparisons]))
-    sections = _sections(results, distance, losses, calibrations, comparisons,
+    sections = _sections(results, distance, losses, calibrations, comparisons, feedback,
                          args.no_model, made.notes, made.files)
     made.files.append(report.write_summary(out / "summary.md",
                                            f"Sweep report: "
@@ -143,8 +149,8 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
     return made
 
 
-def _sections(results, distance, losses, calibrations, comparisons, no_model, notes,
-              files) -> list[tuple[str, str]]:
+def _sections(results, distance, losses, calibrations, comparisons, feedback, no_model,
+              notes, files) -> list[tuple[str, str]]:
     """The sections of summary.md."""
     from mt_sim_bridge.experiment import prediction
     label = f"{distance * 100:g} cm"
@@ -155,7 +161,11 @@ def _sections(results, distance, losses, calibrations, comparisons, no_model, no
         ("Loss rate b-hat per gait and R_g (pooled over N and seeds)",
          report.loss_table(losses)),
         ("Open-loop speed v_open (flat ground, v_open.json)", report.v_open_table(results)),
+        ("Speed per gait, R_g and N", report.SPEED_NOTE + "\n\n" + report.speed_table(results)),
     ]
+    if feedback:
+        sections.append(("A_v of the feedback gaits (feedback/state in the bags)",
+                         report.feedback_table(feedback)))
     if no_model:
         sections.append(("Model against simulation", "Left out (`--no-model`)."))
     else:
