@@ -571,11 +571,11 @@ def bag_path(results: Results, trial: Trial) -> Path | None:
 
 
 def recorded_stack(bag: Path) -> tuple[dict, str | None]:
-    """What a trial's bag says it ran: the last ``gait_parameters`` document and the URDF
-    on ``robot_description``."""
+    """What a trial's bag says it ran: the first ``gait_parameters`` document (the gait as
+    set up; a feedback gait changes its A_v later) and the URDF on ``robot_description``."""
     from mt_robot.analysis.run import load_run
     run = load_run(bag)
-    return (run.gait_parameters[-1][1] if run.gait_parameters else {}), run.robot_description
+    return (run.gait_parameters[0][1] if run.gait_parameters else {}), run.robot_description
 
 
 def cycle_points(bag: Path, trial: Trial) -> list[CyclePoint]:
