@@ -214,6 +214,17 @@ class GaitRunner:
         """True from :meth:`start` until :meth:`stop`."""
         return self._running
 
+    def parameters_document(self) -> dict:
+        """What gait_node latches on ``gait_parameters`` (JSON-ready): every gait parameter
+        in force, the effective phase lag, the bac duration, whether it runs and since when,
+        and the robot's names, so a bag is self-describing."""
+        robot = self.robot
+        return {**self.params.as_dict(), "n_modules": robot.n_modules,
+                "phase_lag_effective": self.gait.phase_lag,
+                "bac_duration": self.gait.bac_duration, "running": self.running,
+                "start_time": self.start_time, "joint_names": robot.joint_names,
+                "leg_names": robot.leg_names}
+
     def active(self, t: float) -> bool:
         """True while the gait moves the robot: running, or ramping down after a stop."""
         return self._running or (self._origin is not None and self._envelope(t)[0] > 0.0)

@@ -208,12 +208,7 @@ class GaitNode(Node):
 
     def _publish_parameters(self) -> None:
         """Latch the gait in force, with the names, so a bag is self-describing."""
-        document = {**self.runner.params.as_dict(), "n_modules": self.robot.n_modules,
-                    "phase_lag_effective": self.runner.gait.phase_lag,
-                    "bac_duration": self.runner.gait.bac_duration,
-                    "running": self.runner.running, "start_time": self.runner.start_time,
-                    "joint_names": self.robot.joint_names, "leg_names": self.robot.leg_names}
-        self._params_pub.publish(String(data=json.dumps(document)))
+        self._params_pub.publish(String(data=json.dumps(self.runner.parameters_document())))
 
 
 class _Feedback:

@@ -194,13 +194,6 @@ def feedback_of(values: dict, robot: RobotDescription) -> Feedback | None:
                     float(values.get("feedback_effort_threshold", 0.0)))
 
 
-def gait_parameters_document(runner: GaitRunner, robot: RobotDescription) -> str:
-    """The JSON text gait_node latches on ``gait_parameters`` (the same fields)."""
-    return json.dumps({**runner.params.as_dict(), "n_modules": robot.n_modules,
-                       "phase_lag_effective": runner.gait.phase_lag,
-                       "bac_duration": runner.gait.bac_duration,
-                       "running": runner.running, "start_time": runner.start_time,
-                       "joint_names": robot.joint_names, "leg_names": robot.leg_names})
 
 
 def string_message(text: str) -> bytes:
@@ -297,7 +290,7 @@ class _Gait:
 
     def publish_parameters(self, time_ns: int) -> None:
         self.bag.write("/gait_parameters",
-                       string_message(gait_parameters_document(self.runner, self.robot)),
+                       string_message(json.dumps(self.runner.parameters_document())),
                        time_ns)
 
     def tick(self, now_ns: int) -> bytes:
