@@ -22,9 +22,9 @@ def ticking():
     rclpy.init(context=context)
     node = rclpy.create_node("ticker_test", context=context, parameter_overrides=[
         Parameter("use_sim_time", value=True)])
-    ticks = []
-    ticker = ClockTicker(node, PERIOD_NS, ticks.append,
-                         on_error=pytest.fail)
+    ticks, jumps = [], []
+    ticker = ClockTicker(node, PERIOD_NS, ticks.append, on_error=pytest.fail,
+                         on_jump=lambda old, new: jumps.append((old, new)))
     clock = node.create_publisher(Clock, "/clock", 10)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
@@ -35,7 +35,7 @@ def ticking():
         clock.publish(Clock(clock=Time(sec=ns // 10**9, nanosec=ns % 10**9)))
         wait_until(lambda: node.get_clock().now().nanoseconds == ns, 10, f"clock at {ns}")
 
-    yield publish, ticks
+    yield publish, ticks, jumps
     ticker.stop()
     executor.shutdown(timeout_sec=1.0)
     node.destroy_node()
@@ -44,7 +44,7 @@ def ticking():
 
 
 def test_ticks_follow_the_grid_of_the_sim_clock(ticking):
-    publish, ticks = ticking
+    publish, ticks, _ = ticking
     expected = []
     # clock values of a 240 Hz lock-step bridge: ticks due at 10, 20, 30 ms
     for now, due in [(12_500_000, True), (20_833_333, True), (25_000_000, False),
@@ -88,39 +88,18 @@ def test_the_ticker_takes_clock_itself_without_the_executor():
         rclpy.shutdown(context=context)
 
 
-def test_a_clock_that_jumps_back_restarts_the_grid_and_says_so():
+def test_a_clock_that_jumps_back_restarts_the_grid_and_says_so(ticking):
     """A simulator restarted from t = 0 under a running node: the ticker ticks on the new
     grid at once (an old grid point 35 s ahead would wait forever) and reports the jump."""
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("ticker_jump_test", context=context, parameter_overrides=[
-        Parameter("use_sim_time", value=True)])
-    ticks, jumps = [], []
-    ticker = ClockTicker(node, PERIOD_NS, ticks.append, on_error=pytest.fail,
-                         on_jump=lambda old, new: jumps.append((old, new)))
-    clock = node.create_publisher(Clock, "/clock", 10)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    try:
-        def publish(ns):
-            clock.publish(Clock(clock=Time(sec=ns // 10**9, nanosec=ns % 10**9)))
-            wait_until(lambda: node.get_clock().now().nanoseconds == ns, 10, f"clock at {ns}")
-        publish(35_312_500_000)
-        wait_until(lambda: ticks, 10, "a tick at 35.3 s")
-        publish(0)
-        wait_until(lambda: jumps, 10, "the jump report")
-        assert jumps == [(35_312_500_000, 0)]
-        publish(12_500_000)
-        wait_until(lambda: len(ticks) == 2, 10, "the first tick of the new grid")
-        assert ticks == [35_312_500_000, 12_500_000]
-    finally:
-        ticker.stop()
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.shutdown(context=context)
-        thread.join(timeout=2.0)
+    publish, ticks, jumps = ticking
+    publish(35_312_500_000)
+    wait_until(lambda: ticks, 10, "a tick at 35.3 s")
+    publish(0)
+    wait_until(lambda: jumps, 10, "the jump report")
+    assert jumps == [(35_312_500_000, 0)]
+    publish(12_500_000)
+    wait_until(lambda: len(ticks) == 2, 10, "the first tick of the new grid")
+    assert ticks == [35_312_500_000, 12_500_000]
 
 
 def test_a_tick_is_sent_again_while_the_clock_waits_for_it(ticking):
@@ -129,7 +108,7 @@ def test_a_tick_is_sent_again_while_the_clock_waits_for_it(ticking):
     matched), the tick runs again with the same time after RESEND_AFTER wall seconds."""
     import time
     from mt_robot.clock_ticker import RESEND_AFTER
-    publish, ticks = ticking
+    publish, ticks, _ = ticking
     publish(12_500_000)
     wait_until(lambda: ticks == [12_500_000], 10, "the first tick")
     began = time.monotonic()
