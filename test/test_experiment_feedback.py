@@ -13,7 +13,6 @@ import yaml
 from mt_gait.feedback import STATE_NAMES, ContactSource
 from mt_robot.analysis.run import load_run
 from mt_robot.bag.reader import BagReader
-from mt_robot.cli import main
 from mt_robot.description import load_robot
 from mt_robot.paths import config_file
 from mt_robot.wire import JointStateReader
@@ -68,29 +67,6 @@ def test_a_feedback_gait_takes_gait_nodes_feedback_parameters():
     assert stack.feedback.source == "effort"
     assert stack.feedback.settings.rate_limit == 0.05   # the params file's, as gait_node's
     assert build_stack(TrialSpec("d", (), 3, 0.0, 0, "uniform", (0.6,), 2)).feedback is None
-
-
-@pytest.mark.parametrize("gait, words", [
-    ({"feedback": 1}, ["gaits.fb.feedback = 1", "expected true or false"]),
-    ({"feedback": True, "feedback_gain": 11}, ["gaits.fb.feedback_gain = 11", "0 to 10"]),
-    ({"feedback": True, "feedback_window": 2.5},
-     ["gaits.fb.feedback_window = 2.5", "an integer from 1 to 1000"]),
-    ({"feedback": True, "feedback_source": "laser"},
-     ["gaits.fb.feedback_source = 'laser'", "one of contacts, effort"]),
-    ({"feedback": True, "feedback_gian": 1.0}, ["gaits.fb.feedback_gian is not a gait "
-                                                "parameter", "feedback_gain"]),
-    ({"feedback": True, "feedback_max_amplitude": 1.2},
-     ["feedback_max_amplitude: 1.2 rad exceeds the body pitch joint limit"]),
-])
-def test_a_bad_feedback_setting_is_one_line_and_exit_2(tmp_path, capsys, gait, words):
-    path = tmp_path / "spec.yaml"
-    path.write_text(yaml.safe_dump({**MINIMAL, "gaits": {"fb": gait}}))
-    assert main(["experiment", "run", str(path), "--out", str(tmp_path / "out")]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and err.startswith("experiment run: ")
-    for word in words:
-        assert word in err
-    assert not (tmp_path / "out").exists()
 
 
 def test_the_built_in_feedback_spec():

@@ -26,6 +26,18 @@ MINIMAL = {"n_modules": [2, 3], "rugosity": [0.0, 0.17]}
     ({"gaits": {"back": {"direction": -1}}}, ["gaits.back.direction is not a gait parameter"]),
     ({"gaits": {"2fast": {}}}, ["gaits: name '2fast' is not allowed"]),
     ({"gaits": []}, ["gaits = []", "a mapping of gait names"]),
+    # a feedback gait's settings are checked as gait_node checks its parameters
+    ({"gaits": {"fb": {"feedback": 1}}}, ["gaits.fb.feedback = 1", "expected true or false"]),
+    ({"gaits": {"fb": {"feedback": True, "feedback_gain": 11}}},
+     ["gaits.fb.feedback_gain = 11", "0 to 10"]),
+    ({"gaits": {"fb": {"feedback": True, "feedback_window": 2.5}}},
+     ["gaits.fb.feedback_window = 2.5", "an integer from 1 to 1000"]),
+    ({"gaits": {"fb": {"feedback": True, "feedback_source": "laser"}}},
+     ["gaits.fb.feedback_source = 'laser'", "one of contacts, effort"]),
+    ({"gaits": {"fb": {"feedback": True, "feedback_gian": 1.0}}},
+     ["gaits.fb.feedback_gian is not a gait parameter", "feedback_gain"]),
+    ({"gaits": {"fb": {"feedback": True, "feedback_max_amplitude": 1.2}}},
+     ["feedback_max_amplitude: 1.2 rad exceeds the body pitch joint limit"]),
 ])
 def test_a_bad_spec_is_one_line_naming_it_and_exit_2(tmp_path, capsys, change, words):
     path = tmp_path / "spec.yaml"
