@@ -31,11 +31,12 @@ class LocalExecutor:
     terminates them at once (a worker that handled it would start its next queued trial)."""
 
     def __init__(self, jobs: int):
-        # pybullet prints a banner when imported: once here, not in every forked worker
-        import pybullet  # noqa: F401
-        # fork: a worker starts in milliseconds and the parent holds no pybullet client
-        self._pool = multiprocessing.get_context("fork").Pool(jobs,
-                                                              initializer=_ignore_sigint)
+        # spawn, not fork: a worker forked from a process that runs other threads (rclpy's,
+        # DDS's: the test suite, or any caller that has ROS up) can crash in the child
+        # (a worker segfaulted in CI, and a pool whose worker dies waits forever). A fresh
+        # interpreter costs about a second per worker, once per sweep.
+        self._pool = multiprocessing.get_context("spawn").Pool(jobs,
+                                                               initializer=_ignore_sigint)
 
     def run(self, jobs: Iterable[Job]) -> Iterator[Result]:
         yield from self._pool.imap_unordered(_run_job, jobs, chunksize=1)
