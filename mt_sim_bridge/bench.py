@@ -142,7 +142,8 @@ def bridge_rate(n: int, rugosity: float, sim_time: float,
     node.create_subscription(String, "sim_settings", settings.append, latched)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    threading.Thread(target=executor.spin, daemon=True).start()
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
     common = ["--ros-args", "-p", "use_sim_time:=true", "-p", f"n_modules:={n}"]
     log = tempfile.TemporaryFile()
     # The bridge first: it holds its clock until the first command (wait_for_commander).
@@ -164,6 +165,9 @@ def bridge_rate(n: int, rugosity: float, sim_time: float,
             if process is not None and process.poll() is None:
                 stop_process(process)
         executor.shutdown(timeout_sec=1.0)
+        # joined before the process exits: a spin thread still alive at exit aborts it
+        # ("terminate called without an active exception", as bench can did)
+        spinner.join(timeout=5.0)
         node.destroy_node()
     log.seek(0)
     output = log.read().decode(errors="replace")
