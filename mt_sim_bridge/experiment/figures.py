@@ -46,10 +46,14 @@ def _panels(count: int, rows: int = 1):
     return fig, axes.ravel()
 
 
-def _save(fig, path: Path) -> None:
+def _write(fig, out: Path, name: str, header: list[str], rows) -> list[Path]:
+    """Save the figure as ``out/name.png`` and its data as ``out/name.csv``; both paths."""
+    paths = [out / f"{name}.png", out / f"{name}.csv"]
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(paths[0], dpi=DPI)
     plt.close(fig)
+    write_csv(paths[1], header, rows)
+    return paths
 
 
 def _q(value) -> float | str:
@@ -74,13 +78,10 @@ def fig4b(points: list[report.CyclePoint], results: report.Results, out: Path) -
             ax.legend(fontsize=7)
         else:
             ax.text(0.5, 0.5, "no bag with cycles", ha="center", transform=ax.transAxes)
-    paths = [out / "fig4b.png", out / "fig4b.csv"]
-    _save(fig, paths[0])
-    write_csv(paths[1], ["gait", "rugosity", "N", "trial_id", "cycle", "tau_u_ratio_mean",
-                         "v_over_v_open"],
-              [[p.gait, p.rugosity, p.n_modules, p.trial_id, p.cycle, p.tau_u_ratio,
-                p.v_over_v_open] for p in points])
-    return paths
+    return _write(fig, out, "fig4b", ["gait", "rugosity", "N", "trial_id", "cycle",
+                                      "tau_u_ratio_mean", "v_over_v_open"],
+                  [[p.gait, p.rugosity, p.n_modules, p.trial_id, p.cycle, p.tau_u_ratio,
+                    p.v_over_v_open] for p in points])
 
 
 def _time_row(source: str, key: tuple[str, float, int], distance: float,
@@ -119,10 +120,7 @@ def fig4c(results: report.Results, predictions: Predictions, out: Path) -> list[
         ax.set(xlabel="D (m)", ylabel="T_[D] (gait periods)",
                title=f"4C: {gait}, R_g = {rugosity:g}")
         ax.legend(fontsize=7)
-    paths = [out / "fig4c.png", out / "fig4c.csv"]
-    _save(fig, paths[0])
-    write_csv(paths[1], TIME_HEADER, rows)
-    return paths
+    return _write(fig, out, "fig4c", TIME_HEADER, rows)
 
 
 def _band(ax, distances, times: list[report.TransportTimes], color: str, style: str,
@@ -180,10 +178,7 @@ def fig4e(results: report.Results, distance: float, predictions: Predictions,
         ax.set(xlabel="N (leg pairs)", ylabel=f"T_[D = {distance * 100:g} cm] (gait periods)",
                title=f"4E: R_g = {rugosity:g}")
         ax.legend(fontsize=7)
-    paths = [out / "fig4e.png", out / "fig4e.csv"]
-    _save(fig, paths[0])
-    write_csv(paths[1], TIME_HEADER, rows)
-    return paths
+    return _write(fig, out, "fig4e", TIME_HEADER, rows)
 
 
 def _box(ax, times: report.TransportTimes, trials: list[report.Trial], distance: float,
@@ -225,11 +220,8 @@ def fig4d(results: report.Results, out: Path) -> list[Path]:
         ax.set(xlabel="N (leg pairs)", ylabel="v / v_open per cycle",
                title=f"4D: R_g = {rugosity:g}")
         ax.legend(fontsize=7)
-    paths = [out / "fig4d.png", out / "fig4d.csv"]
-    _save(fig, paths[0])
-    write_csv(paths[1], ["gait", "rugosity", "N", "cycles", "mean", "sd", "q05", "q25",
-                         "median", "q75", "q95"], rows)
-    return paths
+    return _write(fig, out, "fig4d", ["gait", "rugosity", "N", "cycles", "mean", "sd", "q05",
+                                      "q25", "median", "q75", "q95"], rows)
 
 
 #: tau_u / tau at which the S5 CSV gives both CDFs.
@@ -260,11 +252,8 @@ def figS5(results: report.Results, losses: dict[tuple[str, float], report.Loss],
                ylim=(0, 1.02), title=f"S5: {gait}")
         if ax.has_data():
             ax.legend(fontsize=7, loc="lower right")
-    paths = [out / "figS5.png", out / "figS5.csv"]
-    _save(fig, paths[0])
-    write_csv(paths[1], ["gait", "rugosity", "tau_u_ratio", "empirical_cdf", "model_G",
-                         "b_hat"], rows)
-    return paths
+    return _write(fig, out, "figS5", ["gait", "rugosity", "tau_u_ratio", "empirical_cdf",
+                                      "model_G", "b_hat"], rows)
 
 
 def speed(results: report.Results, out: Path) -> list[Path]:
@@ -283,7 +272,4 @@ def speed(results: report.Results, out: Path) -> list[Path]:
         ax.set(xlabel="N (leg pairs)", ylabel="mean speed (body lengths per cycle)",
                title=f"speed: R_g = {rugosity:g} (bars: sd across seeds)")
         ax.legend(fontsize=7)
-    paths = [out / "speed.png", out / "speed.csv"]
-    _save(fig, paths[0])
-    write_csv(paths[1], report.SPEED_COLUMNS, report.speed_rows(results))
-    return paths
+    return _write(fig, out, "speed", report.SPEED_COLUMNS, report.speed_rows(results))
