@@ -100,6 +100,12 @@ class SimSession:
             self.outcome.update(self.time, *self.world.base_xy(), self.world.module_up_z())
         return publish
 
+    def watch_arrival(self, distance: float, x0: float) -> None:
+        """From now on the trial also ends as ``reached`` once the head's x displacement
+        from ``x0`` is at least ``distance`` (m): an experiment's trial, whose distance
+        counts from the gait's start."""
+        self.outcome = OutcomeMonitor(self.terrain.spec.extent, distance, None, x0)
+
     def summary(self, period: float | None) -> TrialSummary:
         """The trial's figures up to now (``period``: the gait period, s, if known)."""
         self.trial.sample(self.time, *self.world.base_xy())

@@ -62,3 +62,14 @@ def test_a_robot_on_its_back_has_rolled_over():
     assert sim.outcome.time == pytest.approx(sim.time, abs=1 / 60 + 1e-9)
     assert min(world.module_up_z()) < -0.9 and not math.isnan(sim.summary(2.0).distance)
     sim.close()
+
+
+def test_watching_an_arrival_ends_the_trial_as_reached():
+    sim = session()
+    walk(sim, Gait(sim.robot, GaitParams()), 0.1)
+    x0 = sim.world.base_xy()[0]
+    sim.watch_arrival(0.05, x0)
+    walk(sim, Gait(sim.robot, GaitParams()), 20.0)
+    assert sim.trial_outcome() == "reached" and sim.finished()
+    assert 0.05 <= sim.world.base_xy()[0] - x0 < 0.1
+    sim.close()

@@ -72,7 +72,7 @@ from mt_robot.wire import ENCAPSULATION, JointStateFrames, JointStateReader
 from mt_sim_bridge.commands import CommandFilter
 from mt_sim_bridge.config import SimConfig, read_params_file
 from mt_sim_bridge.experiment.run_data import RunCollector
-from mt_sim_bridge.outcome import STALLED, OutcomeMonitor
+from mt_sim_bridge.outcome import STALLED
 from mt_sim_bridge.session import COMPLETED, SimSession
 from mt_sim_bridge.state_frames import StateFrames, settings_document
 from mt_sim_bridge.trial import TrialSummary
@@ -373,10 +373,10 @@ def summary_document(summary: TrialSummary) -> str:
 
 
 class _Watch:
-    """Gives the session, at the first state sample after the gait's start, an outcome
-    monitor that also knows the largest distance, counted from the start position the
-    analysis takes (the odometry interpolated at the gait's start time). A reference trial
-    keeps the session's own monitor: it runs all its periods."""
+    """Has the session, at the first state sample after the gait's start, also watch for
+    the largest distance, counted from the start position the analysis takes (the odometry
+    interpolated at the gait's start time). A reference trial keeps the session's own
+    monitor: it runs all its periods."""
 
     def __init__(self, trial: TrialSpec, session: SimSession):
         self.distance = None if trial.reference else max(trial.distances)
@@ -392,7 +392,6 @@ class _Watch:
             self._previous = (now, x)
             return
         x0 = float(np.interp(start_ns, [self._previous[0], now], [self._previous[1], x]))
-        monitor = OutcomeMonitor(session.terrain.spec.extent, self.distance, None, x0)
-        monitor.update(now * 1e-9, x, y, session.world.module_up_z())  # this sample too
-        session.outcome = monitor   # the session feeds it from the next sample on
+        session.watch_arrival(self.distance, x0)   # the session feeds it from now on
+        session.outcome.update(now * 1e-9, x, y, session.world.module_up_z())  # this one too
         self.distance = None
