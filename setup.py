@@ -31,11 +31,11 @@ setup(
     entry_points={
         "console_scripts": [
             "gait_node = mt_gait.gait_node:main",
-            "sim_bridge_node = mt_sim_bridge.bridge_node:main",
+            "sim_bridge_node = mt_sim_bridge.standins.bridge_node:main",
             "can_driver_node = mt_robot.can.driver_node:main",
             "recorder_node = mt_robot.bag.recorder_node:main",
-            "actuator_emulator = mt_robot.can.emulator_cli:main",
-            "matter-transport = mt_robot.cli:main",
+            "actuator_emulator = mt_sim_bridge.standins.emulator_cli:main",
+            "matter-transport = mt_robot.tools.cli:main",
         ],
     },
 )

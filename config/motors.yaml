@@ -1,6 +1,6 @@
 # MIT-mode actuator models: the value ranges that map the CAN frame's integers to SI values,
 # as set in each vendor's firmware (Mini Cheetah reference firmware, CubeMars AK-series
-# manual, Damiao DM-J4310 manual). Read by mt_robot.motors; selected per joint in robot.yaml.
+# manual, Damiao DM-J4310 manual). Read by mt_robot.contract.motors; selected per joint in robot.yaml.
 # p: rad, v: rad/s, kp: N*m/rad, kd: N*m*s/rad, t (torque): N*m.
 # Optional column protocol: the CAN protocol family the model speaks (default mit, the MIT
 # mode of mt_robot/can/protocol.py; docs/can.md lists the frame layouts).

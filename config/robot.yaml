@@ -1,7 +1,7 @@
 # Robot description: geometry, masses, joint limits and actuators of one module. A robot of
 # N modules (n_modules, 1..16) is N copies joined by N-1 body yaw + pitch joint pairs.
 # docs/sim.md ("Robot model") gives every dimension and why it was chosen. Read and validated
-# by mt_robot.description; every node that needs the robot loads this file (parameter
+# by mt_robot.contract.description; every node that needs the robot loads this file (parameter
 # robot_config) so joint names, counts and limits have one source.
 # Units: m, kg, rad, rad/s (REP-103).
 /**:

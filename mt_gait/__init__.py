@@ -1,1 +1,1 @@
-"""matter_transport gait layer: the open-loop gait, its node, and the transport model."""
+"""matter_transport gait layer: the open-loop gait, contact feedback and the gait node."""

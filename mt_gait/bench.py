@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from mt_robot.argtypes import integer
+from mt_robot.common.argtypes import integer
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 

@@ -40,7 +40,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from mt_robot.description import RobotDescription
+from mt_robot.contract.description import RobotDescription
 
 TWO_PI = 2.0 * math.pi
 

@@ -3,7 +3,7 @@
 A thin shell around :class:`mt_gait.gait.GaitRunner`: declares the parameters, evaluates the
 gait at the node clock's time on every tick (so sim time and late ticks are honoured) and
 publishes the setpoints and the intended bac schedule. Ticks come from a
-:class:`~mt_robot.clock_ticker.ClockTicker` thread on the grid of ``1 / rate_hz`` of the node
+:class:`~mt_robot.ros.clock_ticker.ClockTicker` thread on the grid of ``1 / rate_hz`` of the node
 clock; the executor serves the services and parameters. With ``feedback`` on, the executor
 also takes the measured contacts into a :class:`~mt_gait.feedback.LatestContacts` buffer and
 each tick feeds them with the intended ones to :class:`~mt_gait.feedback.FeedbackController`,
@@ -29,10 +29,10 @@ from mt_gait.feedback import (HOLDING, STATE_NAMES, TIMED_OUT, ContactSource,
                                FeedbackSettings, GaitFeedback, LatestContacts,
                                body_pitch_limit, check_feedback_settings)
 from mt_gait.gait import GaitParams, GaitRunner, check_gait_params
-from mt_robot.wire import JointStateFrames
-from mt_robot.clock_ticker import ClockTicker
-from mt_robot.description import load_robot
-from mt_robot.node_support import (ParamSpec, StartupError, declare_parameters,
+from mt_robot.ros.wire import JointStateFrames
+from mt_robot.ros.clock_ticker import ClockTicker
+from mt_robot.contract.description import load_robot
+from mt_robot.ros.node_support import (ParamSpec, StartupError, declare_parameters,
                                    robot_parameters, run_node)
 
 NODE_NAME = "gait_node"
@@ -110,7 +110,7 @@ class GaitNode(Node):
         self._autostart = values["autostart"]
         self._feedback = _Feedback(self, values) if values["feedback"] else None
 
-        # serialized once, stamped and filled per tick (see mt_robot.wire)
+        # serialized once, stamped and filled per tick (see mt_robot.ros.wire)
         self._commands = JointStateFrames(self.robot.joint_names, ("position", "velocity"))
         self._contacts = JointStateFrames(self.robot.leg_names, ("position",))
         self._command_pub = self.create_publisher(JointState, "joint_commands", 10)

@@ -1,1 +1,3 @@
-"""matter_transport robot layer: description, actuators, CAN driver, bring-up and bags."""
+"""matter_transport robot layer, the bottom of the stack (README, "Layout"): the robot
+contract, ROS plumbing, the CAN hardware, recording, the transport model and the bac
+analysis, and the whole-stack tools."""

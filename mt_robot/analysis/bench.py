@@ -21,7 +21,7 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from mt_robot.argtypes import integer  # noqa: E402
+from mt_robot.common.argtypes import integer  # noqa: E402
 
 REPEATS = 3
 

@@ -31,7 +31,7 @@ from mt_robot.analysis.bacs import Bac
 from mt_robot.bag.qos import QosProfile
 from mt_robot.bag.topic import installed_topic
 from mt_robot.bag.writer import BagWriter
-from mt_robot.description import load_robot
+from mt_robot.contract.description import load_robot
 
 MS = 1_000_000
 STANCE_EFFORT = 0.2   # N*m, far above the default threshold (~0.03 N*m for robot.yaml)

@@ -19,7 +19,7 @@ from typing import Any, Iterable, Mapping
 import can
 import yaml
 
-from mt_robot.paramfile import ConfigError
+from mt_robot.contract.paramfile import ConfigError
 
 #: Error classes (arbitration id bits of an error frame), from linux/can/error.h.
 ERR_TX_TIMEOUT = 0x001

@@ -51,8 +51,8 @@ from mt_robot.can.diagnostics import Status, actuator_status, driver_status, lin
 from mt_robot.can.link import BusLink, LinkState
 from mt_robot.can.protocol import (ActuatorCodec, Command, Feedback, MalformedFrame,
                                    codec_for)
-from mt_robot.description import Joint
-from mt_robot.paramfile import ConfigError
+from mt_robot.contract.description import Joint
+from mt_robot.contract.paramfile import ConfigError
 
 #: The neutral command (``7F FF 7F F0 00 00 07 FF``), sent as the E-stop's zero gains.
 NEUTRAL = Command(0.0, 0.0, 0.0, 0.0, 0.0)

@@ -53,8 +53,8 @@ from typing import ClassVar, NamedTuple
 
 import can
 
-from mt_robot.motors import MotorModel
-from mt_robot.paramfile import ConfigError
+from mt_robot.contract.motors import MotorModel
+from mt_robot.contract.paramfile import ConfigError
 
 SPECIAL_PREFIX = b"\xff" * 7
 ENTER_MOTOR_MODE = SPECIAL_PREFIX + b"\xfc"

@@ -27,7 +27,7 @@ import tempfile
 import time
 from dataclasses import replace
 
-from mt_robot.argtypes import integer
+from mt_robot.common.argtypes import integer
 
 BENCH_TRIALS = 8
 SIZES = (3, 8)   # the single trial against raw stepping: fig4's lightest and heaviest robot
@@ -110,8 +110,8 @@ def raw_stepping(stack, end_ns: int) -> float:
     final x."""
     import numpy as np
     from mt_gait.gait import GaitRunner
-    from mt_sim_bridge.commands import LockstepSchedule
-    from mt_sim_bridge.world import World
+    from mt_sim_bridge.sim.commands import LockstepSchedule
+    from mt_sim_bridge.sim.world import World
     robot, config = stack.robot, stack.config
     schedule, runner = LockstepSchedule(stack.rate_hz), GaitRunner(robot, stack.gait)
     per_control, time_step = config.steps_per_control, config.world.time_step

@@ -29,7 +29,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mt_gait.model.figures import write_csv  # noqa: E402
+from mt_robot.model.figures import write_csv  # noqa: E402
 from mt_robot.analysis import stats  # noqa: E402
 from mt_sim_bridge.experiment import report  # noqa: E402
 from mt_sim_bridge.experiment.prediction import Prediction  # noqa: E402

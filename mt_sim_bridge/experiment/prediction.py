@@ -1,12 +1,12 @@
 """The transport model beside the simulated robot (pure: no rclpy).
 
-For each gait and N the simulator is calibrated on flat ground (``mt_sim_bridge.calibrate``:
+For each gait and N the simulator is calibrated on flat ground (``mt_sim_bridge.sim.calibrate``:
 thrust f(t) over a gait period, drag gamma, v_open), once, and the calibration is cached in
 ``DIR/calibration/`` under a key of everything it depends on (the robot description, the
 gait parameters, the world settings, the command rate, the measuring periods, and the
 source of the code that measures, with pybullet's version), so a calibration of another
 spec, robot or simulator is never reused. With the terrain's b-hat (pooled per
-gait and R_g from the sweep's bacs) the Monte Carlo model of ``mt_gait.model`` then gives
+gait and R_g from the sweep's bacs) the Monte Carlo model of ``mt_robot.model`` then gives
 the distribution of the transport time T_[D] per N, which is set beside the simulation's.
 
 **The model's bac.** Left and right legs of a module alternate half a gait period apart, so
@@ -36,13 +36,13 @@ from typing import Callable
 import numpy as np
 
 from mt_gait.gait import GaitParams
-from mt_gait.model.calibration import load_calibration
-from mt_gait.model.profiles import TabulatedProfile
-from mt_gait.model.transport import TransportModel, simulate_bacs
-from mt_robot.description import RobotDescription
+from mt_robot.model.calibration import load_calibration
+from mt_robot.model.profiles import TabulatedProfile
+from mt_robot.model.transport import TransportModel, simulate_bacs
+from mt_robot.contract.description import RobotDescription
 from mt_sim_bridge.experiment.report import (Loss, Results, TransportTimes, bag_path,
                                              markdown_table, recorded_stack, transport_times)
-from mt_sim_bridge.world import WorldSettings
+from mt_sim_bridge.sim.world import WorldSettings
 
 #: Bacs each module makes per gait period (its left leg, then its right).
 BACS_PER_PERIOD = 2
@@ -51,9 +51,9 @@ DEFAULT_TRIALS = 4000
 #: Bumped whenever what a cached calibration means changes.
 CACHE_VERSION = 1
 #: The code a calibration runs: a change in any of these files gives new calibrations.
-CALIBRATION_CODE = ("mt_sim_bridge.calibrate", "mt_sim_bridge.world", "mt_sim_bridge.driver",
-                    "mt_sim_bridge.terrain", "mt_gait.gait", "mt_robot.description",
-                    "mt_robot.urdf")
+CALIBRATION_CODE = ("mt_sim_bridge.sim.calibrate", "mt_sim_bridge.sim.world", "mt_sim_bridge.sim.gait_driver",
+                    "mt_sim_bridge.sim.terrain", "mt_gait.gait", "mt_robot.contract.description",
+                    "mt_robot.contract.urdf")
 
 
 def code_digest() -> str:
@@ -90,7 +90,7 @@ class CalibrationInputs:
 
 def run_calibration(inputs: CalibrationInputs, path: Path) -> None:
     """Calibrate in the simulator and save the YAML to ``path``."""
-    from mt_sim_bridge.calibrate import calibrate
+    from mt_sim_bridge.sim.calibrate import calibrate
     calibrate(inputs.robot, inputs.params, inputs.world, inputs.command_rate,
               periods=inputs.periods).save(path)
 
@@ -402,7 +402,7 @@ def predict_sweep(results: Results, losses: dict[tuple[str, float], Loss], perio
 
 
 COMPARISON_NOTE = (
-    "Model: the Monte Carlo of mt_gait.model (eq. 2) with the calibrated thrust folded onto "
+    "Model: the Monte Carlo of mt_robot.model (eq. 2) with the calibrated thrust folded onto "
     "one bac of half a gait period, gamma and v_open of the calibration and b = b-hat of the "
     "gait and R_g, run to the same period cap and censored there like the simulation. "
     "Relative differences are (model - simulation) / simulation of the mean and the sd of "

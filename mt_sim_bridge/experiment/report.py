@@ -27,7 +27,7 @@ import yaml
 
 from mt_robot.analysis import stats
 from mt_sim_bridge.experiment.results import JSONL_FILE, SPEC_FILE, V_OPEN_FILE, read_rows
-from mt_sim_bridge.outcome import LEFT_TERRAIN, REACHED, ROLLED_OVER, STALLED
+from mt_sim_bridge.sim.outcome import LEFT_TERRAIN, REACHED, ROLLED_OVER, STALLED
 
 #: The outcomes in the order the tables show them.
 OUTCOMES = (REACHED, STALLED, ROLLED_OVER, LEFT_TERRAIN)
@@ -404,7 +404,7 @@ def feedback_amplitudes(bag: Path) -> np.ndarray:
     """The A_v in force after each control update of a trial's bag (``feedback/state``, in
     stamp order; empty without feedback)."""
     from mt_robot.bag.reader import BagReader
-    from mt_robot.wire import JointStateReader
+    from mt_robot.ros.wire import JointStateReader
     reader, updates = JointStateReader(), []
     with BagReader(bag) as bag_reader:
         for message in bag_reader.messages([FEEDBACK_STATE]):
@@ -600,7 +600,7 @@ def cycle_points(bag: Path, trial: Trial) -> list[CyclePoint]:
 
 def write_rows(path: Path, header: list[str], rows: list[list]) -> Path:
     """A CSV table, numbers in full precision (the model figures' writer)."""
-    from mt_gait.model.figures import write_csv
+    from mt_robot.model.figures import write_csv
     write_csv(path, header, rows)
     return path
 

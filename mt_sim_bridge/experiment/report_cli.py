@@ -14,7 +14,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mt_robot.argtypes import integer
+from mt_robot.common.argtypes import integer
 from mt_sim_bridge.experiment import report
 
 #: Bags analysed per (gait, R_g, N) for Fig. 4B unless --bags-per-cell says otherwise.
@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"--distance {args.distance:g} is not allowed; the sweep measured "
                      f"T_[D] for D = {shown} m")
     out = args.out if args.out is not None else args.folder / "report"
-    from mt_robot.paramfile import ConfigError
+    from mt_robot.contract.paramfile import ConfigError
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as error:

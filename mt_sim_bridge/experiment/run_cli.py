@@ -14,8 +14,8 @@ import os
 import sys
 from pathlib import Path
 
-from mt_robot.argtypes import integer
-from mt_robot.paramfile import ConfigError
+from mt_robot.common.argtypes import integer
+from mt_robot.contract.paramfile import ConfigError
 from mt_sim_bridge.experiment.executors import make_executor
 from mt_sim_bridge.experiment.results import ResultsDir, ResultsError
 from mt_sim_bridge.experiment.spec import BUILT_IN, SpecError, load_spec

@@ -5,9 +5,9 @@ costs a trial about as much as a fifth of its physics. A trial knows its message
 writes them, so :class:`RunCollector` keeps their serialized bytes and builds from them the
 :class:`~mt_robot.analysis.run.RunData` that ``load_run`` would return for the finished bag;
 ``test_experiment_trial`` checks that both are the same. The JointStates of one topic come
-from one pre-serialized frame (:class:`mt_robot.wire.JointStateFrames`): the same layout
+from one pre-serialized frame (:class:`mt_robot.ros.wire.JointStateFrames`): the same layout
 and length, only the stamp and values differ, so each topic is decoded at once as a table
-of bytes, with the offsets :class:`mt_robot.wire.JointStateReader` finds in its first
+of bytes, with the offsets :class:`mt_robot.ros.wire.JointStateReader` finds in its first
 message.
 """
 from __future__ import annotations
@@ -20,7 +20,7 @@ import numpy as np
 
 from mt_robot.analysis import run as analysis_run
 from mt_robot.analysis.run import JointSeries, OdomSeries, RunData
-from mt_robot.wire import ENCAPSULATION, JointStateReader
+from mt_robot.ros.wire import ENCAPSULATION, JointStateReader
 
 JOINT_TOPICS = {f"/{analysis_run.INTENDED}": "intended", f"/{analysis_run.MEASURED}": "measured",
                 f"/{analysis_run.JOINT_STATES}": "joint_states"}

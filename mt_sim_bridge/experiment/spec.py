@@ -42,9 +42,9 @@ from typing import Any
 import yaml
 
 from mt_gait.gait import GaitParams
-from mt_robot.description import MAX_MODULES, MIN_MODULES
-from mt_sim_bridge.config import SETTING
-from mt_sim_bridge.terrain import DISTRIBUTIONS
+from mt_robot.contract.description import MAX_MODULES, MIN_MODULES
+from mt_sim_bridge.sim.config import SETTING
+from mt_sim_bridge.sim.terrain import DISTRIBUTIONS
 
 BUILT_IN = ("fig4", "fig4-quick", "feedback", "feedback-cm")
 GAIT_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")

@@ -12,7 +12,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from mt_robot.paramfile import ConfigError
+from mt_robot.contract.paramfile import ConfigError
 from mt_sim_bridge.experiment.results import ResultsDir, v_open_key
 from mt_sim_bridge.experiment.spec import Spec
 from mt_sim_bridge.experiment.trial import TrialSpec, build_stack

@@ -1,20 +1,20 @@
 """One simulated trial in this process, as the nodes would run it, into a bag (pure: no rclpy).
 
 :func:`simulate` runs the same pure code that ``gait_node`` and ``sim_bridge_node`` wrap
-(:class:`~mt_gait.gait.GaitRunner`, :class:`~mt_sim_bridge.session.SimSession`) in the
+(:class:`~mt_gait.gait.GaitRunner`, :class:`~mt_sim_bridge.sim.session.SimSession`) in the
 order lock-step pacing imposes on them, so a trial gives the odometry of
 ``matter-transport bringup --sim`` with the same settings bit for bit:
 
 * sim time starts at 0; the bridge publishes ``/clock`` and the state at 0, then steps with
   the initial command (every joint at 0) until a tick of gait_node's ``rate_hz`` grid falls
-  due (:class:`~mt_sim_bridge.commands.LockstepSchedule`);
+  due (:class:`~mt_sim_bridge.sim.commands.LockstepSchedule`);
 * at each control step where a tick falls due the bridge publishes ``/clock`` and waits;
   gait_node ticks at that clock value (its ticker's grid, late by less than a control step),
   starts the gait at its first tick with t > 0 (``autostart``), and publishes the setpoints
-  stamped with it; the bridge merges them (:class:`~mt_sim_bridge.commands.CommandFilter`,
+  stamped with it; the bridge merges them (:class:`~mt_sim_bridge.sim.commands.CommandFilter`,
   from the serialized bytes, as it takes them) and steps on;
 * every ``publish_rate`` the bridge publishes ``joint_states``, ``contacts/measured`` and
-  ``odom`` (:class:`~mt_sim_bridge.state_frames.StateFrames`) and the session's outcome
+  ``odom`` (:class:`~mt_sim_bridge.sim.state_frames.StateFrames`) and the session's outcome
   monitor looks at the robot; when the session has finished the gait ticks once more at the
   last clock value and the bridge publishes the state and ``trial_summary`` again.
 
@@ -43,7 +43,7 @@ update writes ``feedback/state`` (gait_node's message: the leg names, then
 
 The trial ends at ``max_sim_time`` (``period_cap`` gait periods after the start ramp, as
 ``bringup --periods``: ``stalled``) or earlier, at the first state sample where the
-session's :class:`~mt_sim_bridge.outcome.OutcomeMonitor` decides: rolled over, left the
+session's :class:`~mt_sim_bridge.sim.outcome.OutcomeMonitor` decides: rolled over, left the
 terrain, or (the one thing the bridge's monitor does not watch) reached the largest
 distance, counted from the head's position at the gait's start.
 """
@@ -65,17 +65,17 @@ from mt_robot.analysis.run import RunData
 from mt_robot.bag.qos import QosProfile
 from mt_robot.bag.topic import installed_topic
 from mt_robot.bag.writer import BagWriter
-from mt_robot.description import RobotDescription, load_robot
-from mt_robot.paramfile import ConfigError, node_parameters
-from mt_robot.paths import config_file
-from mt_robot.wire import ENCAPSULATION, JointStateFrames, JointStateReader
-from mt_sim_bridge.commands import CommandFilter
-from mt_sim_bridge.config import SimConfig, read_params_file
+from mt_robot.contract.description import RobotDescription, load_robot
+from mt_robot.contract.paramfile import ConfigError, node_parameters
+from mt_robot.contract.paths import config_file
+from mt_robot.ros.wire import ENCAPSULATION, JointStateFrames, JointStateReader
+from mt_sim_bridge.sim.commands import CommandFilter
+from mt_sim_bridge.sim.config import SimConfig, read_params_file
 from mt_sim_bridge.experiment.run_data import RunCollector
-from mt_sim_bridge.outcome import STALLED
-from mt_sim_bridge.session import COMPLETED, SimSession
-from mt_sim_bridge.state_frames import StateFrames, settings_document
-from mt_sim_bridge.trial import TrialSummary
+from mt_sim_bridge.sim.outcome import STALLED
+from mt_sim_bridge.sim.session import COMPLETED, SimSession
+from mt_sim_bridge.sim.state_frames import StateFrames, settings_document
+from mt_sim_bridge.sim.trial import TrialSummary
 
 GAIT_NODE, BRIDGE = "gait_node", "sim_bridge_node"
 VOLATILE = QosProfile()

@@ -1,0 +1,280 @@
+"""What every node of the stack shares: declared parameters with descriptors, one-line
+start-up errors, a refusal of parameters a node does not know, and a ``main`` that spins
+and shuts down cleanly on Ctrl-C or SIGTERM.
+
+Nodes describe their parameters as :class:`ParamSpec` tuples; rclpy then enforces ranges
+and read-only flags for live changes (``ros2 param set``) with its own reason text, and the
+node's own cross-parameter checks run in its ``on_set_parameters`` callback.
+
+Unknown parameters (README.md, "Parameters"): after a node is built, :func:`run_node`
+compares the overrides it was given with the parameters it declared. A name from the
+node's own params-file section or from ``-p`` that it does not declare is a typo: the node
+ends with exit code 2 and one line naming the closest known parameter. A ``/**`` key
+applies to every node, so a node ignores one that another node of the stack declares
+(``n_modules`` reaches the recorder too) and refuses one that no node of the stack declares.
+"""
+from __future__ import annotations
+
+import difflib
+import re
+import sys
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable
+
+import rclpy
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from mt_robot.contract.paramfile import (ConfigError, RosArguments, parse_ros_arguments,
+                                shared_parameter_names)
+
+#: The ROS arguments :func:`init_ros` started this process's node with.
+_process_arguments: RosArguments | None = None
+
+#: Parameters rclpy declares on every node itself, and prefixes of those it declares on
+#: demand (QoS overrides of publishers and subscriptions).
+RCLPY_PARAMETERS = ("use_sim_time", "start_type_description_service")
+RCLPY_PREFIXES = ("qos_overrides.",)
+
+
+class StartupError(Exception):
+    """A node cannot start with its configuration; the message is one line for the user."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One declared parameter: default (its type is the parameter's type), documentation,
+    an optional inclusive range [low, high] with an optional integer step, the allowed
+    string values ``choices`` (empty: any), read-only flag."""
+
+    name: str
+    default: Any
+    description: str
+    unit: str = ""
+    low: float | None = None
+    high: float | None = None
+    step: int | None = None
+    read_only: bool = False
+    choices: tuple[str, ...] = ()
+
+    def allowed(self) -> str:
+        """What values are allowed, in words."""
+        if self.choices:
+            return f"one of {', '.join(self.choices)}"
+        if isinstance(self.default, (list, tuple)):
+            kinds = {type(item) for item in self.default}
+            kind = _KINDS.get(kinds.pop(), "value") if len(kinds) == 1 else "value"
+            return f"a list of {kind}s{self._range()}"
+        kind = f"{_ARTICLE[type(self.default)]} {_KINDS[type(self.default)]}"
+        if self.step and self.low is not None:
+            values = range(int(self.low), int(self.high) + 1, self.step)
+            return f"one of {list(values)}" if len(values) <= 4 else \
+                f"an integer from {self.low} to {self.high}"
+        return f"{kind}{self._range()}"
+
+    def _range(self) -> str:
+        if self.low is None:
+            return ""
+        return f" from {self.low} to {self.high}{' ' + self.unit if self.unit else ''}"
+
+    def descriptor(self) -> ParameterDescriptor:
+        text = f"{self.description}{f' [{self.unit}]' if self.unit else ''}"
+        descriptor = ParameterDescriptor(description=text, read_only=self.read_only,
+                                         additional_constraints=f"allowed: {self.allowed()}")
+        if self.low is not None and isinstance(self.default, float):
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=float(self.low), to_value=float(self.high), step=0.0)]
+        elif self.low is not None and isinstance(self.default, int):
+            descriptor.integer_range = [IntegerRange(
+                from_value=int(self.low), to_value=int(self.high), step=self.step or 1)]
+        return descriptor
+
+    def refusal(self, value: Any) -> str | None:
+        """Why ``value`` is refused by a check rclpy does not make (``choices``), or None."""
+        if self.choices and value not in self.choices:
+            return f"parameter {self.name} = {value!r} is not allowed; expected " \
+                   f"{self.allowed()}"
+        return None
+
+
+_KINDS = {bool: "boolean", int: "integer", float: "number", str: "string"}
+_ARTICLE = {bool: "a", int: "an", float: "a", str: "a"}
+
+
+def robot_parameters() -> tuple[ParamSpec, ...]:
+    """The parameters that select the robot, shared by every node that loads it (usually
+    set once in the params file's ``/**`` section)."""
+    from mt_robot.contract.description import MAX_MODULES, MIN_MODULES
+    return (
+        ParamSpec("n_modules", 6, "number of modules (leg pairs) N", "", MIN_MODULES,
+                  MAX_MODULES, read_only=True),
+        ParamSpec("robot_config", "", "robot description file; empty: the installed "
+                  "config/robot.yaml", read_only=True),
+    )
+
+
+def declare_parameters(node: Node, specs: tuple[ParamSpec, ...]) -> dict[str, Any]:
+    """Declare ``specs`` on ``node`` and return their values by name.
+
+    Raises :class:`StartupError` naming the parameter, the value and what is allowed when an
+    override (params file or ``-p``) is out of range, of the wrong type or not one of the
+    ``choices``. An integer given to a double parameter is taken as that number, at
+    start-up and live (rclpy alone refuses ``ros2 param set /node period 3``), and a live
+    value outside ``choices`` is refused with the same words.
+    """
+    values = {}
+    for spec in specs:
+        values[spec.name] = _declare(node, spec)
+    _LiveChecks.of(node).add(specs)
+    return values
+
+
+class _LiveChecks:
+    """The live-change checks of one node's declared specs. One instance per node, since
+    rclpy concatenates what its pre-set callbacks return (two would set a value twice)."""
+
+    def __init__(self, node: Node):
+        self.doubles: set[str] = set()
+        self.choices: dict[str, ParamSpec] = {}
+        node.add_pre_set_parameters_callback(
+            lambda params: integers_as_doubles(params, self.doubles))
+        node.add_on_set_parameters_callback(self.check_choices)
+
+    @classmethod
+    def of(cls, node: Node) -> "_LiveChecks":
+        if not hasattr(node, "_mt_live_checks"):
+            node._mt_live_checks = cls(node)
+        return node._mt_live_checks
+
+    def add(self, specs: tuple[ParamSpec, ...]) -> None:
+        self.doubles.update(spec.name for spec in specs if isinstance(spec.default, float))
+        self.choices.update((spec.name, spec) for spec in specs if spec.choices)
+
+    def check_choices(self, params: list[Parameter]) -> SetParametersResult:
+        for param in params:
+            spec = self.choices.get(param.name)
+            refusal = spec.refusal(param.value) if spec else None
+            if refusal:
+                return SetParametersResult(successful=False, reason=refusal)
+        return SetParametersResult(successful=True)
+
+
+def _declare(node: Node, spec: ParamSpec) -> Any:
+    overrides = node._parameter_overrides
+    if spec.name in overrides and isinstance(spec.default, float):
+        # -p period:=3 means 3.0, as a live ``ros2 param set`` does (integers_as_doubles).
+        overrides[spec.name], = integers_as_doubles([overrides[spec.name]], {spec.name})
+    try:
+        value = node.declare_parameter(spec.name, spec.default, spec.descriptor()).value
+    except (InvalidParameterValueException, InvalidParameterTypeException):
+        # rclpy's exceptions do not carry the rejected value; the override table does.
+        value = overrides[spec.name].value if spec.name in overrides else spec.default
+        raise StartupError(f"parameter {spec.name} = {value!r} is not allowed; expected "
+                           f"{spec.allowed()}") from None
+    refusal = spec.refusal(value)
+    if refusal:
+        raise StartupError(refusal)
+    return value
+
+
+def integers_as_doubles(params: list[Parameter], doubles: set[str]) -> list[Parameter]:
+    """``params`` with every integer value of a parameter named in ``doubles`` turned into
+    the same double, so a live ``ros2 param set ... 3`` means 3.0 as on the command line."""
+    return [Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            if p.name in doubles and p.type_ == Parameter.Type.INTEGER else p
+            for p in params]
+
+
+def unknown_parameter_error(node_name: str, unknown: Iterable[str], known: Iterable[str],
+                            where: str) -> str | None:
+    """The one-line refusal of parameters ``unknown`` given to ``node_name`` (from
+    ``where``), each with the closest ``known`` name; None when there are none."""
+    unknown = sorted(unknown)
+    if not unknown:
+        return None
+    known = sorted(known)
+    parts = []
+    for name in unknown:
+        close = difflib.get_close_matches(name, known, n=1)
+        parts.append(f"'{name}'" + (f" (did you mean '{close[0]}'?)" if close else ""))
+    return (f"{'parameter' if len(parts) == 1 else 'parameters'} {', '.join(parts)} "
+            f"{'is' if len(parts) == 1 else 'are'} not a parameter of {node_name} ({where})")
+
+
+def refuse_unknown_parameters(node: Node) -> None:
+    """Raise :class:`StartupError` when ``node`` was given a parameter it does not declare
+    (see the module docstring for ``/**`` keys). Call it once every parameter is declared;
+    :func:`run_node` does after building the node, and a node that makes something (a bag
+    folder) calls it before. ROS arguments: those :func:`init_ros` was given, or sys.argv."""
+    if getattr(node, "_mt_names_checked", False):
+        return
+    node._mt_names_checked = True
+    arguments = _process_arguments or parse_ros_arguments(sys.argv)
+    declared = set(node._parameters)
+    unknown = {name for name in node._parameter_overrides
+               if name not in declared and not name.startswith(RCLPY_PREFIXES)}
+    shared = set().union(*(shared_parameter_names(path) for path in arguments.params_files))
+    own = arguments.own_parameter_names(node.get_name(), node.get_namespace())
+    # Only a key that came from /** alone may be meant for another node of the stack.
+    from_shared_only = unknown & shared - own
+    others = stack_parameter_names() if from_shared_only else set()
+    typos = unknown - (from_shared_only & others)
+    error = unknown_parameter_error(node.get_name(), typos, declared | others,
+                                    "from its params-file section, /** or -p")
+    if error:
+        raise StartupError(error)
+
+
+def stack_parameter_names() -> set[str]:
+    """Every parameter name some node of the stack declares (for ``/**`` keys)."""
+    from mt_robot.ros.stack import NODE_NAMES, node_parameter_names
+    return set().union(*(node_parameter_names(name) for name in NODE_NAMES))
+
+
+def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Create the node with ``make_node``, refuse parameters it does not know, spin it with
+    a single-threaded executor until Ctrl-C / SIGTERM / shutdown, and return the process
+    exit code: 0 after a clean stop (or the node's ``exit_code`` attribute), 2 after a
+    start-up error (one line on stderr: bad parameter, unreadable params file, bad ROS
+    argument)."""
+    node = None
+    try:
+        init_ros(args)
+        node = make_node()
+        refuse_unknown_parameters(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (StartupError, ConfigError) as err:
+        print(f"{name}: {err}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return getattr(node, "exit_code", 0)
+
+
+def init_ros(args: list[str] | None) -> None:
+    """``rclpy.init`` for a node's process: remembers its ROS arguments (for
+    :func:`refuse_unknown_parameters`), and turns an unreadable params file or rcl's refusal
+    of a ROS argument (bad remap, namespace) into a :class:`StartupError` of one line,
+    without rcl's source locations. A node with a ``main`` of its own calls this instead of
+    ``rclpy.init``."""
+    from rclpy._rclpy_pybind11 import RCLError
+    global _process_arguments
+    _process_arguments = parse_ros_arguments(sys.argv if args is None else args)
+    _process_arguments.check_files()
+    try:
+        rclpy.init(args=args)
+    except RCLError as err:
+        text = re.sub(r",? at /\S+:\d+", "", str(err)).removeprefix(
+            "failed to initialize rcl: ")
+        raise StartupError(text) from None

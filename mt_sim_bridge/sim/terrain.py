@@ -1,0 +1,232 @@
+"""Rugose block terrain (pure: numpy only, no pybullet, no rclpy).
+
+The laboratory terrain of Chong et al. (Science 2023) is a grid of square blocks of side
+``L`` whose heights are independent random numbers; its rugosity is
+
+    R_g = std(block heights) / L,
+
+so ``R_g = 0`` is flat ground and the paper tests 0, 0.17 and 0.32. The paper does not give
+the height distribution, so it is selectable here:
+
+* ``uniform`` (default): heights uniform on ``[-sqrt(3) R_g L, +sqrt(3) R_g L]``. Bounded, as
+  real blocks are: at ``R_g = 0.32`` and ``L = 10 cm`` the tallest block stands 5.5 cm above
+  the mean level and the deepest 5.5 cm below it.
+* ``normal``: heights normal with mean 0 and standard deviation ``R_g L`` (unbounded).
+
+Heights are measured from the mean level ``z = 0``. A rectangular *start pad* of blocks at
+height 0 holds the robot at the start of a trial; every block that overlaps it is flat.
+Heights are drawn for every block, in row-major order (x index, then y index), before the
+pad is flattened, so moving the pad never changes the other blocks.
+
+A terrain is saved as JSON (its spec and every height, with Python's round-trip float
+formatting) so a trial can be replayed exactly, independent of the random generator.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mt_robot.contract.paramfile import ConfigError
+
+DISTRIBUTIONS = ("uniform", "normal")
+FILE_FORMAT = "matter_transport.terrain"
+FILE_VERSION = 1
+
+
+class SettingError(ConfigError):
+    """One setting is invalid: ``name`` (the field), ``value`` and what is ``allowed``."""
+
+    def __init__(self, name: str, value, allowed: str):
+        super().__init__(f"{name} = {value!r} is not allowed; expected {allowed}")
+        self.name, self.value, self.allowed = name, value, allowed
+
+
+@dataclass(frozen=True)
+class TerrainSpec:
+    """Everything that determines a terrain. Lengths in metres.
+
+    ``extent`` and ``pad`` are rectangles ``(x_min, x_max, y_min, y_max)`` in the world
+    frame; the robot's head starts at the origin heading +x, so the default leaves 4.8 m of
+    terrain ahead of it (20 gait cycles of N = 8 at 0.2 body lengths per cycle need 3.5 m)
+    and a pad long enough for a body of up to 12 modules.
+    """
+
+    rugosity: float = 0.0
+    block_size: float = 0.10
+    distribution: str = "uniform"
+    seed: int = 0
+    extent: tuple[float, float, float, float] = (-1.3, 4.8, -0.8, 0.8)
+    pad: tuple[float, float, float, float] = (-1.3, 0.2, -0.3, 0.3)
+
+    def __post_init__(self) -> None:
+        # Normalise sequences (from JSON or ROS parameters) to tuples of floats.
+        object.__setattr__(self, "extent", tuple(float(v) for v in self.extent))
+        object.__setattr__(self, "pad", tuple(float(v) for v in self.pad))
+
+    def validate(self) -> "TerrainSpec":
+        """Return ``self`` or raise :class:`SettingError` naming the field, value and rule."""
+        _check(_finite(self.rugosity) and self.rugosity >= 0.0, "rugosity", self.rugosity,
+               "a finite number >= 0")
+        _check(_finite(self.block_size) and self.block_size > 0.0, "block_size",
+               self.block_size, "a finite number > 0 (m)")
+        _check(self.distribution in DISTRIBUTIONS, "distribution", self.distribution,
+               f"one of {list(DISTRIBUTIONS)}")
+        _check(isinstance(self.seed, int) and not isinstance(self.seed, bool)
+               and self.seed >= 0, "seed", self.seed, "an integer >= 0")
+        for name in ("extent", "pad"):
+            box = getattr(self, name)
+            _check(len(box) == 4 and all(_finite(v) for v in box)
+                   and box[0] < box[1] and box[2] < box[3], name, list(box),
+                   "[x_min, x_max, y_min, y_max] with x_min < x_max and y_min < y_max")
+        x0, x1, y0, y1 = self.extent
+        _check(x0 < 0.0 < x1 and y0 < 0.0 < y1, "extent", list(self.extent),
+               "a rectangle containing the start point (0, 0)")
+        _check(self.pad[0] >= x0 and self.pad[1] <= x1 and self.pad[2] >= y0
+               and self.pad[3] <= y1, "pad", list(self.pad), f"inside extent {list(self.extent)}")
+        _check(self.pad[0] < 0.0 < self.pad[1] and self.pad[2] < 0.0 < self.pad[3], "pad",
+               list(self.pad), "a rectangle containing the start point (0, 0)")
+        return self
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Number of blocks along x and y (the extent rounded up to whole blocks)."""
+        x0, x1, y0, y1 = self.extent
+        return (math.ceil((x1 - x0) / self.block_size - 1e-9),
+                math.ceil((y1 - y0) / self.block_size - 1e-9))
+
+
+class Terrain:
+    """A grid of blocks: ``heights[i, j]`` is the top of the block whose lower corner is
+    ``(x_min + i L, y_min + j L)``. Build one with :meth:`generate` or :meth:`load`."""
+
+    def __init__(self, spec: TerrainSpec, heights: np.ndarray):
+        spec.validate()
+        heights = np.asarray(heights, dtype=float)
+        if heights.shape != spec.shape or not np.all(np.isfinite(heights)):
+            raise ConfigError(f"terrain heights: shape {heights.shape} with finite values "
+                              f"expected {spec.shape}")
+        self.spec = spec
+        self.heights = heights
+        self.heights.setflags(write=False)
+
+    @classmethod
+    def generate(cls, spec: TerrainSpec) -> "Terrain":
+        """Draw the block heights of ``spec`` (same spec, same heights)."""
+        spec.validate()
+        rng = np.random.Generator(np.random.PCG64(spec.seed))
+        sigma = spec.rugosity * spec.block_size
+        if spec.distribution == "uniform":
+            half_width = math.sqrt(3.0) * sigma
+            heights = rng.uniform(-half_width, half_width, size=spec.shape)
+        else:
+            heights = rng.normal(0.0, sigma, size=spec.shape)
+        heights[cls._pad_mask(spec)] = 0.0
+        return cls(spec, heights)
+
+    @staticmethod
+    def _pad_mask(spec: TerrainSpec) -> np.ndarray:
+        """True for every block that overlaps the start pad."""
+        nx, ny = spec.shape
+        x0, _, y0, _ = spec.extent
+        px0, px1, py0, py1 = spec.pad
+        size = spec.block_size
+        # A block overlaps the pad when they share more than a rounding error: the block
+        # edges are sums of floats (-1.3 + 15 * 0.1 = 0.19999999999999996), so a block
+        # that only touches the pad's edge must not count.
+        tolerance = 1e-9 * size
+        lo_x = x0 + size * np.arange(nx)
+        lo_y = y0 + size * np.arange(ny)
+        in_x = (lo_x < px1 - tolerance) & (lo_x + size > px0 + tolerance)
+        in_y = (lo_y < py1 - tolerance) & (lo_y + size > py0 + tolerance)
+        return in_x[:, None] & in_y[None, :]
+
+    @property
+    def pad_mask(self) -> np.ndarray:
+        """Boolean array over the blocks: True on the flat start pad."""
+        return self._pad_mask(self.spec)
+
+    def block_centres(self) -> np.ndarray:
+        """``(n_blocks, 3)`` array of the centre of each block's top face, row-major."""
+        nx, ny = self.spec.shape
+        size = self.spec.block_size
+        xs = self.spec.extent[0] + size * (np.arange(nx) + 0.5)
+        ys = self.spec.extent[2] + size * (np.arange(ny) + 0.5)
+        grid_x, grid_y = np.meshgrid(xs, ys, indexing="ij")
+        return np.column_stack([grid_x.ravel(), grid_y.ravel(), self.heights.ravel()])
+
+    def height_at(self, x: float, y: float) -> float:
+        """Top of the block under ``(x, y)``; ValueError outside the extent."""
+        x0, x1, y0, y1 = self.spec.extent
+        nx, ny = self.spec.shape
+        i = math.floor((x - x0) / self.spec.block_size)
+        j = math.floor((y - y0) / self.spec.block_size)
+        if not (0 <= i < nx and 0 <= j < ny):
+            raise ValueError(f"({x}, {y}) is outside the terrain extent {list(self.spec.extent)}")
+        return float(self.heights[i, j])
+
+    def measured_rugosity(self) -> float:
+        """Sample standard deviation of the heights off the pad, divided by ``L``."""
+        off_pad = self.heights[~self.pad_mask]
+        if off_pad.size < 2:
+            return 0.0
+        return float(np.std(off_pad, ddof=1) / self.spec.block_size)
+
+    def settings(self) -> dict:
+        """The spec as a JSON-ready dict (what ``sim_settings`` publishes)."""
+        spec = asdict(self.spec)
+        spec["extent"], spec["pad"] = list(self.spec.extent), list(self.spec.pad)
+        return spec
+
+    def to_json(self) -> str:
+        """The terrain as a JSON document: format tag, spec and every block height."""
+        return json.dumps({"format": FILE_FORMAT, "version": FILE_VERSION,
+                           "spec": self.settings(), "heights": self.heights.tolist()})
+
+    @classmethod
+    def from_json(cls, text: str, where: str = "terrain") -> "Terrain":
+        """Inverse of :meth:`to_json`; ConfigError names ``where`` and what is wrong."""
+        try:
+            document = json.loads(text)
+        except json.JSONDecodeError as err:
+            raise ConfigError(f"{where}: not valid JSON: {err}") from err
+        if not isinstance(document, dict) or document.get("format") != FILE_FORMAT \
+                or document.get("version") != FILE_VERSION:
+            raise ConfigError(f"{where}: not a {FILE_FORMAT} version {FILE_VERSION} file")
+        try:
+            spec = TerrainSpec(**document["spec"])
+            return cls(spec, np.array(document["heights"], dtype=float))
+        except (KeyError, TypeError, ValueError) as err:
+            raise ConfigError(f"{where}: invalid terrain: {err}") from err
+
+    def save(self, path: str | Path) -> None:
+        """Write the terrain to ``path`` (JSON)."""
+        Path(path).write_text(self.to_json(), encoding="utf-8")
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Terrain":
+        """Read a terrain written by :meth:`save`."""
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except OSError as err:
+            raise ConfigError(f"terrain_file: cannot read {path}: {err.strerror}") from err
+        return cls.from_json(text, f"terrain_file {path}")
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Terrain) and self.spec == other.spec \
+            and np.array_equal(self.heights, other.heights)
+
+    __hash__ = None
+
+
+def _finite(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) \
+        and math.isfinite(value)
+
+
+def _check(ok: bool, name: str, value, allowed: str) -> None:
+    if not ok:
+        raise SettingError(name, value, allowed)

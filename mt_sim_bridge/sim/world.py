@@ -1,0 +1,472 @@
+"""The pybullet world: the robot on block terrain (pybullet DIRECT, no rclpy).
+
+One :class:`World` owns one private pybullet client. It is built in a fixed order (solver
+settings, terrain blocks, robot) from a :class:`~mt_robot.contract.description.RobotDescription`, a
+:class:`~mt_sim_bridge.sim.terrain.Terrain` and :class:`WorldSettings`, so the same inputs and
+the same sequence of :meth:`World.command` / :meth:`World.step` calls give the same
+trajectory bit for bit.
+
+Physics, in brief (docs/sim.md has the details):
+
+* **Time step** fixed (default 1/240 s), no sub-steps, solver settings frozen in
+  :data:`SOLVER`; gravity -9.81 m/s^2 along z. Every setting is applied explicitly, so a
+  change of pybullet's defaults cannot change a trajectory silently.
+* **Terrain**: one static box per block, all sharing one collision shape (a heightfield
+  would be triangulated and turn block edges into ramps), on a floor plane 5 cm below the
+  lowest block top that reaches beyond the terrain's edges. The blocks are put to sleep:
+  static bodies never move, and pybullet otherwise updates each one every step.
+* **Actuated joints** (lift, body yaw): pybullet position control with the torque limit of
+  each joint's actuator model (``Joint.effort``). pybullet's position gain is the fraction of
+  the position error removed per step, so it is set to ``time_step / tracking_time_constant``
+  (the same first-order tracking in seconds whatever the step); the velocity gain is 1 (the
+  commanded velocity is fed forward).
+  Or, for emulated MIT-mode actuators, torque control: :meth:`World.servo` sets each
+  joint's motor law ``kp (p_des - p) + kd (v_des - v) + tau_ff``, which every step applies
+  stably through the robot's mass matrix (:mod:`mt_sim_bridge.sim.servo`).
+* **Passive knees** (directional compliance): the default velocity motor is disabled and a
+  spring torque ``-k q - c dq/dt`` (``k`` = ``leg.compliance_stiffness``, ``c`` =
+  ``knee_damping``) is applied every step; the joint limits ``[0, compliance_upper]`` make the
+  knee rigid when the foot pushes backward and compliant when an obstacle pushes it back.
+* **Friction**: the robot's links get ``friction`` and the blocks 1.0; Bullet multiplies the
+  two, so ``friction`` is the Coulomb coefficient of every robot-terrain contact.
+  Restitution, rolling and spinning friction and pybullet's default body damping are 0.
+* **Contacts**: the summed normal force of each foot link (lower leg and foot) on the
+  terrain, with a hysteresis: a leg goes into contact above ``contact_on_force`` and out of
+  it below ``contact_off_force``. Sampled at the end of each :meth:`World.step` call.
+"""
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from mt_robot.contract.description import RobotDescription
+from mt_sim_bridge.sim.commands import all_finite
+from mt_sim_bridge.sim.servo import ServoLaw, StableServo
+from mt_sim_bridge.sim.terrain import SettingError, Terrain
+
+GRAVITY = 9.81  # m/s^2
+DEFAULT_TIME_STEP = 1.0 / 240.0
+# Height of the foot's lowest point above the pad when the robot is placed, m.
+START_CLEARANCE = 0.001
+# base_link's mass in the simulator's URDF, kg: pybullet takes a massless base for a fixed one.
+ROOT_MASS = 1e-3
+# Depth of every block below the lowest block top, m (the blocks are columns).
+BLOCK_BASE_DEPTH = 0.05
+# In servo mode, the mass matrix behind the stable motor law is refreshed this often, s:
+# the robot's configuration changes little in 0.2 s, and each refresh costs a fifth of a
+# physics step plus two GIL-releasing matrix inverses (see mt_sim_bridge.sim.servo).
+SERVO_MATRIX_PERIOD = 0.2
+
+# Frozen pybullet solver settings (fixedTimeStep is added from WorldSettings). The values
+# are pybullet 3.2's defaults for a multibody world except numSolverIterations and
+# enableConeFriction, chosen for speed (docs/sim.md, "Solver").
+SOLVER = {
+    "numSubSteps": 0,
+    "numSolverIterations": 20,
+    "numNonContactInnerIterations": 1,
+    "solverResidualThreshold": 1e-7,
+    "useSplitImpulse": 1,
+    "splitImpulsePenetrationThreshold": -0.04,
+    "erp": 0.2,
+    "contactERP": 0.08,
+    "frictionERP": 0.2,
+    "globalCFM": 0.0,
+    "contactSlop": 1e-5,
+    "warmStartingFactor": 0.1,
+    "restitutionVelocityThreshold": 0.2,
+    "enableConeFriction": 0,
+    "deterministicOverlappingPairs": 1,
+    "constraintSolverType": 1,   # pybullet.CONSTRAINT_SOLVER_LCP_SI, sequential impulse
+    "minimumSolverIslandSize": 0,
+    "enableFileCaching": 0,
+}
+
+
+@dataclass(frozen=True)
+class WorldSettings:
+    """Physics settings of a world (SI units)."""
+
+    time_step: float = DEFAULT_TIME_STEP      # s
+    friction: float = 1.0                     # Coulomb coefficient robot-terrain
+    tracking_time_constant: float = 0.02      # s, first-order position tracking
+    knee_damping: float = 0.001               # N*m*s/rad on the passive knees
+    contact_on_force: float = 0.3             # N, a leg enters contact above this
+    contact_off_force: float = 0.1            # N, and leaves it below this
+
+    def validate(self) -> "WorldSettings":
+        """Return ``self`` or raise :class:`SettingError` naming the field, value and rule."""
+        _check(_positive(self.time_step) and self.time_step <= 0.01, "time_step",
+               self.time_step, "a number in (0, 0.01] s")
+        _check(_positive(self.friction) and self.friction <= 10.0, "friction", self.friction,
+               "a number in (0, 10]")
+        _check(_positive(self.tracking_time_constant)
+               and self.tracking_time_constant >= self.time_step, "tracking_time_constant",
+               self.tracking_time_constant, f"a number >= time_step ({self.time_step}) s")
+        _check(_finite(self.knee_damping) and self.knee_damping >= 0.0, "knee_damping",
+               self.knee_damping, "a finite number >= 0 N*m*s/rad")
+        _check(_finite(self.contact_off_force) and self.contact_off_force >= 0.0,
+               "contact_off_force", self.contact_off_force, "a finite number >= 0 N")
+        _check(_finite(self.contact_on_force)
+               and self.contact_on_force > self.contact_off_force, "contact_on_force",
+               self.contact_on_force, f"a number > contact_off_force "
+               f"({self.contact_off_force}) N")
+        return self
+
+    @property
+    def position_gain(self) -> float:
+        """pybullet's position gain: fraction of the position error removed per step."""
+        return self.time_step / self.tracking_time_constant
+
+    def settings(self) -> dict:
+        """JSON-ready dict of these settings and the frozen solver settings."""
+        return {**asdict(self), "solver": dict(SOLVER)}
+
+
+@dataclass(frozen=True)
+class JointSample:
+    """Measured actuated joints, description order: rad, rad/s, N*m."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+
+@dataclass(frozen=True)
+class ContactSample:
+    """Per leg, leg order: contact state (after hysteresis) and summed normal force, N."""
+
+    in_contact: np.ndarray
+    normal_force: np.ndarray
+
+
+@dataclass(frozen=True)
+class BaseState:
+    """``base_link`` in the world frame: position m, orientation quaternion (x, y, z, w),
+    linear m/s and angular rad/s velocity."""
+
+    position: np.ndarray
+    orientation: np.ndarray
+    linear_velocity: np.ndarray
+    angular_velocity: np.ndarray
+
+
+class World:
+    """The robot of ``robot`` on ``terrain``; see the module docstring for the physics."""
+
+    def __init__(self, robot: RobotDescription, terrain: Terrain,
+                 settings: WorldSettings = WorldSettings()):
+        import pybullet
+        self._p = pybullet
+        self.robot = robot
+        self.terrain = terrain
+        self.settings = settings.validate()
+        self.step_count = 0
+        self._client = pybullet.connect(pybullet.DIRECT)
+        try:
+            self._configure()
+            self._build_terrain()
+            self._build_robot()
+        except Exception:
+            self.close()
+            raise
+
+    # -- construction ---------------------------------------------------------------------
+
+    def _call(self, name: str, *args, **kwargs):
+        return getattr(self._p, name)(*args, physicsClientId=self._client, **kwargs)
+
+    def _configure(self) -> None:
+        self._call("setPhysicsEngineParameter", fixedTimeStep=self.settings.time_step,
+                   **SOLVER)
+        self._call("setGravity", 0.0, 0.0, -GRAVITY)
+
+    def _build_terrain(self) -> None:
+        spec, heights = self.terrain.spec, self.terrain.heights
+        size = spec.block_size
+        depth = float(heights.max() - heights.min()) + BLOCK_BASE_DEPTH
+        shape = self._call("createCollisionShape", self._p.GEOM_BOX,
+                           halfExtents=[size / 2, size / 2, depth / 2])
+        centres = self.terrain.block_centres()
+        centres[:, 2] -= depth / 2
+        blocks = self._call("createMultiBody", baseMass=0.0, baseCollisionShapeIndex=shape,
+                            batchPositions=centres.tolist(), useMaximalCoordinates=1)
+        self._blocks = list(blocks) if isinstance(blocks, (list, tuple)) else [blocks]
+        # A floor BLOCK_BASE_DEPTH below the lowest block top, everywhere: a robot that
+        # walks off the blocks lands on it instead of falling forever (and the trial ends
+        # with the outcome left_terrain, mt_sim_bridge.sim.outcome).
+        self.floor_height = float(heights.min()) - BLOCK_BASE_DEPTH
+        plane = self._call("createCollisionShape", self._p.GEOM_PLANE, planeNormal=[0, 0, 1])
+        self._blocks.append(self._call("createMultiBody", baseMass=0.0,
+                                       baseCollisionShapeIndex=plane,
+                                       basePosition=[0.0, 0.0, self.floor_height]))
+        for block in self._blocks:
+            self._call("changeDynamics", block, -1, lateralFriction=1.0, restitution=0.0,
+                       rollingFriction=0.0, spinningFriction=0.0,
+                       activationState=self._p.ACTIVATION_STATE_SLEEP)
+
+    def _build_robot(self) -> None:
+        robot, p = self.robot, self._p
+        start = (0.0, 0.0, robot.stance_height + START_CLEARANCE)
+        fd, path = tempfile.mkstemp(prefix="matter_transport_", suffix=".urdf")
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as stream:
+                stream.write(robot.to_urdf(root_mass=ROOT_MASS))
+            flags = p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER
+            self._body = self._call("loadURDF", path, start, (0.0, 0.0, 0.0, 1.0),
+                                    flags=flags)
+        finally:
+            os.unlink(path)
+        infos = [self._call("getJointInfo", self._body, j)
+                 for j in range(self._call("getNumJoints", self._body))]
+        indices = {info[1].decode(): info[0] for info in infos}
+        self._actuated = [indices[name] for name in robot.joint_names]
+        self._knees = [indices[name] for name in robot.knee_joint_names]
+        # a link's index is that of the joint it hangs from (getJointInfo's child link name)
+        link_index = {info[12].decode(): info[0] for info in infos}
+        self._module_links = [link_index[f"module_{i}"] for i in range(robot.n_modules)]
+        self._foot_link_leg = {indices[name]: leg for leg, name in
+                               enumerate(robot.knee_joint_names)}  # knee child = foot
+        for link in [-1, *indices.values()]:
+            self._call("changeDynamics", self._body, link,
+                       lateralFriction=self.settings.friction, restitution=0.0,
+                       rollingFriction=0.0, spinningFriction=0.0, linearDamping=0.0,
+                       angularDamping=0.0, jointDamping=0.0)
+        self._call("setJointMotorControlArray", self._body, self._knees,
+                   p.VELOCITY_CONTROL, forces=[0.0] * len(self._knees))
+        self._efforts = [joint.effort for joint in robot.joints]
+        self._position_gains = [self.settings.position_gain] * len(self._actuated)
+        self._velocity_gains = [1.0] * len(self._actuated)   # velocity fed forward
+        self._no_velocity = np.zeros(len(self._actuated))
+        self._movable = sorted([*self._actuated, *self._knees])  # mass matrix joint order
+        self._servo: ServoLaw | None = None
+        self._stable_servo: StableServo | None = None
+        self._servo_torque = np.zeros(len(robot.joints))
+        self._mass_matrix_age = 0  # servo steps since the mass matrix was computed
+        self._lower = np.array([joint.lower for joint in robot.joints])
+        self._upper = np.array([joint.upper for joint in robot.joints])
+        self._stiffness = robot.leg.compliance_stiffness
+        self._in_contact = [False] * len(robot.leg_names)
+        self._normal_force = [0.0] * len(robot.leg_names)
+        self._base_force: tuple[float, float, float] | None = None
+        self._pin: int | None = None
+        self.command(np.zeros(len(robot.joints)))
+
+    # -- control --------------------------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        """Simulated time since the world was built, s."""
+        return self.step_count * self.settings.time_step
+
+    def command(self, positions, velocities=None) -> None:
+        """Set the position targets (and optional velocity feed-forward) of the actuated
+        joints, description order. Positions are clamped to each joint's limits; the
+        command holds until the next call."""
+        n = len(self._actuated)
+        positions = np.asarray(positions, dtype=float)
+        velocities = self._no_velocity if velocities is None \
+            else np.asarray(velocities, dtype=float)
+        if positions.shape != (n,) or velocities.shape != (n,) \
+                or not all_finite(positions, velocities):
+            raise ValueError(f"expected {n} finite positions and velocities")
+        self._servo = None
+        # to the joint limits; np.clip costs twice as much per call for a few dozen values
+        clamped = np.minimum(np.maximum(positions, self._lower), self._upper)
+        self._p.setJointMotorControlArray(
+            self._body, self._actuated, self._p.POSITION_CONTROL,
+            targetPositions=clamped.tolist(),
+            targetVelocities=velocities.tolist(), forces=self._efforts,
+            positionGains=self._position_gains, velocityGains=self._velocity_gains,
+            physicsClientId=self._client)
+
+    def servo(self, law: ServoLaw) -> None:
+        """Drive the actuated joints by torque from now on: every step applies each joint's
+        MIT-mode motor law ``law`` (limited to the joint's ``effort``) until the next call;
+        :meth:`command` goes back to position control."""
+        n = len(self._actuated)
+        arrays = [np.array(a, dtype=float) for a in  # copies: the caller may reuse its own
+                  (law.kp, law.kd, law.position, law.velocity, law.torque)]
+        if any(a.shape != (n,) or not np.all(np.isfinite(a)) for a in arrays) \
+                or np.any(arrays[0] < 0) or np.any(arrays[1] < 0):
+            raise ValueError(f"expected {n} finite values per servo field, gains >= 0")
+        if self._servo is None:  # release pybullet's position motors
+            self._call("setJointMotorControlArray", self._body, self._actuated,
+                       self._p.VELOCITY_CONTROL, forces=[0.0] * n)
+            self._stable_servo = StableServo(np.array(self._efforts), self.settings.time_step)
+            self._mass_matrix_age = math.inf
+        self._servo = ServoLaw(*arrays)
+
+    def set_base_force(self, force: tuple[float, float, float] | None) -> None:
+        """Apply a constant world-frame force (N) at ``base_link``'s origin every step, or
+        none (``None``)."""
+        self._base_force = None if force is None else tuple(float(f) for f in force)
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` fixed time steps (knee springs and base force applied every
+        step), then sample the foot contacts."""
+        p, body, knees, client = self._p, self._body, self._knees, self._client
+        stiffness, damping = self._stiffness, self.settings.knee_damping
+        get_states, set_torques = p.getJointStates, p.setJointMotorControlArray
+        force = self._base_force
+        for _ in range(n):
+            states = get_states(body, knees, physicsClientId=client)
+            set_torques(body, knees, p.TORQUE_CONTROL, physicsClientId=client,
+                        forces=[-stiffness * s[0] - damping * s[1] for s in states])
+            if self._servo is not None:
+                self._apply_servo()
+            if force is not None:
+                p.applyExternalForce(body, -1, force, (0.0, 0.0, 0.0), p.WORLD_FRAME,
+                                     physicsClientId=client)
+            p.stepSimulation(physicsClientId=client)
+        self.step_count += n
+        self._sample_contacts()
+
+    def _apply_servo(self) -> None:
+        """This step's motor torques of the servo law (see :mod:`mt_sim_bridge.sim.servo`)."""
+        servo = self._stable_servo
+        if self._mass_matrix_age * self.settings.time_step >= SERVO_MATRIX_PERIOD:
+            positions = [s[0] for s in self._call("getJointStates", self._body, self._movable)]
+            mass = np.array(self._call("calculateMassMatrix", self._body, positions))
+            base_dofs = len(mass) - len(self._movable)  # 6: the floating base comes first
+            servo.set_mass_matrix(mass, np.array([base_dofs + self._movable.index(j)
+                                                  for j in self._actuated]))
+            self._mass_matrix_age = 0
+        self._mass_matrix_age += 1
+        states = self._call("getJointStates", self._body, self._actuated)
+        self._servo_torque = servo.torques(self._servo, np.array([s[0] for s in states]),
+                                           np.array([s[1] for s in states]))
+        self._call("setJointMotorControlArray", self._body, self._actuated,
+                   self._p.TORQUE_CONTROL, forces=self._servo_torque.tolist())
+
+    def _sample_contacts(self) -> None:
+        # Plain lists: for a few dozen contact points numpy's per-call cost dominates.
+        force = [0.0] * len(self._in_contact)
+        leg_of, body = self._foot_link_leg, self._body
+        for point in self._call("getContactPoints", bodyA=body):
+            leg = leg_of.get(point[3])
+            if leg is not None and point[2] != body:
+                force[leg] += point[9]
+        self._in_contact = contact_hysteresis(self._in_contact, force,
+                                              self.settings.contact_on_force,
+                                              self.settings.contact_off_force)
+        self._normal_force = force
+
+    # -- measurements ---------------------------------------------------------------------
+
+    def joint_sample(self) -> JointSample:
+        """Measured position, velocity and motor torque of the actuated joints (in servo
+        mode, the torque of the servo law in the last step)."""
+        positions, velocities, _, torques = zip(*self._call("getJointStates", self._body,
+                                                            self._actuated))
+        torque = np.array(torques) if self._servo is None else self._servo_torque.copy()
+        return JointSample(np.array(positions), np.array(velocities), torque)
+
+    def knee_positions(self) -> np.ndarray:
+        """Fold angle of each passive knee, leg order, rad."""
+        return np.array([s[0] for s in self._call("getJointStates", self._body, self._knees)])
+
+    def knee_sample(self) -> JointSample:
+        """The passive knees, leg order: fold angle, its rate, and the spring's torque
+        ``-k q - c dq/dt`` (N*m) that each step applies."""
+        states = self._call("getJointStates", self._body, self._knees)
+        positions = np.array([s[0] for s in states])
+        velocities = np.array([s[1] for s in states])
+        torque = -self._stiffness * positions - self.settings.knee_damping * velocities
+        return JointSample(positions, velocities, torque)
+
+    def foot_forces_x(self) -> list[float]:
+        """World x component of the force the terrain exerts on each leg's foot link (lower
+        leg and foot), leg order, N, in the last step: the leg's share of the thrust."""
+        force = [0.0] * len(self._in_contact)
+        leg_of, body = self._foot_link_leg, self._body
+        for point in self._call("getContactPoints", bodyA=body):
+            leg = leg_of.get(point[3])
+            if leg is not None and point[2] != body:
+                # normal (on B, pointing to the robot) and the two friction directions
+                force[leg] += point[9] * point[7][0] + point[10] * point[11][0] \
+                    + point[12] * point[13][0]
+        return force
+
+    def contact_sample(self) -> ContactSample:
+        """Contacts sampled at the end of the last :meth:`step` call."""
+        return ContactSample(np.array(self._in_contact), np.array(self._normal_force))
+
+    def base_xy(self) -> tuple[float, float]:
+        """Horizontal position of ``base_link`` in the world frame, m (cheap)."""
+        position = self._call("getBasePositionAndOrientation", self._body)[0]
+        return position[0], position[1]
+
+    def module_up_z(self) -> list[float]:
+        """World z component of each module's up axis (body z), head to tail: 1 upright,
+        0 on its side, below 0 upside down."""
+        states = self._call("getLinkStates", self._body, self._module_links)
+        # the third row of the rotation matrix of quaternion (x, y, z, w): 1 - 2 (x^2 + y^2)
+        return [1.0 - 2.0 * (q[0] * q[0] + q[1] * q[1]) for q in (s[5] for s in states)]
+
+    def base_state(self) -> BaseState:
+        """Pose and velocity of ``base_link`` in the world frame."""
+        position, orientation = self._call("getBasePositionAndOrientation", self._body)
+        linear, angular = self._call("getBaseVelocity", self._body)
+        return BaseState(np.array(position), np.array(orientation), np.array(linear),
+                         np.array(angular))
+
+    # -- calibration helpers --------------------------------------------------------------
+
+    def pin_base(self) -> None:
+        """Hold ``base_link``'s origin where it is now (a point-to-point constraint to the
+        world), leaving the robot free to turn about it, as on a pivoted force sensor: a
+        rigid pin would also hold the head module's heading, and a module that cannot turn
+        sweeps its legs through no stroke (its feet then push almost nothing)."""
+        if self._pin is not None:
+            return
+        position = self._call("getBasePositionAndOrientation", self._body)[0]
+        self._pin = self._call("createConstraint", self._body, -1, -1, -1,
+                               self._p.JOINT_POINT2POINT, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                               position)
+
+    def holding_force(self) -> np.ndarray:
+        """World-frame force (N) the pin applied to the robot in the last step."""
+        if self._pin is None:
+            raise RuntimeError("the base is not pinned")
+        # pybullet reports a point-to-point constraint's force as applied to the world
+        return -np.array(self._call("getConstraintState", self._pin)[:3])
+
+    def close(self) -> None:
+        """Disconnect the pybullet client (idempotent)."""
+        if self._client is not None and self._client >= 0:
+            try:
+                self._p.disconnect(physicsClientId=self._client)
+            except self._p.error:
+                pass
+        self._client = None
+
+    def __enter__(self) -> "World":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def contact_hysteresis(previous: list[bool], forces: list[float], on: float,
+                       off: float) -> list[bool]:
+    """Contact states after a sample of normal ``forces``: a leg enters contact above
+    ``on`` and, once in contact, stays in it down to ``off``."""
+    return [force > on or (was and force >= off) for force, was in zip(forces, previous)]
+
+
+def _finite(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) \
+        and math.isfinite(value)
+
+
+def _positive(value) -> bool:
+    return _finite(value) and value > 0.0
+
+
+def _check(ok: bool, name: str, value, allowed: str) -> None:
+    if not ok:
+        raise SettingError(name, value, allowed)

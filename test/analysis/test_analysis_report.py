@@ -1,0 +1,280 @@
+"""``matter-transport analyze`` on synthetic bags: exact bacs, the report files, partial
+results and clear errors for bags that are not ours, cut short or missing topics."""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from mt_robot.tools import cli
+from mt_robot.analysis.report import Options, analyze
+from mt_robot.analysis.run import load_run
+from mt_robot.analysis.synthetic import (MS, Placement, SyntheticRun, expected_bacs,
+                                         random_placements, write_synthetic_bag)
+from mt_robot.bag.reader import BagReader
+from mt_robot.bag.topic import installed_topic
+from mt_robot.bag.writer import BagWriter
+
+PLACED = SyntheticRun(n_modules=2, cycles=5, placements={
+    (0, 1): Placement(50 * MS, 200 * MS),           # late and short
+    (1, 2): Placement(0, 0),                        # lost
+    (2, 3): Placement(100 * MS, None, 300 * MS),    # late, then down into the swing
+    (3, 0): Placement(490 * MS, 10 * MS)})          # touches in the last sample only
+
+
+@pytest.fixture(scope="module")
+def placed_bag(tmp_path_factory):
+    return write_synthetic_bag(tmp_path_factory.mktemp("bags") / "placed", PLACED)
+
+
+@pytest.mark.parametrize("contacts", ["measured", "effort"])
+def test_placed_bacs_come_back_exactly(placed_bag, contacts):
+    report = analyze(load_run(placed_bag), Options(contacts=contacts))
+    assert report.bacs == expected_bacs(PLACED)
+    assert report.contacts.source == ("contacts/measured" if contacts == "measured"
+                                      else "joint_states effort")
+    assert report.loss.lost == 1 and report.loss.n == 20
+    assert not report.missing
+
+
+def test_cycles_velocity_and_transport(placed_bag):
+    report = analyze(load_run(placed_bag), Options(distances=(0.1, 5.0)))
+    assert report.period == PLACED.period and report.period_source == "gait_parameters"
+    assert report.v_open == PLACED.v_open and report.v_open_source == "gait_parameters"
+    cycles = {c.index: c for c in report.cycles}
+    assert sorted(cycles) == list(range(6))  # the sixth is the swing after the last bacs
+    # Each cycle moves v_open * T times its share of the planned contact time.
+    shares = {0: (3 + 0.02) / 4, 1: (0.4 + 3) / 4, 2: 3 / 4, 3: (0.8 + 3) / 4, 4: 1.0}
+    for index, share in shares.items():
+        assert cycles[index].displacement == pytest.approx(0.05 * share)
+        assert cycles[index].clean == (share == 1.0)
+    assert report.velocity_ratios[:5] == pytest.approx([shares[k] for k in range(5)])
+    (d1, t1), (d2, t2) = report.transport_times
+    assert (d1, d2) == (0.1, 5.0) and t2 is None and 2.0 < t1 < 3.0
+
+
+def test_v_open_measured_on_clean_cycles_when_the_bag_has_none(tmp_path):
+    run = SyntheticRun(n_modules=1, cycles=4, v_open_in_bag=False,
+                       placements={(0, 1): Placement(0, 0)})
+    report = analyze(load_run(write_synthetic_bag(tmp_path / "bag", run)))
+    assert report.v_open == pytest.approx(run.v_open)
+    assert report.v_open_source == "median velocity of the 3 clean cycles"
+    assert analyze(load_run(tmp_path / "bag"), Options(v_open=0.1)).v_open_source == "--v-open"
+
+
+def test_v_open_from_the_best_cycles_when_none_is_clean(tmp_path):
+    losses = {(0, c): Placement(0, 0) for c in range(4)}
+    losses[1, 3] = Placement(0, 0)  # cycle 3 loses two of four bacs: half speed
+    run = SyntheticRun(n_modules=2, cycles=4, v_open_in_bag=False, placements=losses)
+    report = analyze(load_run(write_synthetic_bag(tmp_path / "bag", run)))
+    speeds = [c.velocity for c in report.cycles]
+    assert not any(c.clean for c in report.cycles)
+    assert report.v_open == pytest.approx(np.quantile(speeds, 0.9))
+    assert report.v_open_source == "90% quantile of the 5 cycle velocities (no clean cycle)"
+
+
+def test_cli_writes_tables_plots_and_summary(placed_bag, tmp_path, capsys):
+    out = tmp_path / "report"
+    assert cli.main(["analyze", str(placed_bag), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "b-hat = 0.050 (1/20 lost)" in printed and "KS D =" in printed
+    assert {p.name for p in out.iterdir()} == {
+        "bacs.csv", "cycles.csv", "transport.csv", "summary.json", "tau_u_cdf.png",
+        "v_ratio_cdf.png", "transport.png", "bac_raster.png"}
+    with open(out / "bacs.csv") as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == 20
+    lost = [r for r in rows if r["lost"] == "1"]
+    assert [(r["leg"], r["cycle"], r["tau_u"], r["c1"]) for r in lost] == \
+        [("leg_0_right", "2", "0", "")]
+    late = next(r for r in rows if r["leg"] == "leg_0_left" and r["cycle"] == "1")
+    assert (float(late["c1"]), float(late["tau_u"]), float(late["tau"])) == (0.05, 0.2, 0.5)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["bacs"]["b_hat"] == 0.05 and summary["complete"] is True
+    assert summary["gait_parameters"]["period"] == 1.0 and summary["missing"] == []
+    assert summary["fit"]["n"] == 19 and summary["cycles"]["measured"] == 6
+    assert (out / "bac_raster.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_bag_without_contacts_gives_intended_bacs_only(tmp_path, capsys):
+    source = write_synthetic_bag(tmp_path / "full", SyntheticRun(n_modules=1, cycles=3))
+    stripped = tmp_path / "stripped"
+    with BagReader(source) as reader, BagWriter(stripped) as writer:
+        channels = {}
+        for m in reader.messages(topics=["/contacts/intended", "/gait_parameters"]):
+            if m.topic.name not in channels:
+                channels[m.topic.name] = writer.add_topic(m.topic)
+            writer.write(channels[m.topic.name], m.data, m.log_time)
+    assert cli.main(["analyze", str(stripped), "--out", str(tmp_path / "out")]) == 1
+    printed = capsys.readouterr().out
+    assert "missing: neither contacts/measured nor joint_states efforts" in printed
+    assert "missing: no odom" in printed
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["bacs"]["intended"] == 6 and summary["bacs"]["observed"] == 0
+    assert summary["bacs"]["b_hat"] is None and summary["transport"] is None
+    assert (tmp_path / "out" / "bac_raster.png").exists()
+    assert not (tmp_path / "out" / "tau_u_cdf.png").exists()
+
+
+def test_bag_not_closed_is_analysed_up_to_its_last_chunk(placed_bag, tmp_path, capsys):
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    data = (placed_bag / "placed_0.mcap").read_bytes()
+    (cut / "cut_0.mcap").write_bytes(data[:len(data) - 200])  # loses the summary only
+    assert cli.main(["analyze", str(cut), "--out", str(tmp_path / "out")]) == 1
+    assert "bag not closed" in capsys.readouterr().out
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["bacs"]["lost"] == 1
+
+
+def test_foreign_bag_and_no_robot_topics_are_bad_input(tmp_path, capsys):
+    (tmp_path / "foreign.mcap").write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 40)
+    assert cli.main(["analyze", str(tmp_path / "foreign.mcap"), "--out",
+                     str(tmp_path / "out")]) == 2
+    assert capsys.readouterr().err.startswith("analyze: ")
+    chatter = tmp_path / "chatter"
+    with BagWriter(chatter) as writer:
+        writer.add_topic(installed_topic("/chatter", "std_msgs/msg/String"))
+    assert cli.main(["analyze", str(chatter), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "nothing to analyse" in err and "no contacts/intended" in err and "no odom" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_two_robots_need_a_namespace(tmp_path, capsys):
+    source = write_synthetic_bag(tmp_path / "one", SyntheticRun(n_modules=1, cycles=2))
+    two = tmp_path / "two"
+    with BagReader(source) as reader, BagWriter(two) as writer:
+        channels = {}
+        for m in reader.messages():
+            for ns in ("/r1", "/r2"):
+                name = ns + m.topic.name
+                if name not in channels:
+                    channels[name] = writer.add_topic(
+                        installed_topic(name, m.topic.type, m.topic.qos_profiles))
+                writer.write(channels[name], m.data, m.log_time)
+    assert cli.main(["analyze", str(two), "--out", str(tmp_path / "out")]) == 2
+    assert "several robots (/r1/, /r2/); choose one with --namespace" in capsys.readouterr().err
+    assert cli.main(["analyze", str(two), "--out", str(tmp_path / "out"),
+                     "--namespace", "r2"]) == 0
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["namespace"] == "/r2/"
+
+
+def test_random_losses_estimate_b(tmp_path):
+    run = SyntheticRun(n_modules=3, cycles=8, step=20 * MS)
+    run = SyntheticRun(n_modules=3, cycles=8, step=20 * MS,
+                       placements=random_placements(run, loss=0.25, seed=7))
+    report = analyze(load_run(write_synthetic_bag(tmp_path / "random", run)))
+    planned_lost = sum(1 for p in run.placements.values() if p.tau_u == 0)
+    assert report.loss.lost == planned_lost and report.loss.n == 48
+    assert report.loss.low <= 0.25 <= report.loss.high
+    assert np.all(report.ratios <= 1.0)
+
+
+def test_undecodable_messages_are_problems_and_schemaless_types_fall_back(tmp_path):
+    source = write_synthetic_bag(tmp_path / "full", SyntheticRun(n_modules=1, cycles=3))
+    odd = tmp_path / "odd"
+    with BagReader(source) as reader, BagWriter(odd) as writer:
+        channels = {}
+        for m in reader.messages():
+            if m.topic.name not in channels:
+                topic = m.topic
+                if topic.name == "/gait_parameters":  # a channel without its definition
+                    topic = dataclasses.replace(topic, definition="", schema_encoding="")
+                channels[topic.name] = writer.add_topic(topic)
+            data = b"\x00\x01\x00\x00\xff" if m.topic.name == "/odom" else m.data
+            writer.write(channels[m.topic.name], data, m.log_time)
+    run = load_run(odd)
+    assert run.gait_parameters and run.odom is None
+    assert len(run.problems) == 1  # reported once, not once per message
+    assert run.problems[0].startswith("/odom: a nav_msgs/msg/Odometry message does not decode")
+    report = analyze(run)
+    assert report.bacs == expected_bacs(SyntheticRun(n_modules=1, cycles=3))
+    assert report.missing == ["no odom: no displacement, velocity or transport time"]
+
+
+def test_progress_bar_on_long_bags(placed_bag, tmp_path, capsys, monkeypatch):
+    from mt_robot.analysis import cli as analyze_cli
+    monkeypatch.setattr(analyze_cli, "PROGRESS_MIN_BYTES", 0)  # every bag counts as long
+    assert cli.main(["analyze", str(placed_bag), "--out", str(tmp_path / "out")]) == 0
+    assert "reading" in capsys.readouterr().err
+    assert cli.main(["analyze", str(placed_bag), "--out", str(tmp_path / "out"),
+                     "--no-progress"]) == 0
+    assert "reading" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("option, message", [
+    ("--v-open=inf", "argument --v-open: 'inf' is not allowed; expected a finite number > 0"),
+    ("--distances=1,inf", "argument --distances: 'inf' is not allowed; expected a finite "
+                          "number > 0"),
+    ("--v-open=nan", "argument --v-open: 'nan' is not allowed"),
+])
+def test_infinite_numbers_are_refused_by_the_parser(placed_bag, tmp_path, capsys, option,
+                                                    message):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["analyze", str(placed_bag), "--out", str(tmp_path / "out"), option])
+    assert exit_info.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_out_folder_that_cannot_be_made_gives_one_line(placed_bag, tmp_path, capsys):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    for out, reason in ((a_file, "a file of that name exists"),
+                        ("/proc/x", "No such file or directory")):
+        assert cli.main(["analyze", str(placed_bag), "--out", str(out)]) == 2
+        assert capsys.readouterr().err == f"analyze: --out {out} is not allowed: {reason}; " \
+                                          "expected a folder that can be created\n"
+
+
+@pytest.mark.parametrize("command", ["analyze", "bag info"])
+def test_a_reader_that_goes_away_gets_no_traceback(placed_bag, tmp_path, command):
+    """`... | head -1`: the pipe is closed before the command writes anything."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    args = [str(Path(sys.executable).parent / "matter-transport"), *command.split(),
+            str(placed_bag)]
+    if command == "analyze":
+        args += ["--out", str(tmp_path / "out")]
+    process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    process.stdout.close()
+    _, err = process.communicate(timeout=120)
+    assert b"Error" not in err and b"Traceback" not in err and b"Exception" not in err, err
+    assert process.returncode == 1
+
+
+def copy_topics(source, target, topics):
+    """A bag of ``source``'s messages on ``topics`` only."""
+    with BagReader(source) as reader, BagWriter(target) as writer:
+        channels = {}
+        for m in reader.messages(topics=topics):
+            if m.topic.name not in channels:
+                channels[m.topic.name] = writer.add_topic(m.topic)
+            writer.write(channels[m.topic.name], m.data, m.log_time)
+    return target
+
+
+def test_odom_without_cycles_does_not_claim_no_cycle_moved(placed_bag, tmp_path):
+    report = analyze(load_run(copy_topics(placed_bag, tmp_path / "odom", ["/odom"])))
+    assert report.transport is not None and report.transport[1][-1] > 0
+    assert "no v_open: none in the bag and no cycles to measure it on; pass --v-open" in \
+        report.missing
+    assert not any("moved forward" in item for item in report.missing)
+
+
+def test_a_topic_of_another_type_is_named_not_called_missing(tmp_path, capsys):
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    text = bytes(store.serialize_cdr(store.types["std_msgs/msg/String"](data='{"leg": 1}'),
+                                     "std_msgs/msg/String"))
+    with BagWriter(tmp_path / "json") as writer:
+        channel = writer.add_topic(installed_topic("/contacts/intended", "std_msgs/msg/String"))
+        for k in range(3):
+            writer.write(channel, text, k)
+    assert cli.main(["analyze", str(tmp_path / "json"), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "/contacts/intended is std_msgs/msg/String, not sensor_msgs/msg/JointState: no " \
+           "bacs and no cycles" in err and "Traceback" not in err

@@ -1,0 +1,173 @@
+"""``bag recover`` and ``bag info``: a writer killed by SIGKILL, cut files, foreign files."""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+
+import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+from mt_robot.tools import cli
+from mt_robot.bag import metadata as bag_metadata
+from mt_robot.bag.info import bag_info, format_info
+from mt_robot.bag.reader import BagError, BagReader
+from mt_robot.bag.recover import recover
+from mt_robot.bag.topic import installed_topic
+from mt_robot.bag.writer import BagWriter
+from test_bag_writer import write_sample_bag
+
+STORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def _string(k: int) -> bytes:
+    return bytes(STORE.serialize_cdr(STORE.types["std_msgs/msg/String"](data=f"m{k}"),
+                                     "std_msgs/msg/String"))
+
+
+def _write_then_die(directory: str, flushed: int, unflushed: int) -> None:
+    """Child process: write ``flushed`` messages and flush, then more, then SIGKILL."""
+    writer = BagWriter(directory, chunk_size=64 * 1024 * 1024)
+    chatter = writer.add_topic(installed_topic("/chatter", "std_msgs/msg/String"))
+    writer.add_topic(installed_topic("/silent", "std_msgs/msg/String"))
+    for k in range(flushed):
+        writer.write(chatter, _string(k), k)
+        if k % 100 == 99:
+            writer.flush()
+    writer.flush()
+    for k in range(flushed, flushed + unflushed):
+        writer.write(chatter, _string(k), k)
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def test_sigkilled_writer_recovers_everything_up_to_the_last_flush(tmp_path):
+    bag = tmp_path / "killed"
+    child = multiprocessing.get_context("fork").Process(
+        target=_write_then_die, args=(str(bag), 250, 40))
+    child.start()
+    child.join(timeout=60)
+    assert child.exitcode == -signal.SIGKILL
+    assert not (bag / "metadata.yaml").exists()
+    info = bag_info(bag)
+    assert not info.complete and info.counts.total == 250
+    assert "bag recover" in format_info(info)
+
+    report = recover(bag)
+    assert not report.was_complete and report.messages == 250 and report.chunks == 3
+    assert report.backup_path == bag / "killed_0.mcap.truncated"
+    assert report.backup_path.exists()
+    meta = bag_metadata.read_metadata_yaml(bag)
+    assert meta["message_count"] == 250
+    with AnyReader([bag]) as reader:
+        assert {c.topic: c.msgcount for c in reader.connections} == {"/chatter": 250,
+                                                                     "/silent": 0}
+        texts = [reader.deserialize(raw, c.msgtype).data for c, _, raw in reader.messages()]
+    assert texts == [f"m{k}" for k in range(250)]
+    with BagReader(bag) as reader:
+        assert reader.complete
+    assert "nothing to recover" in recover(bag).describe()
+    with pytest.raises(BagError, match="earlier recovery"):
+        (bag / "killed_0.mcap").write_bytes((bag / "killed_0.mcap").read_bytes()[:-100])
+        recover(bag)
+
+
+def test_cut_file_keeps_its_complete_chunks(tmp_path):
+    bag = tmp_path / "cut"
+    write_sample_bag(bag, count=50, flush_every=10)
+    (bag / "metadata.yaml").unlink()
+    path = bag / "cut_0.mcap"
+    data = path.read_bytes()
+    path.write_bytes(data[:len(data) // 2])
+    report = recover(bag)
+    assert report.damage is not None and report.damage.lost_bytes > 0
+    assert report.messages == 20 * report.chunks + 1
+    with AnyReader([bag]) as reader:
+        assert reader.message_count == report.messages
+        assert {c.topic for c in reader.connections} == {"/contacts/intended", "/odom",
+                                                         "/gait_parameters"}
+
+
+def test_complete_bag_only_gets_its_missing_metadata(tmp_path):
+    bag = tmp_path / "whole"
+    write_sample_bag(bag, count=3)
+    expected = bag_metadata.read_metadata_yaml(bag)
+    (bag / "metadata.yaml").unlink()
+    report = recover(bag)
+    assert report.was_complete and report.metadata_written and report.messages == 7
+    assert bag_metadata.read_metadata_yaml(bag) == expected
+    assert not (bag / "whole_0.mcap.truncated").exists()
+
+
+def test_cli_info_and_recover(tmp_path, capsys):
+    bag = tmp_path / "run"
+    write_sample_bag(bag, count=4)
+    assert cli.main(["bag", "info", str(bag)]) == 0
+    out = capsys.readouterr().out
+    assert "Topic: /odom | Type: nav_msgs/msg/Odometry | Count: 4 | " \
+           "Serialization Format: cdr" in out
+    assert "Messages:          9" in out and "State:             complete" in out
+    assert cli.main(["bag", "recover", str(bag)]) == 0
+    assert "nothing to recover" in capsys.readouterr().out
+    foreign = tmp_path / "foreign.mcap"
+    foreign.write_bytes(b"PK\x03\x04 not a bag")
+    for command in ("info", "recover"):
+        assert cli.main(["bag", command, str(foreign)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"bag {command}: ") and "not an MCAP file" in err
+        assert err.count("\n") == 1
+
+
+def _write_and_hold(directory: str, ready) -> None:
+    """Child process: write and flush 100 messages, say so, then keep the bag open."""
+    writer = BagWriter(directory)
+    chatter = writer.add_topic(installed_topic("/chatter", "std_msgs/msg/String"))
+    for k in range(100):
+        writer.write(chatter, _string(k), k)
+    writer.flush()
+    ready.set()
+    signal.pause()
+
+
+def test_a_bag_still_being_written_is_refused_and_left_alone(tmp_path):
+    bag = tmp_path / "live"
+    context = multiprocessing.get_context("fork")
+    ready = context.Event()
+    child = context.Process(target=_write_and_hold, args=(str(bag), ready))
+    child.start()
+    try:
+        assert ready.wait(timeout=60)
+        before = (bag / "live_0.mcap").read_bytes()
+        with pytest.raises(BagError, match=f"{bag} is still being written \\(by process "
+                                           f"{child.pid}\\); stop the recorder first"):
+            recover(bag)
+        assert (bag / "live_0.mcap").read_bytes() == before
+        assert sorted(p.name for p in bag.iterdir()) == ["live_0.mcap", "recording.lock"]
+        info = bag_info(bag)
+        assert info.being_written and "State:             being written" in format_info(info)
+    finally:
+        os.kill(child.pid, signal.SIGKILL)
+        child.join(timeout=60)
+    # the OS released the killed writer's lock: now the bag can be recovered
+    assert not bag_info(bag).being_written
+    report = recover(bag)
+    assert report.messages == 100 and not (bag / "recording.lock").exists()
+
+
+def test_a_stray_file_never_rewrites_the_bags_metadata(tmp_path):
+    bag = tmp_path / "run"
+    write_sample_bag(bag, count=4)
+    own = (bag / "metadata.yaml").read_bytes()
+    whole = tmp_path / "other"
+    write_sample_bag(whole, count=2)
+    (bag / "stray.mcap").write_bytes((whole / "other_0.mcap").read_bytes())
+    report = recover(bag / "stray.mcap")
+    assert report.was_complete and not report.metadata_written
+    assert "nothing to recover" in report.describe()
+    data = (whole / "other_0.mcap").read_bytes()
+    (bag / "stray.mcap").write_bytes(data[:len(data) // 2])
+    with pytest.raises(BagError, match="is incomplete but .*metadata.yaml exists"):
+        recover(bag / "stray.mcap")
+    assert (bag / "metadata.yaml").read_bytes() == own
+    assert (bag / "stray.mcap").read_bytes() == data[:len(data) // 2]
+    assert not (bag / "stray.mcap.truncated").exists()

@@ -1,0 +1,107 @@
+"""Results that survive: rows appended as trials end, resumption after SIGKILL, refusal of
+another spec's folder (mt_sim_bridge.experiment.results, ``experiment run``)."""
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from mt_robot.tools.cli import main
+from mt_sim_bridge.experiment.results import (CSV_FILE, JSONL_FILE, ResultsDir, ResultsError,
+                                              columns)
+from mt_sim_bridge.experiment.spec import parse_spec
+from test_support.processes import BIN_DIR
+from test_support.ros import wait_until
+
+TINY = {"name": "tiny", "n_modules": [2, 3], "rugosity": [0.0, 0.17], "seeds": [0],
+        "distances": [0.3], "period_cap": 3, "reference_periods": 2}
+
+
+def fields(trial_id: str, **extra) -> dict:
+    return {"trial_id": trial_id, "gait": "default", "n_modules": 2, "rugosity": 0.0,
+            "seed": 0, "distribution": "uniform", "outcome": "stalled", "periods_run": 3.0,
+            "distance": 0.1, "periods_to_30cm": None, "tau_u_ratio": [0.5], **extra}
+
+
+def test_columns_follow_the_schema():
+    spec = parse_spec({**TINY, "distances": [0.3, 0.6]})
+    assert columns(spec) == [
+        "spec_hash", "trial_id", "gait", "n_modules", "rugosity", "seed", "distribution",
+        "outcome", "periods_run", "distance", "periods_to_30cm", "periods_to_60cm", "b_hat",
+        "b_hat_low", "b_hat_high", "tau_u_ratio_mean", "v_open", "speed_bl_per_cycle",
+        "v_over_v_open_mean", "lateral_drift", "heading_change", "wall_s", "cpu_s", "bag"]
+
+
+def test_prepare_keeps_only_rows_in_both_tables_and_drops_torn_lines(tmp_path):
+    spec = parse_spec(TINY)
+    results = ResultsDir(tmp_path, spec)
+    assert results.prepare() == set()
+    results.append(fields("a"))
+    results.append(fields("b", distance=0.25))
+    # a kill between the two appends: c is in trials.jsonl only; then a torn csv line
+    with open(tmp_path / JSONL_FILE, "a") as stream:
+        stream.write('{"trial_id": "c"}\n{"trial_id": "d", "gait"')
+    with open(tmp_path / CSV_FILE, "a") as stream:
+        stream.write(f"{spec.hash()},e,default,2")
+    (tmp_path / "bags" / ".e.partial").mkdir()
+    assert results.prepare() == {"a", "b"}
+    lines = (tmp_path / CSV_FILE).read_text().splitlines()
+    assert len(lines) == 3 and lines[2].startswith(f"{spec.hash()},b,default,2,0.0,0,uniform,"
+                                                   "stalled,3.0,0.25,,")
+    documents = [json.loads(line) for line in (tmp_path / JSONL_FILE).read_text().splitlines()]
+    assert [(d["trial_id"], d["tau_u_ratio"]) for d in documents] == [("a", [0.5]), ("b", [0.5])]
+    assert not list((tmp_path / "bags").iterdir())
+
+
+def test_another_specs_folder_is_refused(tmp_path, capsys):
+    ResultsDir(tmp_path, parse_spec(TINY)).prepare()
+    with pytest.raises(ResultsError, match="holds the results of another spec"):
+        ResultsDir(tmp_path, parse_spec({**TINY, "seeds": [1]})).prepare()
+    path = tmp_path / "other.yaml"
+    path.write_text(yaml.safe_dump({**TINY, "period_cap": 4}))
+    assert main(["experiment", "run", str(path), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "holds the results of another spec" in err
+
+
+def test_a_killed_run_resumes_with_only_the_missing_trials(tmp_path):
+    spec_path = tmp_path / "tiny.yaml"
+    spec_path.write_text(yaml.safe_dump(TINY))
+    out = tmp_path / "out"
+    command = [str(BIN_DIR / "matter-transport"), "experiment", "run", str(spec_path), "--out",
+               str(out), "--jobs", "1", "--no-progress"]
+    # its own process group: SIGKILL reaches the worker too, as a power cut would
+    first = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                             start_new_session=True)
+    try:
+        wait_until(lambda: _rows(out) >= 1 or first.poll() is not None, 120,
+                   "the first row of trials.csv")
+    finally:
+        os.killpg(first.pid, signal.SIGKILL)
+        first.wait()
+    kept = (out / CSV_FILE).read_text().splitlines()[1:]
+    assert 1 <= len(kept) < 4, "the run ended before it could be killed"
+    second = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert second.returncode == 0, second.stdout + second.stderr
+    assert f"{4 - len(kept)} trials run, {len(kept)} already done, 0 failed" in second.stdout
+    rows = (out / CSV_FILE).read_text().splitlines()[1:]
+    assert rows[:len(kept)] == kept    # the rows of the first run, untouched
+    ids = [row.split(",")[1] for row in rows]
+    assert sorted(ids) == ["default-N2-R0-s0", "default-N2-R0.17-s0", "default-N3-R0-s0",
+                           "default-N3-R0.17-s0"]
+    bags = sorted(p.name for p in (out / "bags").iterdir())
+    assert bags == sorted(ids + ["v_open-default-N2", "v_open-default-N3"])
+    assert all((out / "bags" / name / "metadata.yaml").is_file() for name in bags)
+    assert len((out / JSONL_FILE).read_text().splitlines()) == 4
+
+
+def _rows(out) -> int:
+    path = out / CSV_FILE
+    return max(0, path.read_text().count("\n") - 1) if path.exists() else 0
+
+
+if __name__ == "__main__":
+    sys.exit(pytest.main([__file__]))

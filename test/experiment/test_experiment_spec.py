@@ -1,0 +1,118 @@
+"""Experiment specs: validation with one-line errors (exit 2), defaults, canonical text,
+hash, built-in specs (mt_sim_bridge.experiment.spec, ``experiment run``)."""
+import pytest
+import yaml
+
+from mt_robot.tools.cli import main
+from mt_sim_bridge.experiment.spec import BUILT_IN, SpecError, load_spec, parse_spec
+from mt_sim_bridge.experiment.sweep import references_of, trials_of
+
+MINIMAL = {"n_modules": [2, 3], "rugosity": [0.0, 0.17]}
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"speed": 3}, ["'speed' is unknown", "known keys"]),
+    ({"n_modules": [2, 17]}, ["n_modules[1] = 17", "an integer from 1 to 16"]),
+    ({"n_modules": 3}, ["n_modules = 3", "a non-empty list"]),
+    ({"rugosity": [0.1, "rough"]}, ["rugosity[1] = 'rough'", "a number from 0 to 2"]),
+    ({"rugosity": [-0.1]}, ["rugosity[0] = -0.1", "a number from 0"]),
+    ({"seeds": [1, 1]}, ["seeds = [1, 1] repeats a value"]),
+    ({"seeds": [True]}, ["seeds[0] = True", "an integer from 0"]),
+    ({"distances": [0.0]}, ["distances[0] = 0.0", "a number above 0"]),
+    ({"period_cap": 2.5}, ["period_cap = 2.5", "an integer from 1"]),
+    ({"distribution": "gamma"}, ["distribution = 'gamma'", "'uniform'"]),
+    ({"gaits": {"fast": {"period": 0.1}}}, ["gaits.fast.period = 0.1", "0.2 to 20"]),
+    ({"gaits": {"fast": {"speed": 1.0}}}, ["gaits.fast.speed is not a gait parameter"]),
+    ({"gaits": {"back": {"direction": -1}}}, ["gaits.back.direction is not a gait parameter"]),
+    ({"gaits": {"2fast": {}}}, ["gaits: name '2fast' is not allowed"]),
+    ({"gaits": []}, ["gaits = []", "a mapping of gait names"]),
+    # a feedback gait's settings are checked as gait_node checks its parameters
+    ({"gaits": {"fb": {"feedback": 1}}}, ["gaits.fb.feedback = 1", "expected true or false"]),
+    ({"gaits": {"fb": {"feedback": True, "feedback_gain": 11}}},
+     ["gaits.fb.feedback_gain = 11", "0 to 10"]),
+    ({"gaits": {"fb": {"feedback": True, "feedback_window": 2.5}}},
+     ["gaits.fb.feedback_window = 2.5", "an integer from 1 to 1000"]),
+    ({"gaits": {"fb": {"feedback": True, "feedback_source": "laser"}}},
+     ["gaits.fb.feedback_source = 'laser'", "one of contacts, effort"]),
+    ({"gaits": {"fb": {"feedback": True, "feedback_gian": 1.0}}},
+     ["gaits.fb.feedback_gian is not a gait parameter", "feedback_gain"]),
+    ({"gaits": {"fb": {"feedback": True, "feedback_max_amplitude": 1.2}}},
+     ["feedback_max_amplitude: 1.2 rad exceeds the body pitch joint limit"]),
+])
+def test_a_bad_spec_is_one_line_naming_it_and_exit_2(tmp_path, capsys, change, words):
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump({**MINIMAL, **change}))
+    assert main(["experiment", "run", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("experiment run: ")
+    for word in words:
+        assert word in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_missing_required_key_and_a_missing_file(tmp_path, capsys):
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump({"n_modules": [3]}))
+    assert main(["experiment", "run", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert "'rugosity' is missing" in capsys.readouterr().err
+    assert main(["experiment", "run", "fig5", "--out", str(tmp_path / "out")]) == 2
+    assert "neither a file nor a built-in spec" in capsys.readouterr().err
+
+
+def test_a_gait_the_robot_cannot_follow_is_refused_before_anything_runs(tmp_path, capsys):
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump({**MINIMAL, "gaits": {"wide": {"body_amplitude": 1.5}}}))
+    assert main(["experiment", "run", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "gait wide, N = 2: body_amplitude: 1.5 rad exceeds" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_defaults_canonical_text_and_hash():
+    spec = parse_spec(MINIMAL)
+    assert spec.as_dict() == {"name": "custom", "n_modules": [2, 3], "rugosity": [0.0, 0.17],
+                              "seeds": [0], "gaits": {"default": {}}, "distances": [0.6],
+                              "period_cap": 30, "distribution": "uniform",
+                              "reference_periods": 6}
+    again = parse_spec(yaml.safe_load(spec.canonical()))
+    assert again == spec and again.hash() == spec.hash() and len(spec.hash()) == 12
+    assert parse_spec({**MINIMAL, "seeds": [0, 1]}).hash() != spec.hash()
+
+
+def test_the_grid_trial_ids_and_references():
+    spec = parse_spec({**MINIMAL, "seeds": [3], "gaits": {"default": {}, "slow": {"period": 3}}})
+    ids = [t.trial_id for t in trials_of(spec)]
+    assert ids == ["default-N2-R0-s3", "default-N2-R0.17-s3", "default-N3-R0-s3",
+                   "default-N3-R0.17-s3", "slow-N2-R0-s3", "slow-N2-R0.17-s3",
+                   "slow-N3-R0-s3", "slow-N3-R0.17-s3"]
+    assert dict(trials_of(spec)[-1].gait_overrides) == {"period": 3.0}
+    references = references_of(spec)
+    assert [t.trial_id for t in references] == ["v_open-default-N2", "v_open-default-N3",
+                                                "v_open-slow-N2", "v_open-slow-N3"]
+    assert all(t.rugosity == 0.0 and t.reference and t.period_cap == 6 for t in references)
+
+
+@pytest.mark.parametrize("name", BUILT_IN)
+def test_built_in_specs_load(name):
+    spec = load_spec(name)
+    gaits = dict(spec.gaits)
+    assert spec.name == name and not gaits["default"]     # the open-loop gait as it is
+    assert all(overrides for g, overrides in gaits.items() if g != "default")
+    if name.startswith("fig4") or name == "feedback":
+        assert dict(gaits["CM"])["vertical_amplitude"] > 0
+
+
+def test_fig4_is_the_papers_protocol():
+    spec = load_spec("fig4")
+    assert spec.n_modules == (3, 4, 5, 6, 7, 8) and spec.rugosity == (0.0, 0.17, 0.32)
+    assert spec.seeds == tuple(range(10)) and max(spec.distances) == 0.6
+    assert spec.distances == (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)      # Fig. 4C: T_[D] against D
+    assert spec.period_cap == 40
+    assert len(spec.grid()) == 6 * 3 * 10 * 2
+
+
+def test_spec_error_for_yaml_that_does_not_parse(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("n_modules: [3\n")
+    with pytest.raises(SpecError, match="not valid YAML"):
+        load_spec(str(path))

@@ -1,0 +1,116 @@
+"""An in-process experiment trial against the real nodes, and its bag read by ``analyze``
+(mt_sim_bridge.experiment.trial, measure).
+
+The same trial (N, terrain, seed, gait, lock-step) run through ``matter-transport bringup
+--sim --record`` and in this process must give the same odometry bit for bit, and the same
+latched documents, topic types and offered QoS in the bag.
+"""
+import json
+
+import numpy as np
+import yaml
+
+from mt_robot.analysis.cli import run as analyze_run
+from mt_robot.analysis.report import Options, analyze
+from mt_robot.analysis.run import load_run
+from mt_robot.bag.reader import BagReader
+from mt_robot.tools.cli import build_parser
+from mt_robot.contract.paths import config_file
+from mt_sim_bridge.experiment.measure import run_job, trial_fields
+from mt_sim_bridge.experiment.trial import TOPICS, TrialSpec, build_stack, simulate
+from test_support.processes import NodeProcess
+
+N, RUGOSITY, SEED, PERIODS = 3, 0.17, 5, 2
+
+
+def messages(bag) -> tuple[dict, dict]:
+    """The bag's topics by name and its messages by topic."""
+    by_topic = {}
+    with BagReader(bag) as reader:
+        for message in reader.messages():
+            by_topic.setdefault(message.topic.name, []).append(message)
+        topics = {topic.name: topic for topic in reader.topics.values()}
+    return topics, by_topic
+
+
+def test_in_process_trial_gives_the_nodes_odometry_bit_for_bit(tmp_path):
+    params = yaml.safe_load(config_file("matter_transport.yaml").read_text())
+    params["sim_bridge_node"]["ros__parameters"].update(rugosity=RUGOSITY, terrain_seed=SEED)
+    params_path = tmp_path / "params.yaml"
+    params_path.write_text(yaml.safe_dump(params))
+    nodes_bag = tmp_path / "nodes"
+    bringup = NodeProcess("matter-transport", "bringup", "--sim", "--params", str(params_path),
+                          "--n-modules", str(N), "--periods", str(PERIODS), "--record",
+                          str(nodes_bag), "--log-dir", str(tmp_path / "logs"), "--quiet")
+    try:
+        assert bringup.wait(timeout=180) == 0, bringup.output()
+    finally:
+        bringup.stop()
+    trial = TrialSpec("default", (), N, RUGOSITY, SEED, "uniform", (4.0,), PERIODS)
+    result = simulate(trial, build_stack(trial, params_path), tmp_path / "in_process")
+    assert result.outcome == "stalled" and result.start_ns > 0
+
+    topics, recorded = messages(nodes_bag)
+    own_topics, own = messages(tmp_path / "in_process")
+    # A live recording misses what was published before the recorder subscribed (the
+    # start of the trial); everything it has must be ours, byte for byte.
+    for name in ("/odom", "/joint_commands", "/joint_states", "/contacts/intended",
+                 "/contacts/measured"):
+        by_stamp = {m.data[4:12]: m.data for m in own[name]}   # header.stamp
+        assert all(by_stamp[m.data[4:12]] == m.data for m in recorded[name]), name
+        assert recorded[name][-1].data == own[name][-1].data, name
+        assert len(recorded[name]) >= 0.5 * len(own[name]), name
+    for name in ("/robot_description", "/gait_parameters", "/sim_settings"):
+        ours = [m.data for m in own[name]]   # latched: the recorder has the last, or all
+        assert recorded[name][-1].data == ours[-1], name
+        assert all(m.data in ours for m in recorded[name]), name
+    ours, theirs = (json.loads(messages["/trial_summary"][-1].data[8:].rstrip(b"\0"))
+                    for messages in (own, recorded))
+    for wall_clock in ("real_time_factor", "cpu_factor"):   # None here: no wall time
+        assert ours.pop(wall_clock) is None and theirs.pop(wall_clock) > 0
+    assert ours == theirs and ours["outcome"] == "completed"
+    for name in TOPICS:   # the recorder offers the profiles of the publishers it saw
+        ours, theirs = own_topics[name], topics[name]
+        assert (ours.type, ours.definition, ours.type_hash, set(ours.qos_profiles)) == \
+            (theirs.type, theirs.definition, theirs.type_hash, set(theirs.qos_profiles)), name
+
+
+def test_analyze_reads_an_experiment_bag(tmp_path, capsys):
+    trial = TrialSpec("default", (), 2, 0.17, 1, "uniform", (0.25,), 3)
+    row = run_job(trial, str(tmp_path), 0.1)
+    bag = tmp_path / row["bag"]
+    assert (bag / "metadata.yaml").is_file() and row["outcome"] in ("reached", "stalled")
+    args = build_parser(["analyze"]).parse_args(
+        ["analyze", str(bag), "--out", str(tmp_path / "report"), "--no-progress",
+         "--v-open", str(0.1 / build_stack(trial).gait.period)])
+    assert analyze_run(args) == 0   # nothing missing, the bag complete
+    printed = capsys.readouterr().out
+    assert "missing:" not in printed and "problem:" not in printed
+    assert f"b-hat = {row['b_hat']:.3f}" in printed
+    summary = json.loads((tmp_path / "report" / "summary.json").read_text())
+    assert summary
+    assert len(row["tau_u_ratio"]) > 0 and len(row["v_over_v_open"]) > 0
+
+
+def test_the_collected_run_is_what_load_run_reads_from_the_bag(tmp_path):
+    """Rows are measured on the arrays collected while the bag was written; they must be
+    what the analysis reads back from the bag itself."""
+    trial = TrialSpec("default", (), 2, 0.32, 2, "uniform", (0.25,), 2)
+    stack = build_stack(trial)
+    result = simulate(trial, stack, tmp_path / "bag")
+    collected, from_bag = result.run, load_run(tmp_path / "bag")
+    for kind in ("intended", "measured", "joint_states"):
+        a, b = getattr(collected, kind), getattr(from_bag, kind)
+        assert a.names == b.names and np.array_equal(a.stamps, b.stamps), kind
+        assert np.array_equal(a.log_times, b.log_times), kind
+        assert np.array_equal(a.position, b.position, equal_nan=True), kind
+        assert np.array_equal(a.effort, b.effort, equal_nan=True), kind
+    for field in ("stamps", "x", "y", "yaw"):
+        assert np.array_equal(getattr(collected.odom, field), getattr(from_bag.odom, field))
+    for field in ("gait_parameters", "sim_settings", "trial_summary", "robot_description",
+                  "message_count", "topics", "complete"):
+        assert getattr(collected, field) == getattr(from_bag, field), field
+    options = Options(v_open=0.05, distances=trial.distances)
+    period = stack.gait.period
+    assert trial_fields(trial, result, analyze(collected, options), period, 0.1) == \
+        trial_fields(trial, result, analyze(from_bag, options), period, 0.1)

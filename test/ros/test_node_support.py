@@ -1,0 +1,220 @@
+"""mt_robot.ros.node_support: unknown parameters refused, ROS-argument errors in one line,
+choices, integers for doubles, and the words of the descriptors."""
+from __future__ import annotations
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from mt_robot.ros.node_support import ParamSpec, StartupError, declare_parameters
+from mt_robot.contract.paramfile import parse_ros_arguments
+from test_support.processes import NodeProcess
+
+TINY = (
+    ParamSpec("pacing", "lockstep", "how the clock runs",
+              choices=("fast", "realtime", "lockstep")),
+    ParamSpec("period", 2.0, "a period", "s", 0.2, 20.0),
+    ParamSpec("extent", [-1.0, 1.0], "a rectangle", "m"),
+    ParamSpec("names", ["a"], "some names"),
+)
+
+
+@pytest.fixture
+def tiny_node():
+    """Make a node with ``TINY`` declared, given these overrides, in a private context."""
+    context = Context()
+    rclpy.init(context=context)
+    nodes = []
+
+    def make(**overrides) -> Node:
+        node = Node("tiny", context=context, parameter_overrides=[
+            Parameter(name, value=value) for name, value in overrides.items()])
+        nodes.append(node)
+        declare_parameters(node, TINY)
+        return node
+
+    yield make
+    for node in nodes:
+        node.destroy_node()
+    rclpy.shutdown(context=context)
+
+
+def test_descriptors_say_what_a_list_holds_and_which_choices(tiny_node):
+    node = tiny_node()
+    constraints = {name: node.describe_parameter(name).additional_constraints
+                   for name in ("pacing", "extent", "names", "period")}
+    assert constraints == {"pacing": "allowed: one of fast, realtime, lockstep",
+                           "extent": "allowed: a list of numbers",
+                           "names": "allowed: a list of strings",
+                           "period": "allowed: a number from 0.2 to 20.0 s"}
+
+
+def test_a_choice_outside_the_list_is_refused_at_start_up_and_live(tiny_node):
+    with pytest.raises(StartupError, match="parameter pacing = 'fastest' is not allowed; "
+                                           "expected one of fast, realtime, lockstep"):
+        tiny_node(pacing="fastest")
+    node = tiny_node(pacing="fast")
+    assert node.get_parameter("pacing").value == "fast"
+    result = node.set_parameters([Parameter("pacing", value="slow")])[0]
+    assert not result.successful
+    assert result.reason == "parameter pacing = 'slow' is not allowed; expected one of " \
+                            "fast, realtime, lockstep"
+    assert node.get_parameter("pacing").value == "fast"
+    assert node.set_parameters([Parameter("pacing", value="realtime")])[0].successful
+
+
+def test_an_integer_is_taken_for_a_double_parameter(tiny_node):
+    node = tiny_node(period=3)
+    assert node.get_parameter("period").value == 3.0
+    assert node.get_parameter("period").type_ == Parameter.Type.DOUBLE
+    # what `ros2 param set /tiny period 4` sends, through the parameter service's call
+    result = node.set_parameters_atomically([Parameter("period", value=4)])
+    assert result.successful, result.reason
+    assert node.get_parameter("period").value == 4.0
+    assert not node.set_parameters([Parameter("period", value=40)])[0].successful
+
+
+def test_ros_arguments_name_params_files_and_rules(tmp_path):
+    params = write_params(tmp_path, "/**:\n  ros__parameters: {s: 1}\n"
+                                    "/robot1/gait_node:\n  ros__parameters: {g: {h: 1}}\n")
+    arguments = parse_ros_arguments(["prog", "--ros-args", "--params-file", params, "-p",
+                                     "x:=1", "-r", "__ns:=/n", "--param", "gait_node:y:=2",
+                                     "--", "-p", "not_ros"])
+    assert arguments.params_files == (params,)
+    assert arguments.param_rules == ("x:=1", "gait_node:y:=2")
+    assert arguments.own_parameter_names("gait_node", "/robot1") == {"g.h", "x", "y"}
+    assert arguments.own_parameter_names("recorder_node") == {"x"}
+
+
+def run_recorder(tmp_path, *ros_args: str) -> tuple[int, str]:
+    """Start recorder_node (output in tmp_path) with ``ros_args``; (exit code, output) of a
+    run that ends by itself, or (None, output) of one still running after 10 s."""
+    recorder = NodeProcess("recorder_node", "--ros-args", "-p",
+                           f"output:={tmp_path / 'bag'}", *ros_args)
+    try:
+        code = recorder.wait(timeout=10)
+    except Exception:  # still running: it accepted its parameters
+        code = None
+    output = recorder.output()
+    recorder.stop()
+    return code, output
+
+
+def write_params(tmp_path, text: str):
+    path = tmp_path / "params.yaml"
+    path.write_text(text)
+    return str(path)
+
+
+@pytest.mark.parametrize("text, typo, close", [
+    ("recorder_node:\n  ros__parameters:\n    flush_perod: 0.3\n", "flush_perod",
+     "flush_period"),
+    ("/**:\n  ros__parameters:\n    n_modulez: 3\n", "n_modulez", "n_modules"),
+])
+def test_a_params_file_typo_stops_the_node_with_one_line(tmp_path, text, typo, close):
+    code, output = run_recorder(tmp_path, "--params-file", write_params(tmp_path, text))
+    assert code == 2, output
+    assert output.count("\n") == 1, output
+    assert f"recorder_node: parameter '{typo}' (did you mean '{close}'?) is not a " \
+           "parameter of recorder_node" in output
+    assert not (tmp_path / "bag").exists()
+
+
+def test_a_p_typo_stops_the_node(tmp_path):
+    code, output = run_recorder(tmp_path, "-p", "include_hiden:=true")
+    assert code == 2 and "'include_hiden' (did you mean 'include_hidden'?)" in output
+
+
+def test_a_shared_key_another_node_declares_is_ignored(tmp_path):
+    """``n_modules`` under /** is for the robot's nodes; the recorder, which does not load
+    the robot, starts (and rclpy's own use_sim_time is a parameter of every node)."""
+    params = write_params(tmp_path, "/**:\n  ros__parameters:\n    n_modules: 3\n"
+                                    "    use_sim_time: false\n")
+    code, output = run_recorder(tmp_path, "--params-file", params)
+    assert code is None, output
+    assert "recording to" in output
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--params-file", "/nonexistent.yaml"],
+     "recorder_node: --params-file /nonexistent.yaml: no such readable file"),
+    (["-r", "__ns:=/bad name!"], "recorder_node: Couldn't parse remap rule: "
+                                 "'-r __ns:=/bad name!'"),
+])
+def test_bad_ros_arguments_give_one_line_and_exit_2(tmp_path, args, message):
+    code, output = run_recorder(tmp_path, *args)
+    assert code == 2
+    assert message in output and "Traceback" not in output
+    assert " at /" not in output.splitlines()[-1]
+
+
+def test_ros2_param_set_with_an_integer_over_the_parameter_service():
+    """What ``ros2 param set /tiny period 3`` sends: an INTEGER value to the node's
+    set_parameters service, served by an executor like any node's."""
+    import threading
+
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.executors import SingleThreadedExecutor
+
+    from test_support.ros import wait_until
+
+    context = Context()
+    rclpy.init(context=context)
+    node = Node("tiny", context=context)
+    declare_parameters(node, TINY)
+    client_node = Node("setter", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    executor.add_node(client_node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        client = client_node.create_client(SetParameters, "/tiny/set_parameters")
+        assert client.wait_for_service(timeout_sec=20)
+        request = SetParameters.Request(parameters=[
+            ParameterMsg(name="period", value=ParameterValue(
+                type=ParameterType.PARAMETER_INTEGER, integer_value=3)),
+            ParameterMsg(name="pacing", value=ParameterValue(
+                type=ParameterType.PARAMETER_STRING, string_value="slow"))])
+        future = client.call_async(request)
+        wait_until(future.done, 20, "the set_parameters response")
+        period, pacing = future.result().results
+        assert period.successful, period.reason
+        assert node.get_parameter("period").value == 3.0
+        assert not pacing.successful and "expected one of fast, realtime, lockstep" in \
+            pacing.reason
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        client_node.destroy_node()
+        rclpy.shutdown(context=context)
+        spinner.join(timeout=2.0)
+
+
+@pytest.mark.parametrize("node, args, line", [
+    ("gait_node", ["-p", "perod:=3.0"],
+     "gait_node: parameter 'perod' (did you mean 'period'?) is not a parameter of gait_node"),
+    ("gait_node", ["--params-file", "SECTION:gait_node:n_module: 3"],
+     "gait_node: parameter 'n_module' (did you mean 'n_modules'?)"),
+    ("sim_bridge_node", ["--params-file", "SECTION:sim_bridge_node:rugosty: 0.17"],
+     "sim_bridge_node: parameter 'rugosty' (did you mean 'rugosity'?) is not a parameter "
+     "of sim_bridge_node"),
+    ("gait_node", ["--params-file", "/nonexistent.yaml"],
+     "gait_node: --params-file /nonexistent.yaml: no such readable file"),
+])
+def test_the_stacks_nodes_refuse_typos(tmp_path, node, args, line):
+    """The examples of issue 13 on the real nodes (``SECTION:node:key: value`` stands for a
+    params file with that one key in that node's section)."""
+    if args[1].startswith("SECTION:"):
+        _, section, entry = args[1].split(":", 2)
+        args = [args[0], write_params(tmp_path, f"{section}:\n  ros__parameters:\n    "
+                                                f"{entry}\n")]
+    process = NodeProcess(node, "--ros-args", *args)
+    code = process.wait(timeout=60)
+    output = process.output()
+    process.stop()
+    assert code == 2 and line in output and "Traceback" not in output, output

@@ -1,0 +1,121 @@
+"""`matter-transport sim calibrate` and `sim terrain`: figures, files, errors."""
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from mt_gait.gait import GaitParams
+from mt_robot.model.calibration import load_calibration
+from mt_robot.tools.cli import main as cli
+from mt_robot.contract.description import load_robot
+from mt_sim_bridge.sim.calibrate import calibrate
+from mt_sim_bridge.sim.terrain import Terrain
+from mt_sim_bridge.sim.world import WorldSettings
+
+WALKING = GaitParams(period=1.0, leg_phase_offset=math.pi)
+
+
+@pytest.fixture(scope="module")
+def result():
+    return calibrate(load_robot(3), WALKING, WorldSettings(), command_rate=100.0, periods=1)
+
+
+def free_walking_speed(n_modules: int, params: GaitParams) -> float:
+    """Forward speed over the second period on flat ground, measured here without the
+    calibration code: what v_open must be."""
+    from mt_gait.gait import Gait
+    from mt_sim_bridge.sim.gait_driver import GaitDriver
+    from mt_sim_bridge.sim.terrain import TerrainSpec
+    from mt_sim_bridge.sim.world import World
+    robot = load_robot(n_modules)
+    with World(robot, Terrain.generate(TerrainSpec()), WorldSettings()) as world:
+        driver = GaitDriver(world, Gait(robot, params), 100.0)
+        driver.run(params.period)
+        x0 = world.base_state().position[0]
+        driver.run(params.period)
+        return (world.base_state().position[0] - x0) / params.period
+
+
+def test_thrust_over_one_period_and_consistent_drag(result):
+    assert result.phase.shape == result.thrust.shape == (100,)
+    assert result.phase[0] == 0.0 and result.phase[-1] < 1.0
+    assert result.mean_thrust > 0.1                       # a forward gait pushes forward
+    assert result.thrust.max() > result.mean_thrust > result.thrust.min()
+    assert result.v_open > 0 and 0 < result.gamma < math.inf
+    np.testing.assert_allclose(result.drag_forces, [0.0, result.mean_thrust / 3,
+                                                    2 * result.mean_thrust / 3])
+    assert np.all(np.diff(result.drag_speeds) < 0)         # opposing forces slow it down
+    assert result.v_open == pytest.approx(free_walking_speed(3, WALKING), rel=1e-9)
+
+
+def test_module_thrusts_add_up_to_the_pinned_thrust(result):
+    """The ground's x force on each module's feet: together the force the pin holds, on
+    average (the pin also carries the body's inertia, sample by sample)."""
+    assert result.module_thrust.shape == (3, 100)
+    total = result.module_thrust.sum(axis=0)
+    assert total.mean() == pytest.approx(result.mean_thrust, rel=0.05)
+    assert np.corrcoef(total, result.thrust)[0, 1] > 0.5
+    # the profile is the modules' thrust aligned by their delay: its mean is theirs
+    assert result.module_profile.mean() == pytest.approx(result.module_thrust.mean())
+
+
+def test_calibration_file_is_what_the_transport_model_reads(result, tmp_path):
+    path = tmp_path / "calibration.yaml"
+    result.save(path)
+    profile, gamma, v_open = load_calibration(path)
+    assert (gamma, v_open) == (result.gamma, result.v_open)
+    document = yaml.safe_load(path.read_text())
+    assert document["n_modules"] == 3 and document["period"] == 1.0
+    assert document["gait"]["leg_phase_offset"] == math.pi
+    assert document["mean_thrust"] == pytest.approx(profile.mean, rel=0.05)
+    assert len(document["module_thrust"]["force"]) == 3
+    assert len(document["module_thrust"]["profile"]) == 100
+
+
+def test_cli_calibrate_writes_the_file(tmp_path, capsys):
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump({
+        "/**": {"ros__parameters": {"n_modules": 4}},
+        "gait_node": {"ros__parameters": {"rate_hz": 100.0, "period": 1.0,
+                                          "leg_phase_offset": math.pi}},
+        "sim_bridge_node": {"ros__parameters": {"friction": 0.8}}}))
+    output = tmp_path / "out.yaml"
+    assert cli(["sim", "calibrate", "--params", str(params), "--n-modules", "1",
+                "--periods", "1", "--output", str(output)]) == 0
+    document = yaml.safe_load(output.read_text())
+    assert document["n_modules"] == 1 and document["world"]["friction"] == 0.8
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_cli_errors_name_what_is_wrong(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({"sim_bridge_node": {"ros__parameters": {"pacing": "x"}}}))
+    assert cli(["sim", "calibrate", "--params", str(bad)]) == 2
+    assert "pacing = 'x' is not allowed" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:
+        cli(["sim", "calibrate", "--periods", "0"])
+    assert exit_info.value.code == 2
+    assert "--periods: '0' is not allowed" in capsys.readouterr().err
+    assert cli(["sim", "terrain", "--rugosity", "-1", "--output", str(tmp_path / "t")]) == 2
+    assert "--rugosity -1.0 is not allowed" in capsys.readouterr().err
+
+
+def test_cli_terrain_saves_what_the_bridge_would_build(tmp_path):
+    output = tmp_path / "terrain.json"
+    assert cli(["sim", "terrain", "--rugosity", "0.32", "--seed", "8", "--output",
+                str(output)]) == 0
+    terrain = Terrain.load(output)
+    assert terrain.spec.rugosity == 0.32 and terrain.spec.seed == 8
+    assert terrain == Terrain.generate(terrain.spec)
+
+
+def test_one_module_pushes_alike_whatever_n():
+    """With a fixed phase lag every module makes the same motion, delayed: its thrust over
+    a period (the modules' f_i aligned by their delay) has about the same size and shape for
+    a short and a long robot (docs/sim.md, "Thrust per module")."""
+    short, long = (calibrate(load_robot(n), GaitParams(), WorldSettings(), command_rate=100.0,
+                             periods=1) for n in (4, 8))
+    a, b = short.module_profile, long.module_profile
+    assert b.mean() == pytest.approx(a.mean(), rel=0.3)    # measured: 1.77 and 2.22 N
+    assert np.corrcoef(a, b)[0, 1] > 0.8

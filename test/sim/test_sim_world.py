@@ -1,0 +1,217 @@
+"""The pybullet world: determinism, actuators, passive knees, contacts, friction."""
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from mt_robot.contract.description import load_robot
+from mt_robot.contract.paths import config_file
+from mt_sim_bridge.sim.terrain import SettingError, Terrain, TerrainSpec
+from mt_sim_bridge.sim.world import GRAVITY, World, WorldSettings, contact_hysteresis
+
+FLAT = Terrain.generate(TerrainSpec())
+SMALL_RUGOSE = TerrainSpec(rugosity=0.32, seed=3, extent=(-0.6, 1.0, -0.4, 0.4),
+                           pad=(-0.4, 0.1, -0.2, 0.2))
+
+
+def wave(robot, t):
+    """A travelling body wave with alternating leg lifts (a stand-in gait)."""
+    positions, velocities = [], []
+    for joint in robot.joints:
+        phase = 2 * math.pi * t - joint.module
+        if joint.kind == "yaw":
+            positions.append(0.4 * math.sin(phase))
+            velocities.append(0.4 * 2 * math.pi * math.cos(phase))
+        else:
+            side = 1.0 if "left" in joint.name else -1.0
+            positions.append(0.4 * max(0.0, side * math.cos(phase)))
+            velocities.append(0.0)
+    return positions, velocities
+
+
+def drive(world, seconds, control_steps=2):
+    """Run ``wave`` for ``seconds``, commanding every ``control_steps`` physics steps."""
+    trace = []
+    for _ in range(round(seconds / world.settings.time_step / control_steps)):
+        world.command(*wave(world.robot, world.time))
+        world.step(control_steps)
+        base = world.base_state()
+        trace.append(np.concatenate([base.position, base.orientation, base.linear_velocity,
+                                     world.joint_sample().position]))
+    return np.array(trace)
+
+
+def test_same_inputs_give_the_same_trajectory_bit_for_bit():
+    robot = load_robot(3)
+    terrain = Terrain.generate(SMALL_RUGOSE)
+    with World(robot, terrain) as a, World(robot, terrain) as b:
+        first, second = drive(a, 1.0), drive(b, 1.0)
+    assert first.tobytes() == second.tobytes()
+    with World(robot, Terrain.generate(TerrainSpec(**{**SMALL_RUGOSE.__dict__, "seed": 4}))) \
+            as other:
+        assert not np.array_equal(drive(other, 1.0)[-1], first[-1])
+
+
+def test_standing_robot_carries_its_weight_on_all_feet():
+    robot = load_robot(3)
+    with World(robot, FLAT) as world:
+        world.step(240)
+        contacts = world.contact_sample()
+        base = world.base_state()
+    mass = robot.n_modules * (robot.module.mass + 2 * (robot.leg.mass + robot.leg.foot_mass)) \
+        + (robot.n_modules - 1) * robot.module.bracket_mass
+    assert robot.mass == pytest.approx(mass)
+    assert contacts.in_contact.all()
+    assert contacts.normal_force.sum() == pytest.approx(mass * GRAVITY, rel=0.03)
+    assert base.position[2] == pytest.approx(robot.stance_height, abs=3e-3)
+
+
+def test_a_lifted_leg_leaves_contact_with_hysteresis():
+    robot = load_robot(3)
+    lift = robot.joint_names.index("leg_1_left_lift")
+    settings = WorldSettings(contact_on_force=0.3, contact_off_force=0.1)
+    with World(robot, FLAT, settings) as world:
+        world.step(120)
+        command = np.zeros(len(robot.joints))
+        command[lift] = 0.6
+        world.command(command)
+        world.step(120)
+        lifted = world.contact_sample()
+        world.command(np.zeros(len(robot.joints)))
+        world.step(120)
+        lowered = world.contact_sample()
+    leg = robot.leg_names.index("leg_1_left")
+    assert not lifted.in_contact[leg] and lifted.normal_force[leg] == 0.0
+    assert lifted.in_contact.sum() == len(robot.leg_names) - 1
+    assert lowered.in_contact.all()
+
+
+def test_contact_hysteresis():
+    states, trace = [False], []
+    for force in (0.2, 0.35, 0.2, 0.1, 0.05, 0.2, 0.31):
+        states = contact_hysteresis(states, [force], on=0.3, off=0.1)
+        trace.append(states[0])
+    assert trace == [False, True, True, True, False, False, True]
+
+
+def test_position_tracking_time_constant_is_in_seconds_whatever_the_step():
+    """pybullet's position gain is per step; scaled by the time step the lift follows a
+    step command with the same first-order time constant at 1/240 s and 1/480 s."""
+    robot = load_robot(2)
+    lift = robot.joint_names.index("leg_0_left_lift")
+    reached = []
+    for step in (1 / 240, 1 / 480):
+        settings = WorldSettings(time_step=step, tracking_time_constant=0.05)
+        with World(robot, FLAT, settings) as world:
+            world.step(round(0.5 / step))
+            command = np.zeros(len(robot.joints))
+            command[lift] = 0.5
+            world.command(command)
+            world.step(round(0.05 / step))
+            reached.append(world.joint_sample().position[lift] / 0.5)
+    assert reached[0] == pytest.approx(1 - math.exp(-1), abs=0.08)
+    assert reached[0] == pytest.approx(reached[1], abs=0.05)
+
+
+def test_torque_is_limited_to_the_actuator_model(tmp_path):
+    document = yaml.safe_load(config_file("motors.yaml").read_text())
+    motors = document["/**"]["ros__parameters"]["motors"]
+    leg_motor = yaml.safe_load(config_file("robot.yaml").read_text())[
+        "/**"]["ros__parameters"]["robot"]["actuators"]["leg_motor"]
+    motors[leg_motor]["t_max"] = 0.004   # N*m, less than the leg's weight torque when raised
+    weak = tmp_path / "motors.yaml"
+    weak.write_text(yaml.safe_dump(document))
+    results = {}
+    for name, robot in (("strong", load_robot(2)), ("weak", load_robot(2, motors_path=weak))):
+        lift = robot.joint_names.index("leg_0_left_lift")
+        with World(robot, FLAT) as world:
+            command = np.zeros(len(robot.joints))
+            command[lift] = 1.0
+            world.command(command)
+            world.step(240)
+            sample = world.joint_sample()
+        results[name] = (sample.position[lift], abs(sample.effort[lift]),
+                         robot.joint(robot.joint_names[lift]).effort)
+    assert results["strong"][0] == pytest.approx(1.0, abs=0.02)
+    position, effort, limit = results["weak"]
+    assert position < 0.5
+    assert effort == pytest.approx(limit, rel=1e-6)
+
+
+def test_knees_fold_backward_only():
+    """Pushing the standing robot forward drags its feet back: the knees fold. Pushing it
+    backward presses the feet forward against the hard stop at 0: the knees stay straight."""
+    robot = load_robot(3)
+    folds = {}
+    for direction in (+1.0, -1.0):
+        with World(robot, FLAT, WorldSettings(friction=1.0)) as world:
+            world.step(120)
+            world.set_base_force((direction * 3.0, 0.0, 0.0))
+            world.step(60)
+            folds[direction] = world.knee_positions()
+    assert folds[+1.0].mean() > 0.05
+    assert np.all(folds[-1.0] < 0.02) and np.all(folds[-1.0] > -0.05)
+    assert np.all(folds[+1.0] <= robot.leg.compliance_upper + 0.02)
+
+
+@pytest.mark.parametrize("friction, slides", [(1.0, False), (0.1, True)])
+def test_friction_is_configurable(friction, slides):
+    robot = load_robot(3)
+    mass = robot.n_modules * (robot.module.mass + 2 * (robot.leg.mass + robot.leg.foot_mass))
+    with World(robot, FLAT, WorldSettings(friction=friction)) as world:
+        world.step(120)
+        world.set_base_force((-0.3 * mass * GRAVITY, 0.0, 0.0))
+        world.step(240)
+        x = world.base_state().position[0]
+    assert (x < -0.05) == slides
+
+
+def test_pinned_base_reports_the_holding_force():
+    robot = load_robot(3)
+    with World(robot, FLAT) as world:
+        world.step(120)
+        world.pin_base()
+        world.set_base_force((2.0, 0.0, 0.0))
+        world.step(60)
+        x_after = world.base_state().position[0]
+        force = world.holding_force()
+    assert abs(x_after) < 1e-3
+    assert force[0] == pytest.approx(-2.0, abs=0.2)
+
+
+def test_commands_are_clamped_and_checked():
+    robot = load_robot(2)
+    with World(robot, FLAT) as world:
+        with pytest.raises(ValueError, match="finite"):
+            world.command([math.nan] * len(robot.joints))
+        with pytest.raises(ValueError):
+            world.command([0.0] * (len(robot.joints) + 1))
+        world.command([5.0] * len(robot.joints))
+        world.step(480)
+        positions = world.joint_sample().position
+    uppers = np.array([joint.upper for joint in robot.joints])
+    assert np.all(positions <= uppers + 0.02)
+
+
+@pytest.mark.parametrize("field, value", [("time_step", 0.0), ("friction", -1.0),
+                                          ("tracking_time_constant", 0.001),
+                                          ("contact_on_force", 0.05)])
+def test_invalid_settings_name_the_field(field, value):
+    with pytest.raises(SettingError) as info:
+        World(load_robot(1), FLAT, WorldSettings(**{field: value}))
+    assert info.value.name == field
+
+
+def test_a_robot_off_the_blocks_lands_on_the_floor():
+    """Beyond the terrain's edge there is a floor 5 cm below the lowest block top: a robot
+    standing over the edge comes to rest on it instead of falling forever."""
+    robot = load_robot(3)
+    tiny = Terrain.generate(TerrainSpec(rugosity=0.0, extent=(-0.05, 0.05, -0.05, 0.05),
+                                        pad=(-0.05, 0.05, -0.05, 0.05)))
+    with World(robot, tiny) as world:
+        assert world.floor_height == pytest.approx(-0.05)
+        world.step(480)
+        base = world.base_state()
+    assert base.position[2] > world.floor_height
+    assert np.linalg.norm(base.linear_velocity) < 0.01

@@ -1,0 +1,346 @@
+"""matter-transport bringup: separate processes from one params file, signals, exit codes."""
+import os
+import re
+import signal
+from pathlib import Path
+
+import pytest
+import yaml
+from sensor_msgs.msg import JointState
+
+from mt_robot.tools import cli
+from mt_robot.tools.bringup import (OVERRIDES_FILE, Supervisor, check_params_file, plan_launches,
+                              prepare_log_dir, trial_duration)
+from mt_robot.contract.description import load_robot
+from mt_robot.contract.paramfile import ConfigError
+from mt_robot.contract.paths import config_file
+from test_support.processes import NodeProcess
+from test_support.ros import wait_until
+
+
+def started_pids(output):
+    return {name: int(pid) for name, pid in re.findall(r"started (\w+) \(pid (\d+)\)", output)}
+
+
+def alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_bringup_runs_the_gait_and_stops_cleanly(ros_node, tmp_path, sig):
+    commands = ros_node.collect("joint_commands", JointState)
+    bringup = NodeProcess("matter-transport", "bringup", "--n-modules", "3",
+                          "--log-dir", str(tmp_path))
+    wait_until(lambda: len(commands) > 10, 60, "joint_commands from the brought-up gait")
+    assert list(commands[-1][1].name) == load_robot(3).joint_names
+    pids = started_pids(bringup.output())
+    assert set(pids) == {"gait_node"}
+    assert bringup.stop(sig, timeout=30) == 0, bringup.output()
+    assert not any(alive(pid) for pid in pids.values())
+    assert f"logs in {tmp_path}" in bringup.output()
+    assert "gait started" in (tmp_path / "gait_node.log").read_text()
+
+
+def test_a_failing_node_fails_the_bringup(tmp_path):
+    params = yaml.safe_load(config_file("matter_transport.yaml").read_text())
+    params["gait_node"]["ros__parameters"]["period"] = -1.0
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(params))
+    bringup = NodeProcess("matter-transport", "bringup", "--params", str(path),
+                          "--log-dir", str(tmp_path / "logs"))
+    assert bringup.wait(timeout=60) == 2
+    output = bringup.output()
+    assert "gait_node exited with code 2" in output
+    assert f"gait_node failed with code 2; see {tmp_path}/logs/gait_node.log" in output
+    assert "parameter period = -1.0 is not allowed" in output
+    bringup.stop()
+
+
+def test_launch_plan_for_a_recorded_simulated_trial(tmp_path):
+    params = config_file("matter_transport.yaml")
+    launches = plan_launches(params, sim=True, record=tmp_path / "bag", periods=20,
+                             n_modules=8, namespace="robot1")
+    assert [launch.name for launch in launches] == ["recorder_node", "sim_bridge_node",
+                                                    "gait_node"]
+    for launch in launches:
+        args = launch.ros_args
+        assert args[:3] == ["--ros-args", "--params-file", str(params)]
+        assert "__ns:=/robot1" in args
+        assert launch.overrides["use_sim_time"] is True
+    # only the nodes that load the robot get n_modules (the recorder would refuse it)
+    assert [launch.overrides.get("n_modules") for launch in launches] == [None, 8, 8]
+    assert launches[0].overrides["output"] == str(tmp_path / "bag")
+    assert launches[1].overrides["max_sim_time"] == trial_duration(params, 20)
+    assert trial_duration(params, 20) == pytest.approx(1.0 + 20 * 2.0)
+
+
+def test_bringup_settings_go_last_keyed_by_full_node_name(tmp_path):
+    launches = plan_launches(config_file("matter_transport.yaml"), sim=True, record=None,
+                             periods=3, n_modules=4, namespace="robot1")
+    params = config_file("matter_transport.yaml")
+    prepare_log_dir(tmp_path / "logs", launches, "robot1", params)
+    path = tmp_path / "logs" / OVERRIDES_FILE
+    document = yaml.safe_load(path.read_text())
+    # the user's own gait_node section, then bringup's values (which win)
+    own = yaml.safe_load(params.read_text())["gait_node"]["ros__parameters"]
+    assert document["/robot1/gait_node"]["ros__parameters"] == {**own, "use_sim_time": True,
+                                                                "n_modules": 4}
+    assert document["/robot1/sim_bridge_node"]["ros__parameters"]["max_sim_time"] == 7.0
+    assert document["/robot1/sim_bridge_node"]["ros__parameters"]["rugosity"] == 0.17
+    for launch in launches:
+        assert launch.ros_args[-2:] == ["--params-file", str(path)]
+
+
+def test_bringup_settings_win_over_the_users_node_section(tmp_path):
+    """A max_sim_time in the user's sim_bridge_node section used to beat --periods' -p."""
+    params = yaml.safe_load(config_file("matter_transport.yaml").read_text())
+    params["sim_bridge_node"]["ros__parameters"]["max_sim_time"] = 1000.0
+    path = tmp_path / "long.yaml"
+    path.write_text(yaml.safe_dump(params))
+    bringup = NodeProcess("matter-transport", "bringup", "--sim", "--params", str(path),
+                          "--periods", "1", "--n-modules", "2", "--log-dir",
+                          str(tmp_path / "logs"))
+    assert bringup.wait(timeout=90) == 0, bringup.output()
+    assert "sim_bridge_node exited with code 0" in bringup.output()
+    bringup.stop()
+
+
+def write_params(tmp_path, edit) -> str:
+    params = yaml.safe_load(config_file("matter_transport.yaml").read_text())
+    edit(params)
+    path = tmp_path / "edited.yaml"
+    path.write_text(yaml.safe_dump(params))
+    return str(path)
+
+
+def bringup_fails(capsys, *args: str) -> str:
+    """Run bringup in this process where it must refuse ``args`` before starting any node;
+    return its one line on stderr."""
+    assert cli.main(["bringup", *args]) == 2
+    captured = capsys.readouterr()
+    assert "started" not in captured.out
+    lines = captured.err.splitlines()
+    assert len(lines) == 1, captured.err
+    return lines[0]
+
+
+def _section(node, **values):
+    return lambda params: params.setdefault(node, {"ros__parameters": {}})[
+        "ros__parameters"].update(values)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (_section("sim_bridge_node", rugosty=0.17),
+     "parameter 'rugosty' (did you mean 'rugosity'?) is not a parameter of sim_bridge_node"),
+    (_section("gait_node", perod=3.0), "'perod' (did you mean 'period'?)"),
+    (_section("/**", n_module=3), "'n_module' (did you mean 'n_modules'?) is not a "
+                                  "parameter of sim_bridge_node or gait_node"),
+    (_section("/**", kp=3.0), "'kp' is not a parameter of sim_bridge_node or gait_node"),
+    (_section("gait_nod", period=3.0), "section 'gait_nod' is for no node of the stack "
+                                       "(recorder_node, sim_bridge_node, can_driver_node, "
+                                       "gait_node); did you mean 'gait_node'?"),
+])
+def test_params_file_typos_are_refused_before_anything_starts(tmp_path, capsys, edit,
+                                                              message):
+    line = bringup_fails(capsys, "--sim", "--params", write_params(tmp_path, edit),
+                         "--log-dir", str(tmp_path / "logs"))
+    assert line.startswith("bringup: ") and message in line
+
+
+def test_a_key_another_started_node_declares_is_fine_under_shared(tmp_path):
+    path = write_params(tmp_path, _section("/**", rugosity=0.1))
+    check_params_file(Path(path), ["sim_bridge_node", "gait_node"])
+    with pytest.raises(ConfigError, match="'rugosity' is not a parameter of gait_node"):
+        check_params_file(Path(path), ["gait_node"])
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--sim", "--periods", "1000000000"], "bringup: --periods 1000000000 is not allowed: "
+     "1000000000 periods of 2.0 s after a 1.0 s ramp make 2e+09 s of sim time; expected at "
+     "most 499999 periods (1e+06 s)"),
+    (["--namespace", "bad name!"], "bringup: --namespace 'bad name!' is not allowed: "),
+    (["--log-dir", "/proc/x"], "bringup: --log-dir /proc/x is not allowed: "),
+])
+def test_bad_settings_give_one_line_and_exit_2(capsys, args, message):
+    assert bringup_fails(capsys, *args).startswith(message)
+
+
+def test_too_many_modules_are_refused_by_the_parser(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["bringup", "--n-modules", "17"])
+    assert exit_info.value.code == 2
+    assert "argument --n-modules: '17' is not allowed; expected an integer from 1 to 16" in \
+        capsys.readouterr().err
+
+
+def test_an_unwritable_bag_folder_stops_the_recorder_with_its_line(tmp_path):
+    bringup = NodeProcess("matter-transport", "bringup", "--record", "/proc/x/bag",
+                          "--log-dir", str(tmp_path))
+    assert bringup.wait(timeout=60) == 2
+    output = bringup.output()
+    assert "recorder_node: parameter output = '/proc/x/bag' is not allowed: cannot create " \
+           "the bag there" in output and "Traceback" not in output
+    bringup.stop()
+
+
+class _Ended:
+    def __init__(self, code):
+        self.returncode = code
+
+
+def test_nodes_stopped_by_bringup_are_not_failures(tmp_path, capsys):
+    """gait_node refused its configuration (2); the bridge, stopped by our SIGINT before it
+    had set up its handler, ended with -2: only the gait_node failed."""
+    supervisor = Supervisor([], tmp_path)
+    supervisor.processes = [("sim_bridge_node", _Ended(-2)), ("gait_node", _Ended(2))]
+    assert supervisor._report(("gait_node", 2), {"gait_node": 2, "sim_bridge_node": -2}) == 2
+    err = capsys.readouterr().err
+    assert "gait_node failed with code 2" in err and "sim_bridge_node" not in err
+    assert supervisor._report(("gait_node", 1), {"gait_node": 1, "sim_bridge_node": -9}) == 1
+
+
+def test_hardware_plan_starts_the_driver_before_the_gait():
+    launches = plan_launches(config_file("matter_transport.yaml"), sim=False, can=True,
+                             record=None, periods=None, n_modules=None, namespace="")
+    assert [launch.name for launch in launches] == ["can_driver_node", "gait_node"]
+    assert launches[0].overrides == {"autostart": True}
+    assert launches[1].overrides == {}
+    with pytest.raises(ConfigError, match="--sim and --can exclude each other"):
+        plan_launches(config_file("matter_transport.yaml"), sim=True, can=True, record=None,
+                      periods=None, n_modules=None, namespace="")
+
+
+def test_periods_need_the_simulator():
+    with pytest.raises(ConfigError, match="--periods needs --sim"):
+        plan_launches(config_file("matter_transport.yaml"), sim=False, record=None,
+                      periods=5, n_modules=None, namespace="")
+
+
+def test_bad_cli_values_are_rejected():
+    process = NodeProcess("matter-transport", "bringup", "--periods", "0")
+    assert process.wait(timeout=30) == 2
+    assert "argument --periods: '0' is not allowed; expected an integer >= 1" in \
+        process.output()
+    process.stop()
+
+
+@pytest.mark.parametrize("started", [["sim_bridge_node", "gait_node"],
+                                     ["can_driver_node", "gait_node"],
+                                     ["recorder_node", "sim_bridge_node", "gait_node"]])
+def test_the_stacks_own_params_file_passes_the_check(started):
+    check_params_file(config_file("matter_transport.yaml"), started)
+
+
+ROBOTS = {"r1": 3, "r2": 4}   # namespace -> N: the other robot's commands would not fit
+
+
+# every node's own topics, outside any namespace
+GLOBAL_TOPICS = {"/clock", "/rosout", "/parameter_events"}
+
+
+def robot_topics(node, name: str, namespace: str) -> dict[str, set[str]]:
+    """The topics node ``namespace/name`` publishes and subscribes to, once it has any
+    of its own (waits for discovery)."""
+    from rclpy._rclpy_pybind11 import NodeNameNonExistentError
+    def topics() -> dict[str, set[str]]:
+        return {"publishes": {t for t, _ in node.get_publisher_names_and_types_by_node(
+                    name, namespace)} - GLOBAL_TOPICS,
+                "subscribes": {t for t, _ in node.get_subscriber_names_and_types_by_node(
+                    name, namespace)} - GLOBAL_TOPICS}
+
+    def discovered() -> bool:
+        try:
+            return bool(topics()["publishes"])
+        except NodeNameNonExistentError:   # not discovered yet
+            return False
+    wait_until(discovered, 30, f"the topics of {namespace}/{name}")
+    return topics()
+
+
+@pytest.fixture(scope="module")
+def two_robots(tmp_path_factory):
+    """``bringup --sim --namespace r1`` and ``--namespace r2`` at once, lock-step trials of
+    four gait periods, watched by an observer; what it saw, each bringup's exit code and
+    the nodes' logs."""
+    import json
+    from nav_msgs.msg import Odometry
+    from std_msgs.msg import String
+    from test_support.ros import LATCHED, SpinningNode
+    observer = SpinningNode("two_robots_observer")
+    seen = {ns: {"odom": observer.collect(f"/{ns}/odom", Odometry, 1000),
+                 "commands": observer.collect(f"/{ns}/joint_commands", JointState, 1000),
+                 "settings": observer.collect(f"/{ns}/sim_settings", String, LATCHED),
+                 "summary": observer.collect(f"/{ns}/trial_summary", String, LATCHED)}
+            for ns in ROBOTS}
+    logs = {ns: tmp_path_factory.mktemp(ns) for ns in ROBOTS}
+    # realtime pacing: a 9 s trial lasts 9 s of wall time, long enough for the observer to
+    # discover both robots (a lock-step trial can be over in one second)
+    document = yaml.safe_load(config_file("matter_transport.yaml").read_text())
+    document["sim_bridge_node"]["ros__parameters"]["pacing"] = "realtime"
+    params = tmp_path_factory.mktemp("params") / "realtime.yaml"
+    params.write_text(yaml.safe_dump(document))
+    bringups = {ns: NodeProcess("matter-transport", "bringup", "--sim", "--namespace", ns,
+                                "--params", str(params), "--n-modules", str(n),
+                                "--periods", "4", "--quiet", "--log-dir", str(logs[ns]))
+                for ns, n in ROBOTS.items()}
+    try:
+        wait_until(lambda: all(seen[ns]["odom"] for ns in ROBOTS), 60, "odom of both robots")
+        graph = {(ns, node): robot_topics(observer.node, node, f"/{ns}")
+                 for ns in ROBOTS for node in ("sim_bridge_node", "gait_node")}
+        codes = {ns: bringup.wait(timeout=120) for ns, bringup in bringups.items()}
+        wait_until(lambda: all(s["summary"] and json.loads(s["summary"][-1][1].data)["outcome"]
+                               != "running" for s in seen.values()), 10, "both trial summaries")
+    finally:
+        outputs = {ns: bringup.output() for ns, bringup in bringups.items()}
+        for bringup in bringups.values():
+            bringup.stop()
+        observer.close()
+    return {"seen": seen, "graph": graph, "codes": codes, "outputs": outputs,
+            "summaries": {ns: json.loads(s["summary"][-1][1].data) for ns, s in seen.items()},
+            "settings": {ns: json.loads(s["settings"][-1][1].data) for ns, s in seen.items()},
+            "gait_logs": {ns: (logs[ns] / "gait_node.log").read_text() for ns in ROBOTS}}
+
+
+def test_two_namespaced_robots_run_their_trials_without_cross_talk(two_robots):
+    """Both lock-step trials end, every topic of a robot's nodes is under its namespace
+    (but ``/clock``, ``/rosout``, ``/parameter_events``), each bridge took its own gait_node's commands only (the other
+    robot's, of another N, would be rejected and counted) and each robot moved."""
+    for ns, n in ROBOTS.items():
+        assert two_robots["codes"][ns] == 0, two_robots["outputs"][ns]
+        summary = two_robots["summaries"][ns]
+        assert summary["outcome"] == "completed" and summary["rejected_commands"] == 0, summary
+        commands = two_robots["seen"][ns]["commands"]
+        assert commands and {len(m.name) for _, m in commands} == {4 * n - 2}
+        # odom is relative to the start: its last pose is where the trial ended
+        last = two_robots["seen"][ns]["odom"][-1][1].pose.pose.position
+        assert last.x > 0.05 and last.x == pytest.approx(summary["distance"], abs=0.01)
+    for (ns, node), topics in two_robots["graph"].items():
+        every = topics["publishes"] | topics["subscribes"]
+        assert all(topic.startswith(f"/{ns}/") for topic in every), (ns, node, topics)
+    bridge, gait = (two_robots["graph"]["r2", node] for node in ("sim_bridge_node",
+                                                                "gait_node"))
+    assert {"/r2/joint_commands", "/r2/gait_parameters"} <= bridge["subscribes"]
+    assert {"/r2/joint_states", "/r2/odom", "/r2/trial_summary"} <= bridge["publishes"]
+    assert {"/r2/joint_commands", "/r2/gait_parameters"} <= gait["publishes"]
+
+
+def test_two_namespaced_robots_each_keep_their_own_clock(two_robots):
+    """bringup remaps /clock to <namespace>/clock for a simulated robot's nodes: with both
+    bridges on the one /clock each gait_node took the other's sim time for a restarted
+    simulator and restarted its gait 88 to 125 times in a 9 s trial (0.14-0.37 m walked)."""
+    for ns in ROBOTS:
+        assert "clock jumped back" not in two_robots["gait_logs"][ns]
+        # realtime pacing (the fixture) walked 0.57 to 0.8 m here; on one shared /clock 0.14-0.37
+        assert two_robots["summaries"][ns]["distance"] > 0.45
+
+
+def test_the_params_file_applies_to_namespaced_robots(two_robots):
+    """The file's `sim_bridge_node:` section (R_g = 0.17) reaches /r1/sim_bridge_node too:
+    bringup carries it under the namespaced name (it ran R_g = 0 before)."""
+    for ns in ROBOTS:
+        assert two_robots["settings"][ns]["terrain"]["rugosity"] == 0.17
+        assert two_robots["settings"][ns]["pacing"] == "realtime"
