@@ -20,7 +20,6 @@ import rclpy
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -28,9 +27,10 @@ from std_srvs.srv import Trigger
 from mt_gait.feedback import (HOLDING, STATE_NAMES, TIMED_OUT, ContactSource,
                                FeedbackSettings, GaitFeedback, LatestContacts,
                                body_pitch_limit, check_feedback_settings)
-from mt_gait.gait import GaitParams, GaitRunner, check_gait_params
+from mt_gait.gait import TWO_PI, GaitParams, GaitRunner, check_gait_params
 from mt_robot.ros.wire import JointStateFrames
 from mt_robot.ros.clock_ticker import ClockTicker
+from mt_robot.ros.qos import LATCHED
 from mt_robot.contract.description import load_robot
 from mt_robot.ros.node_support import (ParamSpec, StartupError, declare_parameters,
                                    robot_parameters, run_node)
@@ -38,7 +38,6 @@ from mt_robot.ros.node_support import (ParamSpec, StartupError, declare_paramete
 NODE_NAME = "gait_node"
 DEFAULTS = GaitParams()
 FEEDBACK = FeedbackSettings()
-TWO_PI = 6.283185307179586
 
 #: Every parameter of gait_node; the gait's own are the fields of GaitParams.
 PARAMETERS = (
@@ -90,8 +89,6 @@ PARAMETERS = (
 )
 GAIT_FIELDS = tuple(f.name for f in fields(GaitParams))
 FEEDBACK_FIELDS = tuple(f.name for f in fields(FeedbackSettings))
-LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                     reliability=ReliabilityPolicy.RELIABLE)
 
 
 class GaitNode(Node):

@@ -28,7 +28,7 @@ import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
 from mt_robot.analysis.bacs import Bac
-from mt_robot.bag.qos import QosProfile
+from mt_robot.bag.qos import LATCHED, VOLATILE
 from mt_robot.bag.topic import installed_topic
 from mt_robot.bag.writer import BagWriter
 from mt_robot.contract.description import load_robot
@@ -36,8 +36,6 @@ from mt_robot.contract.description import load_robot
 MS = 1_000_000
 STANCE_EFFORT = 0.2   # N*m, far above the default threshold (~0.03 N*m for robot.yaml)
 SWING_EFFORT = 0.005  # N*m
-LATCHED = (QosProfile(durability="transient_local"),)
-VOLATILE = (QosProfile(),)
 
 
 @dataclass(frozen=True)
@@ -194,7 +192,7 @@ def write_synthetic_bag(directory: str | Path, run: SyntheticRun) -> Path:
         return serialize(types["std_msgs/msg/String"](data=text), "std_msgs/msg/String")
 
     with BagWriter(directory) as writer:
-        def channel(name, type_name, qos=VOLATILE):
+        def channel(name, type_name, qos=(VOLATILE,)):
             return writer.add_topic(installed_topic(name, type_name, qos))
 
         gait = {"period": run.period / 1e9, "duty_factor": run.bac / run.period,
@@ -203,9 +201,9 @@ def write_synthetic_bag(directory: str | Path, run: SyntheticRun) -> Path:
                 "joint_names": joints, "leg_names": legs}
         if run.v_open_in_bag:
             gait["v_open"] = run.v_open
-        writer.write(channel("/robot_description", "std_msgs/msg/String", LATCHED),
+        writer.write(channel("/robot_description", "std_msgs/msg/String", (LATCHED,)),
                      string(robot.to_urdf()), 0)
-        writer.write(channel("/gait_parameters", "std_msgs/msg/String", LATCHED),
+        writer.write(channel("/gait_parameters", "std_msgs/msg/String", (LATCHED,)),
                      string(json.dumps(gait)), 0)
         intended_ch = channel("/contacts/intended", "sensor_msgs/msg/JointState")
         measured_ch = channel("/contacts/measured", "sensor_msgs/msg/JointState")

@@ -77,6 +77,12 @@ class QosProfile:
                    bool(data["avoid_ros_namespace_conventions"]))
 
 
+#: What a latched publisher of the stack offers (``mt_robot.ros.qos.LATCHED``), as recorded.
+LATCHED = QosProfile(durability="transient_local")
+#: What a publisher with rclpy's default profile offers, as recorded.
+VOLATILE = QosProfile()
+
+
 def profiles_to_list(profiles: list[QosProfile]) -> list[dict[str, Any]]:
     """The profiles as the YAML sequence of ``metadata.yaml``."""
     return [profile.to_dict() for profile in profiles]

@@ -62,7 +62,7 @@ from mt_gait.feedback import (STATE_NAMES, ContactSource, FeedbackSettings, Gait
                                check_feedback_settings)
 from mt_gait.gait import GaitParams, GaitRunner, check_gait_params
 from mt_robot.analysis.run import RunData
-from mt_robot.bag.qos import QosProfile
+from mt_robot.bag.qos import LATCHED, VOLATILE
 from mt_robot.bag.topic import installed_topic
 from mt_robot.bag.writer import BagWriter
 from mt_robot.contract.description import RobotDescription, load_robot
@@ -78,8 +78,6 @@ from mt_sim_bridge.sim.state_frames import StateFrames, settings_document
 from mt_sim_bridge.sim.trial import TrialSummary
 
 GAIT_NODE, BRIDGE = "gait_node", "sim_bridge_node"
-VOLATILE = QosProfile()
-LATCHED = QosProfile(durability="transient_local")
 #: topic -> (type, publishing nodes, offered QoS): what the recorder sees of the stack.
 TOPICS = {
     "/robot_description": ("std_msgs/msg/String", (GAIT_NODE, BRIDGE), LATCHED),

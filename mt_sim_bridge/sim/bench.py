@@ -132,14 +132,12 @@ def bridge_rate(n: int, rugosity: float, sim_time: float,
     over the CPU time from the first command) x 240."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
+    from mt_robot.ros.qos import LATCHED
     from mt_robot.tools.bringup import node_command, stop_process
-    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                         reliability=ReliabilityPolicy.RELIABLE)
     node = rclpy.create_node(f"bench_sim_observer_{next(_RUN)}")
     settings: list = []
-    node.create_subscription(String, "sim_settings", settings.append, latched)
+    node.create_subscription(String, "sim_settings", settings.append, LATCHED)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)

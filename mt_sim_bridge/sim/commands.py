@@ -24,7 +24,7 @@ class BadCommand(ValueError):
 
 
 @dataclass(frozen=True)
-class Command:
+class JointTargets:
     """The command in force: positions and velocities (description order) and the stamp
     (sim time, ns) of the message that last changed it (-1 before any message)."""
 
@@ -46,7 +46,7 @@ class CommandFilter:
         self.joint_names = list(joint_names)
         self._index = {name: k for k, name in enumerate(self.joint_names)}
         n = len(self.joint_names)
-        self.command = Command(np.zeros(n), np.zeros(n), -1)
+        self.command = JointTargets(np.zeros(n), np.zeros(n), -1)
         self.rejected = 0
         self._reader = JointStateReader()
         # The last name list that passed its checks and its indices: a commander sends the
@@ -55,7 +55,7 @@ class CommandFilter:
         self._indices = np.zeros(0, dtype=int)
 
     def accept(self, names: Sequence[str], positions: Sequence[float],
-               velocities: Sequence[float], stamp_ns: int) -> Command:
+               velocities: Sequence[float], stamp_ns: int) -> JointTargets:
         """Merge a message into the command in force and return it; raise
         :class:`BadCommand` (and count it) if the message is invalid."""
         try:
@@ -67,10 +67,10 @@ class CommandFilter:
         new_velocities = self.command.velocities.copy()
         new_positions[indices] = pos
         new_velocities[indices] = vel
-        self.command = Command(new_positions, new_velocities, int(stamp_ns))
+        self.command = JointTargets(new_positions, new_velocities, int(stamp_ns))
         return self.command
 
-    def accept_serialized(self, data: bytes) -> Command:
+    def accept_serialized(self, data: bytes) -> JointTargets:
         """:meth:`accept` for a serialized (CDR) JointState; a malformed one is a
         :class:`BadCommand` too."""
         try:

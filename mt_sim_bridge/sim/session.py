@@ -9,7 +9,7 @@ running through a reset (every node's clock stays monotonic).
 from __future__ import annotations
 
 from mt_robot.contract.description import RobotDescription
-from mt_sim_bridge.sim.commands import Command, LockstepSchedule
+from mt_sim_bridge.sim.commands import JointTargets, LockstepSchedule
 from mt_sim_bridge.sim.config import SimConfig
 from mt_sim_bridge.sim.outcome import OutcomeMonitor
 from mt_sim_bridge.sim.terrain import Terrain
@@ -32,7 +32,7 @@ class SimSession:
         self._schedule = LockstepSchedule(config.command_rate)
         self._steps_per_control = config.steps_per_control
         self._controls_per_publish = config.controls_per_publish
-        self._applied: Command | None = None
+        self._applied: JointTargets | None = None
         self.world: World | None = None
         self.config = config
         self.reset(config, terrain)
@@ -72,7 +72,7 @@ class SimSession:
         previous = self._ns(self.steps - self._steps_per_control)
         return self._schedule.due(previous, self.time_ns)
 
-    def must_wait(self, command: Command) -> bool:
+    def must_wait(self, command: JointTargets) -> bool:
         """True if the step must wait for a newer command than ``command``: lock-step at
         every tick that falls due, the other modes (with ``wait_for_commander``) only until
         the first command arrives."""
@@ -80,11 +80,11 @@ class SimSession:
                                                      and command.stamp_ns < 0)
         return waits and self.command_due() and not self.is_current(command)
 
-    def is_current(self, command: Command) -> bool:
+    def is_current(self, command: JointTargets) -> bool:
         """True if ``command`` is stamped for the current time or later."""
         return command.stamp_ns >= self.time_ns
 
-    def advance(self, command: Command) -> bool:
+    def advance(self, command: JointTargets) -> bool:
         """Apply ``command`` (if it changed) and advance one control step; True when the
         measured state is due for publication."""
         if command is not self._applied:

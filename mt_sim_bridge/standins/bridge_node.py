@@ -36,7 +36,6 @@ from rclpy.duration import Duration  # noqa: E402
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter as RclpyParameter  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
@@ -47,13 +46,12 @@ from mt_robot.ros.direct_take import MessageWaiter, TakenByOwner, no_callback, t
 from mt_robot.ros.node_support import (ParamSpec, StartupError, declare_parameters,  # noqa: E402
                                    init_ros, refuse_unknown_parameters, robot_parameters)
 from mt_robot.contract.paramfile import ConfigError  # noqa: E402
+from mt_robot.ros.qos import LATCHED  # noqa: E402
 from mt_sim_bridge.sim.commands import BadCommand, CommandFilter, Throttle  # noqa: E402
 from mt_sim_bridge.sim.config import NODE_NAME, SETTINGS, config_from_values  # noqa: E402
 from mt_sim_bridge.sim.session import SimSession  # noqa: E402
 from mt_sim_bridge.sim.state_frames import StateFrames, settings_document  # noqa: E402
 
-LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                     reliability=ReliabilityPolicy.RELIABLE)
 #: Wall seconds between re-publications of /clock while the clock stands still (paused,
 #: or lock-step waiting), so a node that joins late still learns the time.
 CLOCK_REPEAT = 0.05

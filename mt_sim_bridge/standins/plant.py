@@ -17,7 +17,7 @@ from mt_robot.can.protocol import Command
 from mt_robot.contract.motors import MotorModel
 
 
-class JointSample(NamedTuple):
+class MotorSample(NamedTuple):
     """The state of one joint: position (rad), velocity (rad/s), motor torque (N*m)."""
 
     position: float
@@ -32,7 +32,7 @@ class Plant(Protocol):
         """Apply ``command`` to the motor of joint ``name`` from time ``now`` (monotonic
         seconds) on; None means no torque (rest mode, or the motor's CAN timeout)."""
 
-    def sample(self, name: str, now: float) -> JointSample:
+    def sample(self, name: str, now: float) -> MotorSample:
         """The state of joint ``name`` at time ``now``."""
 
 
@@ -83,9 +83,9 @@ class ServoPlant:
         axis.torque = 0.0 if command is None else \
             mit_torque(command, axis.position, axis.velocity, axis.t_max)
 
-    def sample(self, name: str, now: float) -> JointSample:
+    def sample(self, name: str, now: float) -> MotorSample:
         axis = self._advance(name, now)
-        return JointSample(axis.position, axis.velocity, axis.torque)
+        return MotorSample(axis.position, axis.velocity, axis.torque)
 
     def _advance(self, name: str, now: float) -> _Axis:
         axis = self._axes[name]

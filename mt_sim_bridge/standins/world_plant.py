@@ -18,7 +18,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-from mt_sim_bridge.standins.plant import JointSample
+from mt_sim_bridge.standins.plant import MotorSample
 from mt_robot.can.protocol import Command
 from mt_robot.contract.description import RobotDescription
 from mt_sim_bridge.sim.config import read_params_file
@@ -43,7 +43,7 @@ class WorldPlant:
         self._law = ServoLaw.limp(len(self._index))
         self._law_changed = False
         self._origin: float | None = None  # emulator time at world time 0
-        self._sample: tuple[int, JointSample] | None = None  # (step_count, world sample)
+        self._sample: tuple[int, MotorSample] | None = None  # (step_count, world sample)
         self._lock = threading.Lock()
         world.servo(self._law)
 
@@ -72,12 +72,12 @@ class WorldPlant:
                 array[k] = value
             self._law_changed = True   # handed to the world at its next step
 
-    def sample(self, name: str, now: float) -> JointSample:
+    def sample(self, name: str, now: float) -> MotorSample:
         with self._lock:
             self._advance(now)
             state = self._world_sample()[1]
             k = self._index[name]
-            return JointSample(float(state.position[k]), float(state.velocity[k]),
+            return MotorSample(float(state.position[k]), float(state.velocity[k]),
                                float(state.effort[k]))
 
     def _world_sample(self):

@@ -6,7 +6,7 @@ import pytest
 
 from mt_gait.gait import Gait, GaitParams
 from mt_robot.contract.description import load_robot
-from mt_sim_bridge.sim.commands import Command
+from mt_sim_bridge.sim.commands import JointTargets
 from mt_sim_bridge.sim.config import config_from_values, defaults
 from mt_sim_bridge.sim.session import SimSession
 from mt_sim_bridge.sim.terrain import Terrain, TerrainSpec
@@ -26,7 +26,7 @@ def walk(sim, gait, seconds):
     n = len(sim.robot.joints)
     while sim.time < seconds and not sim.finished():
         sample = gait.sample(sim.time)
-        sim.advance(Command(sample.positions, sample.velocities, sim.time_ns))
+        sim.advance(JointTargets(sample.positions, sample.velocities, sim.time_ns))
     assert len(sample.positions) == n
 
 

@@ -7,7 +7,7 @@ import pytest
 
 from mt_robot.can.bus import ERR_BUS_OFF, ERR_RESTARTED
 from mt_sim_bridge.standins.emulator import GARBAGE_IDS, ActuatorEmulator, EmulatedActuator
-from mt_sim_bridge.standins.plant import JointSample, ServoPlant, mit_torque
+from mt_sim_bridge.standins.plant import MotorSample, ServoPlant, mit_torque
 from mt_robot.can.protocol import Command, Feedback, MalformedFrame, MitCodec
 from mt_robot.contract.motors import load_motor_table
 
@@ -203,7 +203,7 @@ def test_garbage(bench):
     assert all(msg.arbitration_id in GARBAGE_IDS and len(msg.data) <= 8 for msg in frames)
 
 
-def as_replied(motor_id: int, sample: JointSample) -> Feedback:
+def as_replied(motor_id: int, sample: MotorSample) -> Feedback:
     """What the master decodes from an 8-byte reply reporting ``sample``."""
     feedback = Feedback(motor_id, *sample, 30.0, 0)
     return CODEC.decode(can.Message(arbitration_id=0, is_extended_id=False,
@@ -226,7 +226,7 @@ class EchoPlant:
     def sample(self, name, now):
         command = self.last.get(name)
         position = 0.0 if command is None else command.position
-        return JointSample(position + 0.01 * (name == "b"), 0.1 * (now - 50.0),
+        return MotorSample(position + 0.01 * (name == "b"), 0.1 * (now - 50.0),
                            0.0 if command is None else command.kp / 10.0)
 
 
@@ -245,7 +245,7 @@ def test_external_plant_gets_commands_and_supplies_replies():
         assert (name, now) == ("b", 50.5)
         sent = CODEC.command(2, Command(0.3, 0.0, 40.0, 1.0, 0.5))
         assert command == CODEC.unpack(bytes(sent.data))  # what the firmware decodes
-        b_at_50_5 = JointSample(command.position + 0.01, 0.05, command.kp / 10.0)
+        b_at_50_5 = MotorSample(command.position + 0.01, 0.05, command.kp / 10.0)
         assert reply == as_replied(2, b_at_50_5)
         rig.clock.now = 51.0
         zero = b_at_50_5.position
@@ -253,7 +253,7 @@ def test_external_plant_gets_commands_and_supplies_replies():
         reply = CODEC.decode(rig.command(0.2, motor_id=2)[0])
         command = plant.commands[-1][1]
         assert command.position == pytest.approx(0.2 + zero, abs=1e-3)   # plant frame
-        assert reply == as_replied(2, JointSample(command.position + 0.01 - zero, 0.1,
+        assert reply == as_replied(2, MotorSample(command.position + 0.01 - zero, 0.1,
                                                   command.kp / 10.0))     # motor frame
         rig.exchange(CODEC.disable(2))
         assert plant.commands[-1] == ("b", None, 51.0)
