@@ -2,9 +2,15 @@
 
 Both variables are set here, at import time, before any test module imports rclpy, and are
 inherited by every node process a test starts.
+
+The ``ros`` marker (pytest.ini) marks the tests that start processes or DDS participants,
+so ``pytest -m "not ros"`` runs the pure ones alone. A test without the marker that starts
+a process or initialises rclpy fails, naming what it started, so the marker stays true.
 """
 import fcntl
+import multiprocessing.process
 import os
+import subprocess
 import tempfile
 
 
@@ -31,7 +37,6 @@ os.environ["ROS_DOMAIN_ID"] = str(_claim_domain_id())
 import pytest  # noqa: E402
 
 
-
 @pytest.fixture
 def ros_node():
     """An rclpy node in its own context, spun in a background thread by the test helpers."""
@@ -51,3 +56,28 @@ def _stop_leftover_processes():
     from test_support.processes import RUNNING
     for process in list(RUNNING):
         process.stop(timeout=5.0)
+
+
+@pytest.fixture(autouse=True)
+def _pure_unless_marked_ros(request, monkeypatch):
+    """Refuse processes and rclpy contexts in a test that does not carry the ``ros`` marker."""
+    if request.node.get_closest_marker("ros"):
+        yield
+        return
+
+    def refuse(what):
+        def refused(*args, **kwargs):
+            raise AssertionError(f"{request.node.nodeid} {what} but is not marked ros: add "
+                                 "pytestmark = pytest.mark.ros to its module")
+        return refused
+
+    monkeypatch.setattr(subprocess.Popen, "__init__", refuse("starts a process"))
+    monkeypatch.setattr(multiprocessing.process.BaseProcess, "start",
+                        refuse("starts a worker process"))
+    try:
+        import rclpy.context
+    except ImportError:   # no rclpy: nothing to guard
+        pass
+    else:
+        monkeypatch.setattr(rclpy.context.Context, "init", refuse("initialises rclpy"))
+    yield

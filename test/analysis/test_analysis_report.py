@@ -229,6 +229,7 @@ def test_an_out_folder_that_cannot_be_made_gives_one_line(placed_bag, tmp_path, 
                                           "expected a folder that can be created\n"
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("command", ["analyze", "bag info"])
 def test_a_reader_that_goes_away_gets_no_traceback(placed_bag, tmp_path, command):
     """`... | head -1`: the pipe is closed before the command writes anything."""

@@ -27,6 +27,9 @@ from test_bag_writer import plain
 from test_support.processes import NodeProcess
 from test_support.ros import LATCHED, wait_until
 
+pytestmark = pytest.mark.ros  # starts processes or DDS participants
+
+
 RELIABLE_DEEP = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 NOT_OURS = "exclude:=/(rosout|parameter_events)"
 

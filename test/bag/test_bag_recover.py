@@ -41,6 +41,7 @@ def _write_then_die(directory: str, flushed: int, unflushed: int) -> None:
     os.kill(os.getpid(), signal.SIGKILL)
 
 
+@pytest.mark.ros
 def test_sigkilled_writer_recovers_everything_up_to_the_last_flush(tmp_path):
     bag = tmp_path / "killed"
     child = multiprocessing.get_context("fork").Process(
@@ -129,6 +130,7 @@ def _write_and_hold(directory: str, ready) -> None:
     signal.pause()
 
 
+@pytest.mark.ros
 def test_a_bag_still_being_written_is_refused_and_left_alone(tmp_path):
     bag = tmp_path / "live"
     context = multiprocessing.get_context("fork")

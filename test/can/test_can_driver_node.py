@@ -22,6 +22,9 @@ from mt_robot.contract.description import load_robot
 from test_support.composed import ComposedNodes
 from test_support.ros import wait_until
 
+pytestmark = pytest.mark.ros  # starts processes or DDS participants
+
+
 N = 2
 ROBOT = load_robot(N)
 NAMES = ROBOT.joint_names

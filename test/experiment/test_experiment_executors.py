@@ -1,9 +1,13 @@
 """Executor equivalence: the same sweep on worker processes and on a local Ray instance
 gives the same rows apart from wall and CPU time (mt_sim_bridge.experiment.executors)."""
+import pytest
 import yaml
 
 from mt_robot.tools.cli import main
 from mt_sim_bridge.experiment.results import read_rows
+
+pytestmark = pytest.mark.ros  # starts processes or DDS participants
+
 
 TINY = {"name": "tiny", "n_modules": [2], "rugosity": [0.0, 0.32], "seeds": [4],
         "gaits": {"default": {}, "slow": {"period": 2.5}}, "distances": [0.25],

@@ -148,6 +148,7 @@ def test_the_feedback_bag_is_what_load_run_reads(rough):
         m.position[2 * N + STATE_NAMES.index("vertical_amplitude")] for m in states(bag)]
 
 
+@pytest.mark.ros
 def test_the_in_process_controller_follows_the_nodes(tmp_path):
     """The same feedback trial through ``bringup --sim --record``: the control updates at
     the same sim times, with A_v and the mean contact ratio within the nodes' own spread

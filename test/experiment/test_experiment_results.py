@@ -67,6 +67,7 @@ def test_another_specs_folder_is_refused(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "holds the results of another spec" in err
 
 
+@pytest.mark.ros
 def test_a_killed_run_resumes_with_only_the_missing_trials(tmp_path):
     spec_path = tmp_path / "tiny.yaml"
     spec_path.write_text(yaml.safe_dump(TINY))

@@ -8,6 +8,7 @@ latched documents, topic types and offered QoS in the bag.
 import json
 
 import numpy as np
+import pytest
 import yaml
 
 from mt_robot.analysis.cli import run as analyze_run
@@ -33,6 +34,7 @@ def messages(bag) -> tuple[dict, dict]:
     return topics, by_topic
 
 
+@pytest.mark.ros
 def test_in_process_trial_gives_the_nodes_odometry_bit_for_bit(tmp_path):
     params = yaml.safe_load(config_file("matter_transport.yaml").read_text())
     params["sim_bridge_node"]["ros__parameters"].update(rugosity=RUGOSITY, terrain_seed=SEED)

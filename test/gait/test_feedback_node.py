@@ -21,6 +21,9 @@ from mt_robot.contract.description import load_robot
 from test_support.processes import NodeProcess
 from test_support.ros import LATCHED, SpinningNode, wait_until
 
+pytestmark = pytest.mark.ros  # starts processes or DDS participants
+
+
 N = 6
 TRIAL = 16.0  # s of sim time: 8 periods of the default gait
 

@@ -17,6 +17,9 @@ from mt_robot.contract.description import load_robot
 from test_support.processes import NodeProcess
 from test_support.ros import LATCHED, wait_until
 
+pytestmark = pytest.mark.ros  # starts processes or DDS participants
+
+
 N = 4
 RATE = 50.0
 

@@ -13,6 +13,9 @@ from rosgraph_msgs.msg import Clock
 from mt_robot.ros.clock_ticker import ClockTicker
 from test_support.ros import wait_until
 
+pytestmark = pytest.mark.ros  # starts processes or DDS participants
+
+
 PERIOD_NS = 10_000_000  # 100 Hz
 
 

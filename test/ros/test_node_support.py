@@ -12,6 +12,9 @@ from mt_robot.ros.node_support import ParamSpec, StartupError, declare_parameter
 from mt_robot.contract.paramfile import parse_ros_arguments
 from test_support.processes import NodeProcess
 
+pytestmark = pytest.mark.ros  # starts processes or DDS participants
+
+
 TINY = (
     ParamSpec("pacing", "lockstep", "how the clock runs",
               choices=("fast", "realtime", "lockstep")),

@@ -11,6 +11,9 @@ import pytest
 
 from mt_robot.contract.description import load_robot
 
+pytestmark = pytest.mark.ros  # starts processes or DDS participants
+
+
 SCENARIO = textwrap.dedent('''
     import json, os, signal, subprocess, sys, time
     for command in ("ip link set lo up", "ip link set lo multicast on",

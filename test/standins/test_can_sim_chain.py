@@ -21,6 +21,9 @@ from mt_sim_bridge.sim.world import World
 from test_support.composed import ComposedNodes
 from test_support.ros import wait_until
 
+pytestmark = pytest.mark.ros  # starts processes or DDS participants
+
+
 N = 3
 ROBOT = load_robot(N)
 GAIT = GaitParams()       # gait_node's defaults: the chain runs them

@@ -161,6 +161,7 @@ def test_each_leg_contact_alternates_in_step_with_the_intended_one(trial):
         assert np.corrcoef(a, b)[0, 1] > 0.3, leg
 
 
+@pytest.mark.ros
 def test_lockstep_runs_are_reproducible(trial):
     again = run_lockstep_trial()
     assert again["bridge_code"] == 0, again["bridge_output"]
@@ -195,6 +196,7 @@ def set_parameters(observer, **values):
                          idempotent=True).results
 
 
+@pytest.mark.ros
 def test_bad_commands_services_and_live_parameters(ros_node):
     clock = ros_node.collect("/clock", Clock, 10)
     states = ros_node.collect("joint_states", JointState, 10)
@@ -264,6 +266,7 @@ def test_bad_commands_services_and_live_parameters(ros_node):
     ("control_rate:=100.0", "parameter control_rate = 100.0 is not allowed"),
     ("terrain_file:=/nonexistent/terrain.json", "terrain_file: cannot read"),
 ])
+@pytest.mark.ros
 def test_bad_start_up_parameters_exit_with_one_line(override, message):
     with NodeProcess("sim_bridge_node", "--ros-args", "-p", override) as bridge:
         assert bridge.wait(timeout=30) == 2
@@ -292,6 +295,7 @@ def test_odometry_twist_is_rotated_into_base_link():
                                atol=1e-12)
 
 
+@pytest.mark.ros
 def test_a_signal_while_the_physics_loop_publishes_is_a_clean_stop(ros_node):
     """Ctrl-C lands while the loop publishes (realtime, no commander to wait for): the
     bridge exits 0 every time, not with "publisher's context is invalid" (it did in 9 of 13
@@ -307,6 +311,7 @@ def test_a_signal_while_the_physics_loop_publishes_is_a_clean_stop(ros_node):
             assert "Traceback" not in bridge.output(), bridge.output()
 
 
+@pytest.mark.ros
 def test_a_gait_node_outlives_a_restarted_bridge(ros_node):
     """Kill the bridge mid-trial and start a new one: its sim time starts at 0 again. The
     surviving gait_node notices the clock jumping back, restarts its gait and its tick grid,
@@ -326,6 +331,7 @@ def test_a_gait_node_outlives_a_restarted_bridge(ros_node):
         assert gait.output().count("gait started") == 2, gait.output()
 
 
+@pytest.mark.ros
 def test_a_saved_terrain_and_another_friction_through_reset(ros_node, tmp_path):
     """A terrain saved by ``sim terrain`` replaces the terrain parameters at ``~/reset``
     (its rugosity, seed, block size and heights, whatever is set live beside it), a live
@@ -384,6 +390,7 @@ def sim_per_wall_second(clock: list, window: float) -> float:
 FIRST_TICK = 12_500_000  # ns: the control step at or after gait_node's first tick (0.01 s)
 
 
+@pytest.mark.ros
 def test_fast_pacing_holds_the_first_command_tick_for_a_commander(ros_node):
     """pacing fast, wait_for_commander true: with a joint_commands publisher and no command
     the clock stays at the first command tick; one command and it runs faster than the wall
@@ -405,6 +412,7 @@ def test_fast_pacing_holds_the_first_command_tick_for_a_commander(ros_node):
         assert bridge.stop(signal.SIGINT) == 0, bridge.output()
 
 
+@pytest.mark.ros
 def test_fast_pacing_runs_without_a_commander_when_told_not_to_wait(ros_node):
     """pacing fast, wait_for_commander false: no joint_commands publisher anywhere, and the
     clock runs faster than the wall clock from the start."""

@@ -9,6 +9,9 @@ import pytest
 
 from test_support.processes import NodeProcess
 
+pytestmark = pytest.mark.ros  # starts processes or DDS participants
+
+
 NUMBER = r"\d+(\.\d+)?"
 
 FIGURE = r"[\d,]+\.\d+"     # bench can's figures: 1,139,473.4 or 0.193

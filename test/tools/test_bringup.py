@@ -30,6 +30,7 @@ def alive(pid):
     return True
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_bringup_runs_the_gait_and_stops_cleanly(ros_node, tmp_path, sig):
     commands = ros_node.collect("joint_commands", JointState)
@@ -45,6 +46,7 @@ def test_bringup_runs_the_gait_and_stops_cleanly(ros_node, tmp_path, sig):
     assert "gait started" in (tmp_path / "gait_node.log").read_text()
 
 
+@pytest.mark.ros
 def test_a_failing_node_fails_the_bringup(tmp_path):
     params = yaml.safe_load(config_file("matter_transport.yaml").read_text())
     params["gait_node"]["ros__parameters"]["period"] = -1.0
@@ -95,6 +97,7 @@ def test_bringup_settings_go_last_keyed_by_full_node_name(tmp_path):
         assert launch.ros_args[-2:] == ["--params-file", str(path)]
 
 
+@pytest.mark.ros
 def test_bringup_settings_win_over_the_users_node_section(tmp_path):
     """A max_sim_time in the user's sim_bridge_node section used to beat --periods' -p."""
     params = yaml.safe_load(config_file("matter_transport.yaml").read_text())
@@ -177,6 +180,7 @@ def test_too_many_modules_are_refused_by_the_parser(capsys):
         capsys.readouterr().err
 
 
+@pytest.mark.ros
 def test_an_unwritable_bag_folder_stops_the_recorder_with_its_line(tmp_path):
     bringup = NodeProcess("matter-transport", "bringup", "--record", "/proc/x/bag",
                           "--log-dir", str(tmp_path))
@@ -220,6 +224,7 @@ def test_periods_need_the_simulator():
                       periods=5, n_modules=None, namespace="")
 
 
+@pytest.mark.ros
 def test_bad_cli_values_are_rejected():
     process = NodeProcess("matter-transport", "bringup", "--periods", "0")
     assert process.wait(timeout=30) == 2

@@ -10,6 +10,9 @@ from test_support.colcon import install, install_env  # noqa: F401 (install: a f
 from test_support.processes import NodeProcess
 from test_support.ros import wait_until
 
+pytestmark = pytest.mark.ros  # starts processes or DDS participants
+
+
 EXECUTABLES = sorted(ep.name for ep in
                      importlib.metadata.distribution("matter_transport").entry_points
                      if ep.group == "console_scripts")

@@ -14,6 +14,9 @@ import pytest
 
 from mt_robot.bag.info import bag_info
 
+pytestmark = pytest.mark.ros  # starts processes or DDS participants
+
+
 ROOT = Path(__file__).resolve().parents[2]
 PERIODS = 3
 

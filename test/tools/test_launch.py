@@ -18,6 +18,9 @@ from test_support.colcon import ROS2, install, install_env, require_ros2  # noqa
 from test_support.processes import NodeProcess
 from test_support.ros import LATCHED, wait_until
 
+pytestmark = pytest.mark.ros  # starts processes or DDS participants
+
+
 require_ros2()
 
 PACKAGE = "matter_transport"
