@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from mt_robot.model.checks import POSITIVE
+from mt_robot.common.checks import POSITIVE
 from mt_robot.model.profiles import TabulatedProfile
 
 PHASE_COLUMNS = ("t/tau", "phase")

@@ -11,7 +11,7 @@ simulator's calibration YAML, which also sets gamma and v_open), ``--thrust-csv 
 the default raised parabola with ``--ripple A``; ``--gamma``, ``--v-open`` and ``--tau``
 override the constants. Invalid values are rejected with exit code 2 and one line naming
 the option, the value and what is allowed; so are sizes past the limits of
-:mod:`mt_robot.model.checks` (docs/model.md, "Limits"). Runs of more than
+:mod:`mt_robot.model.limits` (docs/model.md, "Limits"). Runs of more than
 ``PROGRESS_MIN_CONTACTS`` contacts show a progress bar on stderr.
 """
 from __future__ import annotations
@@ -20,7 +20,8 @@ import argparse
 import json
 import sys
 
-from mt_robot.model import checks
+from mt_robot.common import checks
+from mt_robot.model import limits
 from mt_robot.model.calibration import ProfileFileError, load_calibration, load_thrust_csv
 from mt_robot.model.profiles import RaisedParabola
 from mt_robot.model.transport import TransportModel
@@ -174,7 +175,7 @@ def run_simulate(model: TransportModel, args: argparse.Namespace) -> int:
     from mt_robot.model.quantities import speed_summary
     from mt_robot.model.transport import simulate
     try:
-        checks.check_sizes(("--n", "--t", "--trials"), args.n, args.t, args.trials)
+        limits.check_sizes(("--n", "--t", "--trials"), args.n, args.t, args.trials)
     except ValueError as error:
         return _refuse("simulate", error)
     bar = progress_bar(args.trials, args.n * args.t * args.trials, "simulate")
@@ -207,10 +208,10 @@ def run_plan(model: TransportModel, args: argparse.Namespace) -> int:
     from mt_robot.model.quantities import periods_for, plan
     periods = periods_for(model, args.distance)
     try:
-        if args.max_legs > checks.MAX_LEGS:
+        if args.max_legs > limits.MAX_LEGS:
             raise ValueError(f"--max-legs = {args.max_legs} is not allowed: --max-legs must "
-                             f"be at most {checks.MAX_LEGS}")
-        checks.check_sizes(("N", f"T (the bacs of --distance {args.distance:g})",
+                             f"be at most {limits.MAX_LEGS}")
+        limits.check_sizes(("N", f"T (the bacs of --distance {args.distance:g})",
                             "--trials"), 1, periods, args.trials, None)
     except ValueError as error:
         return _refuse("plan", error)

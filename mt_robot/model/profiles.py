@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mt_robot.model.checks import POSITIVE, UNIT_INTERVAL
+from mt_robot.common.checks import POSITIVE, UNIT_INTERVAL
 from mt_robot.model.workspace import Workspace
 
 

@@ -21,8 +21,8 @@ from typing import Callable
 
 import numpy as np
 
-from mt_robot.model.checks import (MAX_RUN_CONTACTS, MAX_TRIAL_CONTACTS, NOISE, POSITIVE,
-                                  POSITIVE_INT, PROBABILITY)
+from mt_robot.common.checks import NOISE, POSITIVE, POSITIVE_INT, PROBABILITY
+from mt_robot.model.limits import MAX_RUN_CONTACTS, MAX_TRIAL_CONTACTS
 from mt_robot.model.transport import TransportModel, map_blocks, simulate, simulate_bacs
 
 

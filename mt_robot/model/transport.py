@@ -17,7 +17,7 @@ Random numbers: every call takes a seed; trials are simulated in blocks of
 ``block_trials(N, T)`` trials, block b drawing from its own stream
 ``SeedSequence(seed).spawn(...)[b]``. The same seed and arguments give the same numbers,
 and a block never holds more than about ``BLOCK_ELEMENTS`` contacts, or one trial's N x T
-when that is more (at most ``checks.MAX_TRIAL_CONTACTS``), whatever the number of trials.
+when that is more (at most ``limits.MAX_TRIAL_CONTACTS``), whatever the number of trials.
 """
 from __future__ import annotations
 
@@ -29,7 +29,8 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from mt_robot.model.checks import NOISE, POSITIVE, POSITIVE_INT, SEED, check_sizes
+from mt_robot.common.checks import NOISE, POSITIVE, POSITIVE_INT, SEED
+from mt_robot.model.limits import check_sizes
 from mt_robot.model.profiles import RaisedParabola
 from mt_robot.model.workspace import Workspace
 
@@ -153,7 +154,7 @@ def bac_speeds(gamma: float, sum_duration: np.ndarray, sum_impulse: np.ndarray) 
 def check_inputs(b: float, n_legs: int, n_periods: int, n_trials: int, seed: int,
                  kept_per_trial: int | None = None) -> None:
     """Raise ValueError naming the first input outside its allowed range or past a size
-    limit (:func:`~mt_robot.model.checks.check_sizes`)."""
+    limit (:func:`~mt_robot.model.limits.check_sizes`)."""
     NOISE.check("b", b)
     POSITIVE_INT.check("n_legs", n_legs)
     POSITIVE_INT.check("n_periods", n_periods)
