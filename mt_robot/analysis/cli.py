@@ -10,23 +10,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from mt_robot.common.argtypes import number_list, positive_number
+
 #: Files smaller than this are read without a progress bar.
 PROGRESS_MIN_BYTES = 8 * 1024 * 1024
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not 0 < value < float("inf"):
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected a finite "
-                                         "number > 0")
-    return value
-
-
-def _distances(text: str) -> tuple[float, ...]:
-    return tuple(_positive(part) for part in text.split(",") if part.strip())
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -38,14 +25,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="actual contact from contacts/measured, from the lift joints' "
                              "effort in joint_states, or auto: measured when recorded "
                              "(default)")
-    parser.add_argument("--effort-threshold", type=_positive, metavar="NM",
+    parser.add_argument("--effort-threshold", type=positive_number, metavar="NM",
                         help="lift-joint torque [N*m] above which a leg counts as in contact "
                              "(default: twice the unloaded leg's gravity torque, from the "
                              "bag's robot_description)")
-    parser.add_argument("--v-open", type=_positive, metavar="M_PER_S",
+    parser.add_argument("--v-open", type=positive_number, metavar="M_PER_S",
                         help="open-loop velocity [m/s] (default: from the bag, else the "
                              "median velocity of the clean cycles)")
-    parser.add_argument("--distances", type=_distances, metavar="D1,D2,...",
+    parser.add_argument("--distances", type=number_list(positive_number), metavar="D1,D2,...",
                         default=DEFAULT_DISTANCES,
                         help="distances [m] for the transport times T_[D] (default: "
                              f"{','.join(f'{d:g}' for d in DEFAULT_DISTANCES)})")

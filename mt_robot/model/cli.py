@@ -21,36 +21,21 @@ import json
 import sys
 
 from mt_robot.common import checks
+from mt_robot.common.argtypes import from_rule, positive_number
 from mt_robot.model import limits
 from mt_robot.model.calibration import ProfileFileError, load_calibration, load_thrust_csv
 from mt_robot.model.profiles import RaisedParabola
 from mt_robot.model.transport import TransportModel
 
 
-def _typed(convert, rule: checks.Rule):
-    """An argparse type: convert the text, then apply a rule from :mod:`checks`."""
-    kind = "an integer" if convert is int else "a number"
-
-    def parse(text: str):
-        try:
-            value = convert(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not {kind}") from None
-        if not rule.test(value):
-            raise argparse.ArgumentTypeError(f"{text} is not allowed: must be {rule.allowed}")
-        return value
-    return parse
-
-
 #: Runs simulating more contacts (N x T x trials) than this show a progress bar (~10 s).
 PROGRESS_MIN_CONTACTS = 10**9
 
-positive_int = _typed(int, checks.POSITIVE_INT)
-positive_float = _typed(float, checks.POSITIVE)
-seed_int = _typed(int, checks.SEED)
-noise = _typed(float, checks.NOISE)
-probability = _typed(float, checks.PROBABILITY)
-ripple = _typed(float, checks.UNIT_INTERVAL)
+positive_int = from_rule(checks.POSITIVE_INT, int)
+seed_int = from_rule(checks.SEED, int)
+noise = from_rule(checks.NOISE)
+probability = from_rule(checks.PROBABILITY)
+ripple = from_rule(checks.UNIT_INTERVAL)
 
 
 def add_model_options(parser: argparse.ArgumentParser) -> None:
@@ -63,12 +48,12 @@ def add_model_options(parser: argparse.ArgumentParser) -> None:
     source.add_argument("--ripple", type=ripple, default=None,
                         help="ripple a of the default raised-parabola thrust, in [0, 1] "
                              "(default 0.5; 0 = constant thrust)")
-    parser.add_argument("--gamma", type=positive_float, default=None,
+    parser.add_argument("--gamma", type=positive_number, default=None,
                         help="drag coefficient, N s/m (default 1, or the calibration's)")
-    parser.add_argument("--v-open", type=positive_float, default=None,
+    parser.add_argument("--v-open", type=positive_number, default=None,
                         help="nominal speed, m/s (default C_s = mean f / gamma, "
                              "or the calibration's)")
-    parser.add_argument("--tau", type=positive_float, default=1.0,
+    parser.add_argument("--tau", type=positive_number, default=1.0,
                         help="bac duration, s (default 1)")
 
 
@@ -88,8 +73,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     simulate.add_argument("--json", action="store_true", help="print JSON")
     add_run_options(simulate, 100_000)
     plan = sub.add_parser("plan", help="minimal leg pairs for a transport, and the bound")
-    plan.add_argument("--distance", type=positive_float, required=True, help="D, m")
-    plan.add_argument("--tolerance", type=positive_float, required=True, help="epsilon, m")
+    plan.add_argument("--distance", type=positive_number, required=True, help="D, m")
+    plan.add_argument("--tolerance", type=positive_number, required=True, help="epsilon, m")
     plan.add_argument("--p0", type=probability, required=True,
                       help="required probability of success, in (0, 1)")
     plan.add_argument("--b", type=noise, required=True, help="terrain noise b in [0, 1)")
@@ -208,9 +193,7 @@ def run_plan(model: TransportModel, args: argparse.Namespace) -> int:
     from mt_robot.model.quantities import periods_for, plan
     periods = periods_for(model, args.distance)
     try:
-        if args.max_legs > limits.MAX_LEGS:
-            raise ValueError(f"--max-legs = {args.max_legs} is not allowed: --max-legs must "
-                             f"be at most {limits.MAX_LEGS}")
+        limits.LEG_PAIRS.check("--max-legs", args.max_legs)
         limits.check_sizes(("N", f"T (the bacs of --distance {args.distance:g})",
                             "--trials"), 1, periods, args.trials, None)
     except ValueError as error:

@@ -160,16 +160,16 @@ def test_b_zero_never_loses_a_bac():
 
 
 @pytest.mark.parametrize("kwargs,message", [
-    ({"b": 1.0}, r"b = 1.0 is not allowed: b must be in \[0, 1\)"),
+    ({"b": 1.0}, r"b = 1.0 is not allowed; expected a number in \[0, 1\)"),
     ({"b": -0.1}, r"b = -0.1 is not allowed"),
     ({"b": float("nan")}, r"b = nan is not allowed"),
     ({"b": "0.5"}, r"b = '0.5' is not allowed"),
-    ({"n_legs": 0}, r"n_legs = 0 is not allowed: n_legs must be a positive integer"),
+    ({"n_legs": 0}, r"n_legs = 0 is not allowed; expected an integer >= 1"),
     ({"n_legs": 1.5}, r"n_legs = 1.5 is not allowed"),
     ({"n_legs": True}, r"n_legs = True is not allowed"),
-    ({"n_periods": 0}, r"n_periods = 0 is not allowed: n_periods must be a positive integer"),
+    ({"n_periods": 0}, r"n_periods = 0 is not allowed; expected an integer >= 1"),
     ({"n_trials": -3}, r"n_trials = -3 is not allowed"),
-    ({"seed": -1}, r"seed = -1 is not allowed: seed must be a non-negative integer"),
+    ({"seed": -1}, r"seed = -1 is not allowed; expected an integer >= 0"),
     ({"workers": 0}, r"workers = 0 is not allowed"),
 ])
 def test_simulate_rejects_invalid_inputs(kwargs, message):
@@ -179,10 +179,10 @@ def test_simulate_rejects_invalid_inputs(kwargs, message):
 
 
 @pytest.mark.parametrize("build,message", [
-    (lambda: TransportModel(gamma=0.0), r"gamma = 0.0 is not allowed: gamma must be a positive"),
+    (lambda: TransportModel(gamma=0.0), r"gamma = 0.0 is not allowed; expected a finite number > 0"),
     (lambda: TransportModel(tau=-1.0), r"tau = -1.0 is not allowed"),
     (lambda: TransportModel(v_open=float("inf")), r"v_open = inf is not allowed"),
-    (lambda: RaisedParabola(ripple=1.5), r"ripple = 1.5 is not allowed: ripple must be in \[0, 1\]"),
+    (lambda: RaisedParabola(ripple=1.5), r"ripple = 1.5 is not allowed; expected a number from 0 to 1"),
     (lambda: RaisedParabola(mean_force=0.0), r"mean_force = 0.0 is not allowed"),
     (lambda: TabulatedProfile([0.0, 0.5], [1.0]), r"same length"),
     (lambda: TabulatedProfile([0.5], [1.0]), r"at least 2 samples"),

@@ -185,25 +185,26 @@ def replace(argv, option, value):
 
 
 @pytest.mark.parametrize("argv,option,value,allowed", [
-    (replace(SIMULATE, "--n", "0"), "--n", "0", "a positive integer"),
-    (replace(SIMULATE, "--n", "2.5"), "--n", "'2.5'", "is not an integer"),
-    (replace(SIMULATE, "--t", "-1"), "--t", "-1", "a positive integer"),
-    (replace(SIMULATE, "--b", "1"), "--b", "1", "in [0, 1)"),
-    (replace(SIMULATE, "--b", "-0.1"), "--b", "-0.1", "in [0, 1)"),
-    (replace(SIMULATE, "--b", "nan"), "--b", "nan", "in [0, 1)"),
-    (SIMULATE + ["--trials", "0"], "--trials", "0", "a positive integer"),
-    (SIMULATE + ["--seed", "-3"], "--seed", "-3", "a non-negative integer"),
-    (SIMULATE + ["--gamma", "0"], "--gamma", "0", "a positive number"),
-    (SIMULATE + ["--v-open", "-1"], "--v-open", "-1", "a positive number"),
-    (SIMULATE + ["--tau", "inf"], "--tau", "inf", "a positive number"),
-    (SIMULATE + ["--ripple", "1.5"], "--ripple", "1.5", "in [0, 1]"),
-    (replace(PLAN, "--p0", "1"), "--p0", "1", "in (0, 1)"),
-    (replace(PLAN, "--p0", "0"), "--p0", "0", "in (0, 1)"),
-    (replace(PLAN, "--distance", "0"), "--distance", "0", "a positive number"),
-    (replace(PLAN, "--tolerance", "-0.5"), "--tolerance", "-0.5", "a positive number"),
-    (replace(PLAN, "--b", "1.5"), "--b", "1.5", "in [0, 1)"),
-    (PLAN + ["--max-legs", "0"], "--max-legs", "0", "a positive integer"),
-    (["fig3", "--out", "x", "--b", "2"], "--b", "2", "in [0, 1)"),
+    (replace(SIMULATE, "--n", "0"), "--n", "0", "an integer >= 1"),
+    (replace(SIMULATE, "--n", "2.5"), "--n", "2.5", "an integer >= 1"),
+    (replace(SIMULATE, "--t", "-1"), "--t", "-1", "an integer >= 1"),
+    (replace(SIMULATE, "--b", "1"), "--b", "1", "a number in [0, 1)"),
+    (replace(SIMULATE, "--b", "-0.1"), "--b", "-0.1", "a number in [0, 1)"),
+    (replace(SIMULATE, "--b", "nan"), "--b", "nan", "a number in [0, 1)"),
+    (replace(SIMULATE, "--b", "half"), "--b", "half", "a number in [0, 1)"),
+    (SIMULATE + ["--trials", "0"], "--trials", "0", "an integer >= 1"),
+    (SIMULATE + ["--seed", "-3"], "--seed", "-3", "an integer >= 0"),
+    (SIMULATE + ["--gamma", "0"], "--gamma", "0", "a finite number > 0"),
+    (SIMULATE + ["--v-open", "-1"], "--v-open", "-1", "a finite number > 0"),
+    (SIMULATE + ["--tau", "inf"], "--tau", "inf", "a finite number > 0"),
+    (SIMULATE + ["--ripple", "1.5"], "--ripple", "1.5", "a number from 0 to 1"),
+    (replace(PLAN, "--p0", "1"), "--p0", "1", "a number in (0, 1)"),
+    (replace(PLAN, "--p0", "0"), "--p0", "0", "a number in (0, 1)"),
+    (replace(PLAN, "--distance", "0"), "--distance", "0", "a finite number > 0"),
+    (replace(PLAN, "--tolerance", "-0.5"), "--tolerance", "-0.5", "a finite number > 0"),
+    (replace(PLAN, "--b", "1.5"), "--b", "1.5", "a number in [0, 1)"),
+    (PLAN + ["--max-legs", "0"], "--max-legs", "0", "an integer >= 1"),
+    (["fig3", "--out", "x", "--b", "2"], "--b", "2", "a number in [0, 1)"),
 ])
 def test_every_invalid_option_is_rejected_with_its_message(capsys, argv, option, value,
                                                            allowed):
@@ -211,7 +212,7 @@ def test_every_invalid_option_is_rejected_with_its_message(capsys, argv, option,
         parse(cli, argv)
     assert exit_.value.code == 2
     last = capsys.readouterr().err.strip().splitlines()[-1]
-    assert f"argument {option}: {value}" in last and allowed in last
+    assert last.endswith(f"argument {option}: '{value}' is not allowed; expected {allowed}")
 
 
 def test_calibration_and_thrust_csv_are_exclusive(capsys):
@@ -244,22 +245,23 @@ def test_bench_prints_both_times_and_the_ratio(capsys):
 
 @pytest.mark.parametrize("argv, message", [
     (["simulate", "--n", "3", "--t", "1000000000", "--b", "0.5"],
-     "simulate: --n x --t = 3 x 1000000000 is not allowed: one trial's contacts must be at "
-     "most 4,194,304"),
+     "simulate: --n x --t = 3 x 1000000000 is not allowed; expected at most 4,194,304 "
+     "contacts in one trial"),
     (["simulate", "--n", "1000000000", "--t", "10", "--b", "0.5"],
-     "simulate: --n = 1000000000 is not allowed: --n must be at most 4096"),
+     "simulate: --n = 1000000000 is not allowed; expected an integer from 1 to 4096"),
     (["simulate", "--n", "3", "--t", "10", "--b", "0.5", "--trials", "1000000000"],
-     "simulate: --trials = 1000000000 is not allowed: a run keeps at most 10,000,000 values"),
+     "simulate: --trials = 1000000000 is not allowed; expected at most 10,000,000 values "
+     "kept by one run"),
     (["simulate", "--n", "4000", "--t", "1100", "--b", "0.5", "--trials", "1000000"],
      "simulate: --n x --t = 4000 x 1100 is not allowed"),
     (["simulate", "--n", "1000", "--t", "4000", "--b", "0.5", "--trials", "1000000"],
-     "simulate: --n x --t x --trials = 4e+12 is not allowed: a run simulates at most 1e+12 "
-     "contacts"),
+     "simulate: --n x --t x --trials = 4e+12 is not allowed; expected at most 1e+12 "
+     "contacts in one run"),
     (["plan", "--distance", "1e9", "--tolerance", "0.1", "--p0", "0.9", "--b", "0.5"],
      "plan: N x T (the bacs of --distance 1e+09) = 1 x 1000000000 is not allowed"),
     (["plan", "--distance", "1", "--tolerance", "0.1", "--p0", "0.9", "--b", "0.5",
       "--max-legs", "1000000000"],
-     "plan: --max-legs = 1000000000 is not allowed: --max-legs must be at most 4096"),
+     "plan: --max-legs = 1000000000 is not allowed; expected an integer from 1 to 4096"),
 ])
 def test_sizes_past_the_limits_are_refused_with_one_line(capsys, argv, message):
     assert run(argv) == 2

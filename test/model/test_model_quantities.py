@@ -125,11 +125,11 @@ def test_plan_reports_when_the_search_range_is_too_small():
 
 
 @pytest.mark.parametrize("call,message", [
-    (lambda: legs_bound(1.0, 0.5, 1.0), r"p0 = 1.0 is not allowed: p0 must be in \(0, 1\)"),
+    (lambda: legs_bound(1.0, 0.5, 1.0), r"p0 = 1.0 is not allowed; expected a number in \(0, 1\)"),
     (lambda: legs_bound(0.0, 0.5, 1.0), r"p0 = 0.0 is not allowed"),
     (lambda: legs_bound(0.9, 1.0, 1.0), r"b = 1.0 is not allowed"),
-    (lambda: plan(DEFAULT, 0.0, 0.5, 0.9, 0.5), r"distance = 0.0 is not allowed: distance must "
-                                                 r"be a positive number"),
+    (lambda: plan(DEFAULT, 0.0, 0.5, 0.9, 0.5), r"distance = 0.0 is not allowed; expected a "
+                                                 r"finite number > 0"),
     (lambda: plan(DEFAULT, 1.0, -0.5, 0.9, 0.5), r"tolerance = -0.5 is not allowed"),
     (lambda: plan(DEFAULT, 1.0, 0.5, 1.5, 0.5), r"p0 = 1.5 is not allowed"),
     (lambda: plan(DEFAULT, 1.0, 0.5, 0.9, 1.5), r"b = 1.5 is not allowed"),
