@@ -18,6 +18,7 @@ from __future__ import annotations
 import difflib
 import re
 import sys
+import threading
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable
 
@@ -25,7 +26,8 @@ import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import (ExternalShutdownException, ShutdownException,
+                              SingleThreadedExecutor)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -39,6 +41,8 @@ _process_arguments: RosArguments | None = None
 #: demand (QoS overrides of publishers and subscriptions).
 RCLPY_PARAMETERS = ("use_sim_time", "start_type_description_service")
 RCLPY_PREFIXES = ("qos_overrides.",)
+#: Wall seconds :func:`run_node` waits for a background executor thread to end.
+SPINNER_JOIN_TIMEOUT = 2.0
 
 
 class StartupError(Exception):
@@ -235,31 +239,58 @@ def stack_parameter_names() -> set[str]:
     return set().union(*(node_parameter_names(name) for name in NODE_NAMES))
 
 
-def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None = None) -> int:
+def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None = None,
+             main_loop: Callable[[Node], None] | None = None) -> int:
     """Create the node with ``make_node``, refuse parameters it does not know, spin it with
     a single-threaded executor until Ctrl-C / SIGTERM / shutdown, and return the process
     exit code: 0 after a clean stop (or the node's ``exit_code`` attribute), 2 after a
     start-up error (one line on stderr: bad parameter, unreadable params file, bad ROS
-    argument)."""
+    argument).
+
+    With ``main_loop`` the executor spins in a background thread while the main thread runs
+    ``main_loop(node)`` (the bridge's physics loop); the node stops when it returns. A
+    publication that fails because Ctrl-C / SIGTERM shut the context down meanwhile
+    ("publisher's context is invalid") is a clean stop too."""
+    from rclpy._rclpy_pybind11 import RCLError
     node = None
+    spinner = None
     try:
         init_ros(args)
         node = make_node()
         refuse_unknown_parameters(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        if main_loop is None:
+            executor.spin()
+        else:
+            spinner = threading.Thread(target=_spin_until_shutdown, args=(executor,),
+                                       daemon=True)
+            spinner.start()
+            main_loop(node)
     except (StartupError, ConfigError) as err:
         print(f"{name}: {err}", file=sys.stderr)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        if node is None or node.context.ok():   # not a shutdown: a failure
+            raise
     finally:
         if node is not None:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        if spinner is not None:
+            spinner.join(timeout=SPINNER_JOIN_TIMEOUT)
     return getattr(node, "exit_code", 0)
+
+
+def _spin_until_shutdown(executor: SingleThreadedExecutor) -> None:
+    """``executor.spin()`` in a background thread, ending quietly at shutdown."""
+    try:
+        executor.spin()
+    except (ExternalShutdownException, ShutdownException):
+        pass
 
 
 def init_ros(args: list[str] | None) -> None:

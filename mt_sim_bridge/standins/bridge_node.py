@@ -1,70 +1,48 @@
 """``sim_bridge_node``: the pybullet robot in place of the hardware, on sim time.
 
-A thin shell around :class:`mt_sim_bridge.sim.session.SimSession`. The executor spins in a
-background thread and only records what arrives (gait parameters, service requests,
-parameter changes); the main thread runs the physics loop: take the joint commands that
-arrived, wait as the pacing mode says, apply the command in force, step, publish ``/clock``
+A thin shell around :class:`mt_sim_bridge.sim.session.SimSession` (world, sim clock, trial)
+and :class:`mt_sim_bridge.sim.pacing.Pacer` (the pacing policy). The executor spins in a
+background thread (:func:`mt_robot.ros.node_support.run_node`) and only records what
+arrives (gait parameters, service requests, parameter changes); the main thread runs the
+physics loop: take the joint commands that arrived, do what the pacer says (step, sleep,
+wait for a command, stand still while paused, republish ``/clock``) and publish ``/clock``
 and, at ``publish_rate``, the measured state. The loop takes ``joint_commands`` from the
 subscription itself: rclpy's Python executor spends about 0.4 ms of CPU per message, as
 much as a physics step, so that subscription is in a callback group no executor runs.
 docs/sim.md lists every topic, parameter and service.
-
-Pacing: ``fast`` steps as fast as it can; ``realtime`` keeps sim time on the wall clock
-(after a stall of more than :data:`REALTIME_MAX_LAG` it re-anchors instead of racing);
-``lockstep`` waits, at every control step where a ``command_rate`` tick of the commanding
-node falls due, for the command stamped with that step's time, so a run gives the same
-result whatever the load.
 """
 from __future__ import annotations
 
-import os
+import json
+import threading
+import time
+from dataclasses import replace
 
-# numpy's OpenBLAS threads busy-wait on the second core after a BLAS call; the bridge never
-# needs them, and the other nodes of the stack share the machine. Before numpy is imported.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.parameter import Parameter as RclpyParameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
-import json  # noqa: E402
-import sys  # noqa: E402
-import threading  # noqa: E402
-import time  # noqa: E402
-from dataclasses import replace  # noqa: E402
+from mt_robot.contract.description import load_robot
+from mt_robot.contract.paramfile import ConfigError
+from mt_robot.ros.direct_take import MessageWaiter, TakenByOwner, no_callback, take_serialized
+from mt_robot.ros.node_support import (ParamSpec, StartupError, declare_parameters,
+                                       refuse_unknown_parameters, robot_parameters, run_node)
+from mt_robot.ros.qos import LATCHED
+from mt_sim_bridge.sim.commands import BadCommand, CommandFilter, Throttle
+from mt_sim_bridge.sim.config import NODE_NAME, SETTINGS, config_from_values
+from mt_sim_bridge.sim.gait_document import GaitDocument
+from mt_sim_bridge.sim.pacing import (PAUSED, WAIT_FOR_COMMAND, Decision, Pacer, TrialTimer,
+                                      counts_for_trial)
+from mt_sim_bridge.sim.session import SimSession
+from mt_sim_bridge.sim.state_frames import StateFrames, settings_document
 
-import rclpy  # noqa: E402
-from nav_msgs.msg import Odometry  # noqa: E402
-from rcl_interfaces.msg import SetParametersResult  # noqa: E402
-from rclpy.duration import Duration  # noqa: E402
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter as RclpyParameter  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
-
-from mt_robot.contract.description import load_robot  # noqa: E402
-from mt_robot.ros.direct_take import MessageWaiter, TakenByOwner, no_callback, take_serialized  # noqa: E402,E501
-from mt_robot.ros.node_support import (ParamSpec, StartupError, declare_parameters,  # noqa: E402
-                                   init_ros, refuse_unknown_parameters, robot_parameters)
-from mt_robot.contract.paramfile import ConfigError  # noqa: E402
-from mt_robot.ros.qos import LATCHED  # noqa: E402
-from mt_sim_bridge.sim.commands import BadCommand, CommandFilter, Throttle  # noqa: E402
-from mt_sim_bridge.sim.config import NODE_NAME, SETTINGS, config_from_values  # noqa: E402
-from mt_sim_bridge.sim.session import SimSession  # noqa: E402
-from mt_sim_bridge.sim.state_frames import StateFrames, settings_document  # noqa: E402
-
-#: Wall seconds between re-publications of /clock while the clock stands still (paused,
-#: or lock-step waiting), so a node that joins late still learns the time.
-CLOCK_REPEAT = 0.05
-#: Wall seconds a joint_commands publisher must have been seen before a bridge that waits
-#: for its commander leaves sim time 0: the commander then surely saw the clock at 0, so
-#: its tick grid starts there whether it takes its origin at creation or at its first
-#: look at the clock.
-COMMANDER_GRACE = 0.5
-#: Wall seconds lock-step waits before it warns that no command arrives.
-LOCKSTEP_PATIENCE = 3.0
-#: Realtime pacing re-anchors when it falls this many wall seconds behind.
-REALTIME_MAX_LAG = 0.5
-#: Wall seconds between two warnings about rejected commands.
+#: Wall seconds between two warnings about rejected commands (or a long wait for one).
 WARN_INTERVAL = 2.0
 #: Wall seconds the end of a trial waits for subscribers to acknowledge the last messages.
 FLUSH_TIMEOUT = 2.0
@@ -83,7 +61,8 @@ IMMEDIATE = tuple(s.name for s in SETTINGS if s.applies == "now")
 
 
 class SimBridgeNode(Node):
-    """Declares the parameters, builds the session and owns the ROS interfaces."""
+    """Declares the parameters, builds the session, owns the ROS interfaces and runs the
+    physics loop (:meth:`run`)."""
 
     def __init__(self):
         super().__init__(NODE_NAME)
@@ -103,12 +82,18 @@ class SimBridgeNode(Node):
         self._next_config = config          # applied at the next ~/reset
 
         self.wake = threading.Condition()   # guards everything the two threads share
-        self.filter = CommandFilter(self.robot.joint_names)   # physics thread only
-        self._warn = Throttle(WARN_INTERVAL)
-        self._commander_seen: float | None = None
         self.paused = False
         self.reset_requests: list[dict] = []
-        self.gait: dict = {}
+        self.gait = GaitDocument()
+        # physics thread only:
+        self.filter = CommandFilter(self.robot.joint_names)
+        self._warn = Throttle(WARN_INTERVAL)
+        self._summary_throttle = Throttle(WARN_INTERVAL)
+        self._rejection = ""                # the reason of the last rejected command
+        self._reported_rejections = 0       # rejected commands in the last trial_summary
+        self._steady_gait: GaitDocument | None = None   # the trial's steady part is from
+        self._frames = StateFrames(self.robot)
+        self._stamp_ns = 0                  # the last /clock value, the stamp of the state
 
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.joint_pub = self.create_publisher(JointState, "joint_states", 10)
@@ -116,15 +101,13 @@ class SimBridgeNode(Node):
         self.odom_pub = self.create_publisher(Odometry, "odom", 10)
         self._settings_pub = self.create_publisher(String, "sim_settings", LATCHED)
         self._summary_pub = self.create_publisher(String, "trial_summary", LATCHED)
-        self._rejection = ""                # the reason of the last rejected command
-        self._reported_rejections = 0       # rejected commands in the last trial_summary
-        self._summary_throttle = Throttle(WARN_INTERVAL)
         self.create_publisher(String, "robot_description", LATCHED).publish(
             String(data=self.robot.to_urdf()))
         self.publish_settings()
         self._commands = self.create_subscription(JointState, "joint_commands", no_callback,
                                                   10, callback_group=TakenByOwner(), raw=True)
-        self.command_waiter = MessageWaiter(self, self._commands)   # physics thread only
+        self.command_waiter = MessageWaiter(self, self._commands)
+        self.pacer = Pacer(self._commands.get_publisher_count)
         self.create_subscription(String, "gait_parameters", self._on_gait_parameters, LATCHED)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(Trigger, "~/pause", self._on_pause)
@@ -139,11 +122,8 @@ class SimBridgeNode(Node):
     # -- executor thread: record what arrives ---------------------------------------------
 
     def _on_gait_parameters(self, msg: String) -> None:
-        try:
-            document = json.loads(msg.data)
-        except json.JSONDecodeError:
-            return
-        if isinstance(document, dict):
+        document = GaitDocument.parse(msg.data)
+        if document is not None:
             with self.wake:
                 self.gait = document
 
@@ -192,32 +172,91 @@ class SimBridgeNode(Node):
             self.session.config = replace(self.session.config, **now)
             self._wake_loop()
 
-    def destroy_node(self) -> None:
-        self.command_waiter.destroy()
-        super().destroy_node()
-
     def _wake_loop(self) -> None:
         """Wake the physics loop wherever it waits: paused, or for a command."""
         self.wake.notify_all()
         self.command_waiter.wake()
 
+    def destroy_node(self) -> None:
+        self.session.close()
+        self.command_waiter.destroy()
+        super().destroy_node()
+
     # -- physics thread -------------------------------------------------------------------
 
-    def commander_ready(self) -> bool:
-        """Whether the clock may leave 0: always, unless the bridge waits for a commander
-        (lockstep or ``wait_for_commander``), which must have had a ``joint_commands``
-        publisher for :data:`COMMANDER_GRACE` s."""
-        config = self.session.config
-        if self.session.control_steps > 0 or not (config.pacing == "lockstep"
-                                                  or config.wait_for_commander):
-            return True
-        if self._commands.get_publisher_count() == 0:
-            self._commander_seen = None
-            return False
-        self._commander_seen = self._commander_seen or time.monotonic()
-        return time.monotonic() - self._commander_seen >= COMMANDER_GRACE
+    def run(self) -> None:
+        """The physics loop until the trial ends or the context shuts down."""
+        session, timer = self.session, TrialTimer()
+        self._publish_trial_state()
+        while self.context.ok():
+            session.trial.add_time(*timer.lap(self._trial_counts()))
+            self._take_commands()
+            with self.wake:
+                while self.reset_requests:
+                    self._handle_reset(self.reset_requests.pop(0))
+                if session.finished():
+                    break
+                decision = self._decide()
+                if decision.action == PAUSED:
+                    self._repeat_clock(decision)
+                    self.wake.wait(decision.seconds)
+                    continue
+            if decision.action == WAIT_FOR_COMMAND:
+                self._repeat_clock(decision)
+                # until a command arrives, a service or parameter change wakes the loop,
+                # or the clock is due again
+                self.command_waiter.wait(decision.seconds)
+                continue
+            self._step(decision)
+        session.trial.add_time(*timer.lap(False))
+        if session.finished():
+            self._publish_state()
+            self._publish_summary()
+            self.get_logger().info(session.summary(self._gait_period()).line())
+            self._flush()
 
-    def take_commands(self) -> None:
+    def _decide(self) -> Decision:
+        session, config = self.session, self.session.config
+        return self.pacer.next(pacing=config.pacing,
+                               wait_for_commander=config.wait_for_commander,
+                               paused=self.paused, started=session.control_steps > 0,
+                               command_missing=session.must_wait(self.filter.command),
+                               sim_time=session.time)
+
+    def _step(self, decision: Decision) -> None:
+        if decision.seconds > 0:
+            time.sleep(decision.seconds)     # realtime pacing
+        publish = self.session.advance(self.filter.command)
+        # Every stamp on a topic and every command tick is a clock value; other steps
+        # need no /clock, and each publication costs about as much as a physics step.
+        if publish or self.session.command_due():
+            self._publish_clock()
+        if publish:
+            self._publish_state()
+        if self.gait is not self._steady_gait:   # new gait parameters, or a new trial
+            self._steady_gait = self.gait
+            start = self.gait.steady_start()
+            if start is not None and start != self.session.trial.steady_from:
+                self.session.trial.set_steady_from(start)
+
+    def _repeat_clock(self, decision: Decision) -> None:
+        """Republish the standing clock if it is due, and warn about a long wait."""
+        if not decision.repeat_clock or not self.context.ok():
+            return
+        self._publish_clock()
+        if decision.warn and self._warn.ready():
+            config = self.session.config
+            self.get_logger().warning(
+                f"{config.pacing}: waited {decision.waited:.1f} s for joint_commands stamped "
+                f"t = {self.session.time:.6f} s (command_rate {config.command_rate:g} Hz); "
+                "is gait_node running on sim time with the same rate_hz?")
+
+    def _trial_counts(self) -> bool:
+        config = self.session.config
+        return counts_for_trial(config.pacing, config.wait_for_commander, self.paused,
+                                self.filter.command.stamp_ns >= 0)
+
+    def _take_commands(self) -> None:
         """Merge every joint command that arrived into the command in force; a bad one is
         counted and warned about (throttled), and changes nothing. Taken serialized and
         decoded by the filter: rclpy's conversion to a message costs more."""
@@ -234,10 +273,10 @@ class SimBridgeNode(Node):
         # a recorder keeps every burst whole
         if self.filter.rejected != self._reported_rejections \
                 and self._summary_throttle.ready():
-            self.publish_summary()
+            self._publish_summary()
 
-    def handle_reset(self, request: dict) -> None:
-        """Rebuild the world with the parameters in force (physics thread)."""
+    def _handle_reset(self, request: dict) -> None:
+        """Rebuild the world with the parameters in force: a new trial."""
         config = replace(self._next_config, **{name: getattr(self.session.config, name)
                                                 for name in IMMEDIATE})
         try:
@@ -246,7 +285,10 @@ class SimBridgeNode(Node):
             request["message"] = f"reset refused, world unchanged: {err}"
         else:
             self.session.reset(config, terrain)
+            self.pacer.reanchor()
+            self._steady_gait = None
             self.publish_settings()
+            self._publish_trial_state()
             spec = terrain.spec
             request["ok"] = True
             request["message"] = (f"world reset at t = {self.session.time:.6f} s: R_g = "
@@ -255,208 +297,54 @@ class SimBridgeNode(Node):
             self.get_logger().info(request["message"])
         request["done"].set()
 
-    def flush(self) -> None:
+    def _gait_period(self) -> float | None:
+        """The gait period for the trial summary: the parameter, else gait_parameters'."""
+        return self.session.config.gait_period or self.gait.period()
+
+    def _publish_clock(self) -> None:
+        self._stamp_ns = self.session.time_ns
+        self.clock_pub.publish(self._frames.clock_message(self._stamp_ns))
+        self.pacer.clock_published()
+
+    def _publish_state(self) -> None:
+        """joint_states, contacts/measured and odom, stamped with the last /clock value."""
+        joints, contacts, odom = self._frames.state_messages(self.session.world,
+                                                             self._stamp_ns)
+        self.joint_pub.publish(joints)
+        self.contact_pub.publish(contacts)
+        self.odom_pub.publish(odom)
+
+    def _publish_trial_state(self) -> None:
+        """/clock, the measured state and the trial summary, as a trial starts."""
+        self._publish_clock()
+        self._publish_state()
+        self._publish_summary()
+
+    def publish_settings(self) -> None:
+        self._settings_pub.publish(String(data=settings_document(
+            self.session.config, self.session.terrain, self.robot)))
+
+    def _publish_summary(self) -> None:
+        """Latch the trial's figures so far (``running``) or final: its outcome, distance,
+        speed, and the rejected joint commands (count and last reason), JSON."""
+        document = self.session.summary(self._gait_period()).as_dict()
+        document.update(rejected_commands=self.filter.rejected,
+                        last_rejection=self._rejection)
+        self._reported_rejections = self.filter.rejected
+        self._summary_pub.publish(String(data=json.dumps(document)))
+
+    def _flush(self) -> None:
         """Wait (up to :data:`FLUSH_TIMEOUT` s) until every subscriber has the messages
         published so far, so the last ones of a trial are not lost when the node exits."""
         for publisher in (self.clock_pub, self.joint_pub, self.contact_pub, self.odom_pub,
                           self._summary_pub):
             publisher.wait_for_all_acked(Duration(seconds=FLUSH_TIMEOUT))
 
-    def publish_settings(self) -> None:
-        self._settings_pub.publish(String(data=settings_document(
-            self.session.config, self.session.terrain, self.robot)))
-
-    def publish_summary(self) -> None:
-        """Latch the trial's figures so far (``running``) or final: its outcome, distance,
-        speed, and the rejected joint commands (count and last reason), JSON."""
-        document = self.session.summary(self.gait_period()).as_dict()
-        document.update(rejected_commands=self.filter.rejected,
-                        last_rejection=self._rejection)
-        self._reported_rejections = self.filter.rejected
-        self._summary_pub.publish(String(data=json.dumps(document)))
-
-    def warn_waiting(self, waited: float) -> None:
-        if self._warn.ready():
-            self.get_logger().warning(
-                f"{self.session.config.pacing}: waited {waited:.1f} s for joint_commands "
-                f"stamped t = {self.session.time:.6f} s (command_rate "
-                f"{self.session.config.command_rate:g} Hz); is gait_node running on sim time "
-                "with the same rate_hz?")
-
-    def gait_period(self) -> float | None:
-        """The gait period for the trial summary: the parameter, else gait_parameters."""
-        if self.session.config.gait_period > 0:
-            return self.session.config.gait_period
-        period = self.gait.get("period")
-        return float(period) if isinstance(period, (int, float)) and period > 0 else None
-
-    def steady_start(self) -> float | None:
-        """Sim time the gait's start ramp ends, from gait_parameters, if known."""
-        start, ramp = self.gait.get("start_time"), self.gait.get("ramp_time", 0.0)
-        if isinstance(start, (int, float)) and isinstance(ramp, (int, float)):
-            return float(start) + float(ramp)
-        return None
-
-
-class Publisher:
-    """Publishes the bridge's measurements, each message pre-serialized
-    (:class:`mt_sim_bridge.sim.state_frames.StateFrames`)."""
-
-    def __init__(self, node: SimBridgeNode):
-        self.node = node
-        self.frames = StateFrames(node.robot)
-        self.stamp_ns = 0   # the last /clock value, the stamp of the state
-
-    def publish_clock(self, time_ns: int) -> None:
-        self.stamp_ns = time_ns
-        self.node.clock_pub.publish(self.frames.clock_message(time_ns))
-
-    def publish_state(self) -> None:
-        joints, contacts, odom = self.frames.state_messages(self.node.session.world,
-                                                            self.stamp_ns)
-        self.node.joint_pub.publish(joints)
-        self.node.contact_pub.publish(contacts)
-        self.node.odom_pub.publish(odom)
-
-
-def run_loop(node: SimBridgeNode) -> None:
-    """The physics loop (main thread) until the trial ends or the context shuts down."""
-    session, wake, out = node.session, node.wake, Publisher(node)
-    out.publish_clock(session.time_ns)
-    out.publish_state()
-    node.publish_summary()
-    anchor = None        # (wall, sim) pair realtime pacing follows
-    wait_began = None    # wall time the clock began waiting for a command
-    repeated = 0.0       # wall time /clock was last republished while waiting
-    last = None          # (wall, CPU) time of the previous iteration, while the trial runs
-    gait = None          # the gait_parameters the trial's steady part was last set from
-    while node.context.ok():
-        now = (time.perf_counter(), time.process_time())
-        if last is not None:
-            session.trial.add_time(now[0] - last[0], now[1] - last[1])
-        last = now if _trial_running(node) else None
-        node.take_commands()
-        with wake:
-            while node.reset_requests:
-                node.handle_reset(node.reset_requests.pop(0))
-                anchor = gait = None
-                out.publish_clock(session.time_ns)
-                out.publish_state()
-                node.publish_summary()
-            if session.finished():
-                break
-            if node.paused:
-                anchor = None
-                if not wake.wait(CLOCK_REPEAT) and node.context.ok():
-                    out.publish_clock(session.time_ns)
-                continue
-            config = session.config
-        command = node.filter.command
-        if not node.commander_ready() or session.must_wait(command):
-            wall = time.monotonic()
-            wait_began = wait_began or wall
-            waited = wall - wait_began
-            if wall - repeated > CLOCK_REPEAT and node.context.ok():
-                out.publish_clock(session.time_ns)
-                repeated = wall
-                if waited > LOCKSTEP_PATIENCE:
-                    node.warn_waiting(waited)
-            # until a command arrives, a service or parameter change wakes the loop, or the
-            # clock is due again
-            node.command_waiter.wait(repeated + CLOCK_REPEAT - time.monotonic())
-            continue
-        wait_began = None
-        if config.pacing == "realtime":
-            anchor = _pace_realtime(anchor, session.time)
-        else:
-            anchor = None
-        publish = session.advance(command)
-        # Every stamp on a topic and every command tick is a clock value; other steps
-        # need no /clock, and each publication costs about as much as a physics step.
-        if publish or session.command_due():
-            out.publish_clock(session.time_ns)
-        if publish:
-            out.publish_state()
-        if node.gait is not gait:   # new gait parameters, or a new trial
-            gait = node.gait
-            _track_steady_start(node)
-    if last is not None:
-        session.trial.add_time(time.perf_counter() - last[0], time.process_time() - last[1])
-    if session.finished():
-        out.publish_state()
-        node.publish_summary()
-        node.get_logger().info(session.summary(node.gait_period()).line())
-        node.flush()
-
-
-def _trial_running(node: SimBridgeNode) -> bool:
-    """Whether wall time counts for the real-time factor: not while paused, nor before the
-    first joint command while the bridge holds its clock for it."""
-    config = node.session.config
-    holds = config.pacing == "lockstep" or config.wait_for_commander
-    return not node.paused and (node.filter.command.stamp_ns >= 0 or not holds)
-
-
-def _track_steady_start(node: SimBridgeNode) -> None:
-    start = node.steady_start()
-    if start is not None and start != node.session.trial.steady_from:
-        node.session.trial.set_steady_from(start)
-
-
-def _pace_realtime(anchor: tuple[float, float] | None, sim_time: float):
-    """Sleep until the wall clock reaches ``sim_time`` on ``anchor``'s time line; returns
-    the anchor (a new one at the start and after a stall)."""
-    now = time.monotonic()
-    if anchor is None:
-        return now, sim_time
-    target = anchor[0] + (sim_time - anchor[1])
-    if now - target > REALTIME_MAX_LAG:
-        return now, sim_time
-    if target > now:
-        time.sleep(target - now)
-    return anchor
-
 
 def main(args: list[str] | None = None) -> int:
     """Run the bridge: exit code 0 after a finished trial or Ctrl-C, 2 after a start-up
     error (one line on stderr), 1 if the simulation failed."""
-    from rclpy._rclpy_pybind11 import RCLError
-    node = None
-    spinner = None
-    try:
-        init_ros(args)
-        node = SimBridgeNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spinner = threading.Thread(target=_spin, args=(executor,), daemon=True)
-        spinner.start()
-        run_loop(node)
-    except (StartupError, ConfigError) as err:
-        print(f"{NODE_NAME}: {err}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        # Ctrl-C / SIGTERM shut the context down while the physics loop was publishing
-        # ("publisher's context is invalid"): a clean stop. Anything else is a failure.
-        if node is None or node.context.ok():
-            raise
-    finally:
-        if node is not None:
-            node.session.close()
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-        if spinner is not None:
-            spinner.join(timeout=2.0)
-    return 0
-
-
-def _spin(executor: SingleThreadedExecutor) -> None:
-    try:
-        executor.spin()
-    except (ExternalShutdownException, rclpy.executors.ShutdownException):
-        pass
+    return run_node(NODE_NAME, SimBridgeNode, args, main_loop=SimBridgeNode.run)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 """mt_robot.ros.node_support: unknown parameters refused, ROS-argument errors in one line,
-choices, integers for doubles, and the words of the descriptors."""
+choices, integers for doubles, the words of the descriptors, and run_node with a main loop
+of its own beside the executor."""
 from __future__ import annotations
 
 import pytest
@@ -221,3 +222,62 @@ def test_the_stacks_nodes_refuse_typos(tmp_path, node, args, line):
     output = process.output()
     process.stop()
     assert code == 2 and line in output and "Traceback" not in output, output
+
+
+#: A node whose main thread runs a loop of its own beside the executor (as the bridge's
+#: physics loop does): the loop ends when ~/done is called, the context shuts down, or
+#: after the seconds given as its argument.
+LOOPING_NODE = """
+import sys, time
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+from mt_robot.ros.node_support import run_node
+
+class Looping(Node):
+    def __init__(self):
+        super().__init__("looping")
+        self.served = False
+        self.create_service(Trigger, "~/done", self.on_done)
+
+    def on_done(self, request, response):
+        self.served = response.success = True
+        return response
+
+def loop(node):
+    print("loop running", flush=True)
+    deadline = time.monotonic() + float(sys.argv[1])
+    while node.context.ok() and not node.served and time.monotonic() < deadline:
+        time.sleep(0.01)
+    print("served" if node.served else "not served", flush=True)
+
+sys.exit(run_node("looping", Looping, main_loop=loop))
+"""
+
+
+def start_looping_node() -> NodeProcess:
+    import sys
+
+    from test_support.ros import wait_until
+    process = NodeProcess(sys.executable, "-c", LOOPING_NODE, "60")
+    wait_until(lambda: "loop running" in process.output(), 30, "the main loop")
+    return process
+
+
+def test_run_node_spins_the_executor_beside_a_main_loop(ros_node):
+    """The service is served while the main thread runs the loop; the loop's end ends the
+    node with exit code 0."""
+    from std_srvs.srv import Trigger
+    with start_looping_node() as process:
+        assert ros_node.call(Trigger, "/looping/done", Trigger.Request()).success
+        assert process.wait(timeout=20) == 0, process.output()
+        assert process.output().splitlines()[-1] == "served", process.output()
+
+
+@pytest.mark.parametrize("signal_name", ["SIGINT", "SIGTERM"])
+def test_a_signal_ends_the_main_loop_and_the_node_cleanly(signal_name):
+    """Ctrl-C interrupts the loop (KeyboardInterrupt), SIGTERM shuts the context down so the
+    loop ends: either way exit code 0 and no traceback, with the executor thread stopped."""
+    import signal
+    with start_looping_node() as process:
+        assert process.stop(getattr(signal, signal_name), timeout=20) == 0, process.output()
+        assert "Traceback" not in process.output(), process.output()

@@ -70,9 +70,12 @@ def run_lockstep_trial() -> dict:
 
 @pytest.fixture(scope="module")
 def trial():
+    """The lock-step trial, once for the module. It starts before the function-scoped check
+    of the ``ros`` marker runs (conftest), so every test using it carries the marker."""
     return run_lockstep_trial()
 
 
+@pytest.mark.ros
 def test_trial_ends_at_max_sim_time_with_a_summary(trial):
     assert trial["bridge_code"] == 0, trial["bridge_output"]
     summary = re.search(r"trial completed: ([\d.]+) s sim, distance travelled ([-\d.]+) m.*= "
@@ -88,6 +91,7 @@ def test_trial_ends_at_max_sim_time_with_a_summary(trial):
     assert latched["rejected_commands"] == 0
 
 
+@pytest.mark.ros
 def test_clock_advances_to_the_end_of_the_trial(trial):
     times = [m.clock.sec * 1_000_000_000 + m.clock.nanosec for _, m in trial["clock"]]
     assert times == sorted(times)
@@ -98,11 +102,13 @@ def test_clock_advances_to_the_end_of_the_trial(trial):
     assert published <= set(times)                # every stamp is a clock value
 
 
+@pytest.mark.ros
 def test_latched_description_and_settings(trial):
     assert f"<robot name=\"matter_transport_{N}\"" in trial["description"][0][1].data
     assert '"pacing": "lockstep"' in trial["settings"][0][1].data
 
 
+@pytest.mark.ros
 def test_joint_states_track_the_commands(trial):
     commands = sorted((stamp_ns(m), np.array(m.position)) for _, m in trial["commands"])
     stamps = np.array([s for s, _ in commands])
@@ -129,6 +135,7 @@ def test_joint_states_track_the_commands(trial):
     assert max(errors) < 0.1, max(errors)
 
 
+@pytest.mark.ros
 def test_each_leg_contact_alternates_in_step_with_the_intended_one(trial):
     """Every leg lifts off and touches down each cycle, its measured contact agrees with
     the intended one most of the time, and the two signals line up: their correlation
