@@ -11,14 +11,14 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import time
 
 import numpy as np
 
 from mt_robot.common.argtypes import integer
+from mt_robot.common.benchmark import against_target, keep_ros_local, timed
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+TARGET_P99_RATIO, TARGET_CPU_US = 1.5, 150.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -32,6 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    keep_ros_local()
     bare = bare_loop(args.rate, args.duration)
     gait = gait_node_loop(args.n_modules, args.rate, args.duration)
     period = 2.0  # the default gait period, for the error in radians
@@ -44,8 +45,10 @@ def run(args: argparse.Namespace) -> int:
               f"{2 * math.pi * p99 / 1e3 / period:9.4f}{result['cpu'] * 1e6:13.1f}"
               f"{result.get('tick_cpu', 0.0) * 1e6:12.1f}")
     ratio = np.percentile(gait["lateness"], 99) / np.percentile(bare["lateness"], 99)
-    print(f"p99 phase error ratio gait_node / bare loop: {ratio:.2f} (target <= 1.5)")
-    print(f"CPU per tick: {gait['cpu'] * 1e6:.1f} us (target <= 150 us)")
+    print(against_target("p99 phase error ratio gait_node / bare loop", ratio,
+                         TARGET_P99_RATIO, at_most=True))
+    print(against_target("CPU per tick", gait["cpu"] * 1e6, TARGET_CPU_US, at_most=True,
+                         unit="us", spec=".1f"))
     return 0
 
 
@@ -56,9 +59,15 @@ def lateness(times: np.ndarray, t0: float, dt: float) -> np.ndarray:
 
 def bare_loop(rate: float, duration: float) -> dict:
     """A plain sleep loop ticking on the same schedule, doing nothing."""
-    dt = 1.0 / rate
+    dt, t0 = 1.0 / rate, time.monotonic()
+    timing, times = timed(sleep_ticks, t0, dt, duration)
+    return {"lateness": lateness(times, t0, dt), "rate": len(times) / duration,
+            "cpu": timing.cpu / len(times)}
+
+
+def sleep_ticks(t0: float, dt: float, duration: float) -> np.ndarray:
+    """Sleep from tick to tick of the grid t0 + k dt for ``duration`` s; the wake-up times."""
     times = []
-    cpu0, t0 = time.process_time(), time.monotonic()
     next_tick = t0
     while next_tick - t0 < duration:
         next_tick += dt
@@ -68,10 +77,7 @@ def bare_loop(rate: float, duration: float) -> dict:
         else:  # skip missed ticks, as rcl timers do
             next_tick = now - lateness(np.array([now]), t0, dt)[0]
         times.append(time.monotonic())
-    cpu = time.process_time() - cpu0
-    times = np.array(times)
-    return {"lateness": lateness(times, t0, dt), "rate": len(times) / duration,
-            "cpu": cpu / len(times)}
+    return np.array(times)
 
 
 def gait_node_loop(n_modules: int, rate: float, duration: float) -> dict:
@@ -98,13 +104,11 @@ def gait_node_loop(n_modules: int, rate: float, duration: float) -> dict:
         node = TimedGaitNode()
         executor = SingleThreadedExecutor()  # as gait_node's main() spins it
         executor.add_node(node)
-        cpu0 = time.process_time()
-        executor.spin_until_future_complete(Future(), timeout_sec=duration)
-        cpu = time.process_time() - cpu0
+        timing, _ = timed(executor.spin_until_future_complete, Future(), timeout_sec=duration)
         node.destroy_node()
     finally:
         rclpy.shutdown()
     times = np.array(node.tick_times)
     # the ticker's grid: multiples of the period on the ROS (system) clock
     return {"lateness": lateness(times, 0.0, 1.0 / rate), "rate": len(times) / duration,
-            "cpu": cpu / max(len(times), 1), "tick_cpu": node.tick_cpu / max(len(times), 1)}
+            "cpu": timing.cpu / max(len(times), 1), "tick_cpu": node.tick_cpu / max(len(times), 1)}

@@ -5,25 +5,22 @@ One synthetic bag of a simulated run (N modules, every topic at the sample rate,
 (:func:`~mt_robot.analysis.run.load_run` + :func:`~mt_robot.analysis.report.analyze`:
 reading, decoding the topics it needs, bacs, cycles, statistics; no file output), and the
 same bag is read with mcap's reader and every message deserialized by rclpy. Both figures
-are messages of the bag per second, medians of :data:`REPEATS` runs, in one process.
+are messages of the bag per second, medians of ``--runs`` runs, in one process. Target:
+analysis >= 0.7 x the raw read.
 """
 from __future__ import annotations
 
-import os
+import argparse
+import importlib
+import shutil
+import tempfile
+from pathlib import Path
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+from mt_robot.common.argtypes import integer
+from mt_robot.common.benchmark import (add_runs, against_target, keep_ros_local, median_rate,
+                                       reference_lines, timed, timed_runs)
 
-import argparse  # noqa: E402
-import importlib  # noqa: E402
-import shutil  # noqa: E402
-import statistics  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-from mt_robot.common.argtypes import integer  # noqa: E402
-
-REPEATS = 3
+TARGET_RATIO = 0.7
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -31,8 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="leg pairs N, 1..16 (default 6)")
     parser.add_argument("--cycles", type=integer(1, 100_000), default=40,
                         help="gait cycles of 1 s at 100 Hz, the size of the bag (default 40)")
-
-
+    add_runs(parser, 3, "runs of the analysis and of the raw read")
 
 
 def baseline(bag: Path) -> int:
@@ -64,17 +60,15 @@ def analysis(bag: Path) -> int:
     return run.message_count
 
 
-def timed(function, bag: Path) -> tuple[float, int]:
-    """Median messages/s over :data:`REPEATS` calls, and the message count."""
-    rates, count = [], 0
-    for _ in range(REPEATS):
-        start = time.perf_counter()
-        count = function(bag)
-        rates.append(count / (time.perf_counter() - start))
-    return statistics.median(rates), count
+def message_rate(function, bag: Path, runs: int) -> tuple[float, int]:
+    """Median messages/s of ``function(bag)`` over ``runs`` calls, and the message count."""
+    calls = timed_runs(runs, lambda _: function(bag))
+    count = calls[-1][1]
+    return median_rate(count, (timing for timing, _ in calls)), count
 
 
 def run(args: argparse.Namespace) -> int:
+    keep_ros_local()
     from mt_robot.analysis.synthetic import SyntheticRun, random_placements, write_synthetic_bag
 
     folder = Path(tempfile.mkdtemp(prefix="bench_analyze_"))
@@ -82,17 +76,18 @@ def run(args: argparse.Namespace) -> int:
         spec = SyntheticRun(n_modules=args.modules, cycles=args.cycles, realistic=True)
         spec = SyntheticRun(n_modules=args.modules, cycles=args.cycles, realistic=True,
                             placements=random_placements(spec, loss=0.2))
-        start = time.perf_counter()
-        bag = write_synthetic_bag(folder / "bag", spec)
+        writing, bag = timed(write_synthetic_bag, folder / "bag", spec)
         size = sum(p.stat().st_size for p in bag.iterdir())
         print(f"synthetic bag: N = {args.modules}, {args.cycles} cycles, {size / 2**20:.1f} "
-              f"MiB, written in {time.perf_counter() - start:.1f} s")
-        ours, count = timed(analysis, bag)
-        raw, raw_count = timed(baseline, bag)
+              f"MiB, written in {writing.wall:.1f} s")
+        ours, count = message_rate(analysis, bag, args.runs)
+        raw, raw_count = message_rate(baseline, bag, args.runs)
         assert raw_count == count
     finally:
         shutil.rmtree(folder, ignore_errors=True)
-    print(f"{count} messages, median of {REPEATS}:")
-    print(f"  raw read + rclpy deserialize  {raw:10.0f} msg/s")
-    print(f"  analysis (load + analyze)     {ours:10.0f} msg/s   ratio {ours / raw:.2f}")
+    print(f"{count} messages, median of {args.runs}:")
+    for line in reference_lines(("raw read + rclpy deserialize", raw),
+                                ("analysis (load + analyze)", ours), "msg/s"):
+        print(line)
+    print(against_target("analysis / raw read", ours / raw, TARGET_RATIO))
     return 0

@@ -4,7 +4,7 @@ Two comparisons in one run, on the same serialized bytes (a 12-leg ``JointState`
 
 1. **Writer alone** (in this process, no ROS): messages per second into mcap's bare
    ``Writer`` and into :class:`~mt_robot.bag.writer.BagWriter` (schemas, QoS and hash
-   metadata, counts, metadata.yaml); median of :data:`REPEATS` runs each.
+   metadata, counts, metadata.yaml); median of ``--runs`` runs each (default 5).
 2. **End to end over DDS**: ``recorder_node`` (a separate process, as deployed) and a bare
    receiver process (raw subscriptions that take every waiting message and hand the bytes
    to mcap's ``Writer``: the least a Python recorder can do) run side by side. This process
@@ -13,62 +13,56 @@ Two comparisons in one run, on the same serialized bytes (a 12-leg ``JointState`
    see the same load. For each rate: the median over its bursts of received / published
    and of the receive rate. Figures: the highest rate whose median burst arrived without a
    drop (a stall of the shared machine can drop one burst) and the capacity (the best
-   median receive rate), each beside the bare receiver's, with their ratios.
+   median receive rate), each beside the bare receiver's, with their ratios. Target: the
+   recorder sustains >= 0.8 x the bare receiver's rate without drops.
 
-No timing is asserted anywhere; the figures are printed.
+No timing is asserted anywhere; the figures are printed beside their targets.
 """
 from __future__ import annotations
 
-import os
+import argparse
+import multiprocessing
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-os.environ.setdefault("ROS_DOMAIN_ID", str(200 + os.getpid() % 30))
+from mt_robot.common import checks
+from mt_robot.common.argtypes import integer, number_list, positive_number
+from mt_robot.common.benchmark import (add_runs, against_target, keep_ros_local, median,
+                                       median_rate, reference_lines, timed, wait_for)
 
-import argparse  # noqa: E402
-import multiprocessing  # noqa: E402
-import shutil  # noqa: E402
-import signal  # noqa: E402
-import statistics  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-REPEATS = 5
+WRITER_RUNS = 5
 WRITER_MESSAGES = 50_000
 RATES = (5_000, 10_000, 12_500, 15_000, 17_500, 20_000, 22_500, 25_000, 30_000)
 BURST_SECONDS = 1.5
 BURSTS = 3
 PAUSE = 0.3  # s after each burst
 DEADLINE = 60.0
+TARGET_RATIO = 0.8
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--rates", type=lambda text: tuple(_positive(int)(r)
-                                                           for r in text.split(",")),
-                        default=RATES, metavar="R1,R2,...",
+    parser.add_argument("--rates", type=_rates, default=RATES, metavar="R1,R2,...",
                         help=f"publish rates in messages/s (default: "
                              f"{','.join(map(str, RATES))})")
-    parser.add_argument("--seconds", type=_positive(float), default=BURST_SECONDS,
+    parser.add_argument("--seconds", type=positive_number, default=BURST_SECONDS,
                         help=f"length of each burst (default {BURST_SECONDS} s)")
-    parser.add_argument("--messages", type=_positive(int), default=WRITER_MESSAGES,
+    parser.add_argument("--messages", type=integer(1), default=WRITER_MESSAGES,
                         help=f"messages per run of the writer comparison (default "
                              f"{WRITER_MESSAGES})")
+    add_runs(parser, WRITER_RUNS, "runs of each writer in the writer comparison")
 
 
-def _positive(convert):
-    """An argparse type: a number > 0 of type ``convert``, else one line naming it."""
-    def parse(text: str):
-        try:
-            value = convert(text)
-        except ValueError:
-            value = 0
-        if not 0 < value < float("inf"):
-            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected a "
-                                             f"{'whole ' if convert is int else ''}number > 0")
-        return value
-    return parse
+def _rates(text: str) -> tuple[int, ...]:
+    """An argparse type: one or more comma-separated rates, each an integer >= 1."""
+    rates = number_list(integer(1))(text)
+    if not rates:
+        raise argparse.ArgumentTypeError(checks.refusal(repr(text), "at least one rate"))
+    return rates
 
 
 def sample_bytes() -> bytes:
@@ -85,41 +79,41 @@ def sample_bytes() -> bytes:
     return bytes(store.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
 
 
-def writer_rates(data: bytes, folder: Path, messages: int = WRITER_MESSAGES
-                 ) -> tuple[float, float]:
-    """Median messages/s of mcap's Writer and of BagWriter over ``messages`` of the same
-    bytes."""
+def writer_rates(data: bytes, folder: Path, messages: int, runs: int) -> tuple[float, float]:
+    """Median messages/s of mcap's Writer and of BagWriter over ``runs`` runs of
+    ``messages`` of the same bytes each."""
     from mcap.writer import CompressionType, Writer
 
     from mt_robot.bag.topic import installed_topic
     from mt_robot.bag.writer import BagWriter
 
-    def bare(k: int) -> float:
+    def bare(k: int):
         with open(folder / f"bare{k}.mcap", "wb") as stream:
             writer = Writer(stream, compression=CompressionType.ZSTD)
             writer.start(profile="ros2", library="bench")
             schema = writer.register_schema("sensor_msgs/msg/JointState", "ros2msg", b"")
             channel = writer.register_channel("/bench", "cdr", schema)
-            start = time.perf_counter()
-            for i in range(messages):
-                writer.add_message(channel, i, data, i)
-            writer.finish()
-            return messages / (time.perf_counter() - start)
 
-    def ours(k: int) -> float:
+            def write_all() -> None:
+                for i in range(messages):
+                    writer.add_message(channel, i, data, i)
+                writer.finish()
+            return timed(write_all)[0]
+
+    def ours(k: int):
         writer = BagWriter(folder / f"ours{k}")
         channel = writer.add_topic(installed_topic("/bench", "sensor_msgs/msg/JointState"))
-        start = time.perf_counter()
-        for i in range(messages):
-            writer.write(channel, data, i, i, i)
-        writer.close()
-        return messages / (time.perf_counter() - start)
 
-    bare_rates, our_rates = [], []
-    for k in range(REPEATS):  # interleaved, so both see the same machine load
-        bare_rates.append(bare(k))
-        our_rates.append(ours(k))
-    return statistics.median(bare_rates), statistics.median(our_rates)
+        def write_all() -> None:
+            for i in range(messages):
+                writer.write(channel, data, i, i, i)
+            writer.close()
+        return timed(write_all)[0]
+
+    # interleaved, so both see the same machine load
+    timings = [(bare(k), ours(k)) for k in range(runs)]
+    return (median_rate(messages, (b for b, _ in timings)),
+            median_rate(messages, (o for _, o in timings)))
 
 
 def bare_receiver(path: str, topics: list[str], ready, stop) -> None:
@@ -232,11 +226,8 @@ def end_to_end(data: bytes, rates: tuple[int, ...], seconds: float, folder: Path
     bare.start()
     published: dict[str, dict[str, int]] = {receiver: {} for receiver in RECEIVERS}
     try:
-        deadline = time.monotonic() + DEADLINE
-        while not all(p.get_subscription_count() for p in publishers.values()):
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"the receivers did not subscribe within {DEADLINE} s")
-            time.sleep(0.05)
+        wait_for(lambda: all(p.get_subscription_count() for p in publishers.values()),
+                 DEADLINE, "the receivers to subscribe")
         for key in keys:
             publisher = publishers[key]
             published[key[2]][publisher.topic_name] = publish_burst(publisher, data, key[0],
@@ -260,8 +251,7 @@ def per_rate(published: dict[str, int],
         rate = int(topic.split("_")[1])
         got, speed = received.get(topic, (0, 0.0))
         rates.setdefault(rate, []).append((got / count, speed))
-    return {rate: (statistics.median(f for f, _ in values),
-                   statistics.median(v for _, v in values))
+    return {rate: (median(f for f, _ in values), median(v for _, v in values))
             for rate, values in sorted(rates.items())}
 
 
@@ -276,14 +266,16 @@ def sustained(rates: dict[int, tuple[float, float]]) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    keep_ros_local()
     data = sample_bytes()
     folder = Path(tempfile.mkdtemp(prefix="bench_record_"))
     try:
-        bare_rate, our_rate = writer_rates(data, folder, args.messages)
-        print(f"writer alone, {len(data)}-byte messages, median of {REPEATS} x "
+        bare_rate, our_rate = writer_rates(data, folder, args.messages, args.runs)
+        print(f"writer alone, {len(data)}-byte messages, median of {args.runs} x "
               f"{args.messages}:")
-        print(f"  mcap Writer (bare)   {bare_rate:10.0f} msg/s")
-        print(f"  BagWriter            {our_rate:10.0f} msg/s   ratio {our_rate / bare_rate:.2f}")
+        for line in reference_lines(("mcap Writer (bare)", bare_rate), ("BagWriter", our_rate),
+                                    "msg/s"):
+            print(line)
         results = end_to_end(data, args.rates, args.seconds, folder)
     finally:
         shutil.rmtree(folder, ignore_errors=True)
@@ -295,9 +287,11 @@ def run(args: argparse.Namespace) -> int:
         cells = [f"{tables[r][rate][0]:7.4f} {tables[r][rate][1]:8.0f}/s" for r in RECEIVERS]
         print(f"  {rate:>8}  {cells[0]:>20}  {cells[1]:>20}")
     recorder, bare = (sustained(tables[r]) for r in RECEIVERS)
-    ratio = f"{recorder / bare:.2f}" if bare else "n/a"
-    print(f"sustained without drops: recorder_node {recorder} msg/s, bare {bare} msg/s, "
-          f"ratio {ratio}")
+    print(f"sustained without drops: recorder_node {recorder} msg/s, bare {bare} msg/s")
+    print(against_target("recorder_node / bare, sustained without drops", recorder / bare,
+                         TARGET_RATIO) if bare else
+          "recorder_node / bare, sustained without drops: not measured (the bare receiver "
+          "dropped at every rate)")
     recorder, bare = (max(speed for _, speed in tables[r].values()) for r in RECEIVERS)
     print(f"capacity (best median receive rate): recorder_node {recorder:.0f} msg/s, bare "
           f"{bare:.0f} msg/s, ratio {recorder / bare:.2f}")

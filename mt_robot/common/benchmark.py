@@ -8,15 +8,14 @@ each measurement and quotes medians (README.md, "Benchmarks"). What that takes, 
 * :func:`against_target`: the one line that puts a figure beside its target with the
   verdict, ``<figure>: <value> <unit> (<note>; target >= <target> <unit>): met|missed``;
 * :func:`reference_lines`: a measured rate beside its reference's, with their ratio;
-* :func:`add_runs` and :func:`number`: the ``--runs`` option and a float argument type, on
-  :mod:`mt_robot.common.argtypes` (a bad value: one line, exit code 2);
+* :func:`add_runs`: the ``--runs`` option, on :mod:`mt_robot.common.argtypes` (a bad value:
+  one line, exit code 2);
 * :func:`wait_for` and :class:`BenchError`: waiting on a condition with a deadline;
 * :func:`keep_ros_local`: DDS stays on this machine, in a domain of the bench's own.
 """
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import statistics
 import time
@@ -104,28 +103,6 @@ def add_runs(parser: argparse.ArgumentParser, default: int, what: str,
     parser.add_argument("--runs", *aliases, dest="runs", type=integer(1, MAX_RUNS),
                         default=default, metavar="K",
                         help=f"{what}; medians quoted (default {default}, 1..{MAX_RUNS})")
-
-
-def number(low: float, high: float | None = None, *, above: bool = False):
-    """An argparse type: a finite number from ``low`` (more than ``low`` if ``above``) to
-    ``high`` (no upper bound if None); a bad value is argparse's one line naming it."""
-    lowest = f"> {low:g}" if above else f">= {low:g}"
-    if high is None:
-        allowed = lowest
-    else:
-        allowed = f"{lowest} and <= {high:g}" if above else f"from {low:g} to {high:g}"
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            value = math.nan
-        too_low = value <= low if above else value < low
-        if not math.isfinite(value) or too_low or (high is not None and value > high):
-            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected a number "
-                                             f"{allowed}")
-        return value
-    return parse
 
 
 class BenchError(RuntimeError):

@@ -3,16 +3,17 @@
 Both simulate the same model (eq. 2 averaged over T bacs) in this process: the vectorized
 :func:`mt_robot.model.transport.simulate` on all trials (1,000,000 of N = 16, T = 10 by
 default) and :func:`loop_simulate`, one trial, bac and leg at a time in plain Python, on a
-subset whose time is scaled to the full count. Each is timed ``--repeats`` times and the
-medians are compared. Targets: vectorized <= 2 s, and >= 50 x the loop.
+subset whose time is scaled to the full count. Each is timed ``--runs`` (alias
+``--repeats``) times and the medians are compared. Targets: vectorized <= 2 s, and >= 50 x
+the loop.
 """
 from __future__ import annotations
 
 import argparse
 import random
 import statistics
-import time
 
+from mt_robot.common.benchmark import add_runs, against_target, median_timing, timed_runs
 from mt_robot.model.cli import noise, positive_int
 from mt_robot.model.quantities import theory_mean_speed
 from mt_robot.model.transport import TransportModel, block_trials, check_inputs, simulate
@@ -47,13 +48,6 @@ def loop_simulate(model: TransportModel, b: float, n_legs: int, n_periods: int,
     return speeds
 
 
-def timed(function, *args) -> tuple[float, float, object]:
-    """(wall seconds, process CPU seconds, result) of one call."""
-    wall, cpu = time.perf_counter(), time.process_time()
-    result = function(*args)
-    return time.perf_counter() - wall, time.process_time() - cpu, result
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trials", type=positive_int, default=1_000_000,
                         help="trials of the vectorized run (default 1000000)")
@@ -62,8 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--n", type=positive_int, default=16, help="leg pairs (default 16)")
     parser.add_argument("--t", type=positive_int, default=10, help="bacs (default 10)")
     parser.add_argument("--b", type=noise, default=0.5, help="terrain noise (default 0.5)")
-    parser.add_argument("--repeats", type=positive_int, default=3,
-                        help="timed runs of each (default 3; medians compared)")
+    add_runs(parser, 3, "timed runs of each", aliases=("--repeats",))
     parser.add_argument("--workers", type=positive_int, default=1,
                         help="threads of the vectorized run (default 1, like the loop)")
 
@@ -75,24 +68,25 @@ def run(args: argparse.Namespace) -> int:
           f"vectorized ({args.workers} thread(s), blocks of {block} trials = "
           f"{block * args.n * args.t} contacts), {args.loop_trials} in the Python loop")
     simulate(model, args.b, args.n, args.t, min(args.trials, 10 * block), 0, args.workers)
-    fast = [timed(simulate, model, args.b, args.n, args.t, args.trials, seed, args.workers)
-            for seed in range(args.repeats)]
-    slow = [timed(loop_simulate, model, args.b, args.n, args.t, args.loop_trials, seed)
-            for seed in range(args.repeats)]
+    fast = timed_runs(args.runs, lambda seed: simulate(model, args.b, args.n, args.t,
+                                                       args.trials, seed, args.workers))
+    slow = timed_runs(args.runs, lambda seed: loop_simulate(model, args.b, args.n, args.t,
+                                                            args.loop_trials, seed))
     scale = args.trials / args.loop_trials
-    fast_wall, fast_cpu = (statistics.median(run[i] for run in fast) for i in (0, 1))
-    loop_wall, loop_cpu = (statistics.median(run[i] for run in slow) * scale for i in (0, 1))
-    print(f"vectorized:  median {fast_wall:.3f} s wall, {fast_cpu:.3f} s CPU  (wall runs: "
-          f"{', '.join(f'{run[0]:.3f}' for run in fast)} s)  target <= {TARGET_SECONDS:g} s: "
-          f"{'met' if fast_wall <= TARGET_SECONDS else 'MISSED'}")
+    vectorized, loop = median_timing(t for t, _ in fast), median_timing(t for t, _ in slow)
+    loop_wall, loop_cpu = loop.wall * scale, loop.cpu * scale
+    print(f"vectorized:  median {vectorized.wall:.3f} s wall, {vectorized.cpu:.3f} s CPU  "
+          f"(wall runs: {', '.join(f'{t.wall:.3f}' for t, _ in fast)} s)")
     print(f"python loop: median {loop_wall:.1f} s wall, {loop_cpu:.1f} s CPU, scaled to "
-          f"{args.trials} trials  (wall runs: {', '.join(f'{run[0]:.3f}' for run in slow)} s "
+          f"{args.trials} trials  (wall runs: {', '.join(f'{t.wall:.3f}' for t, _ in slow)} s "
           f"for {args.loop_trials})")
-    ratio = loop_wall / fast_wall
-    print(f"speed-up: {ratio:.0f} x wall, {loop_cpu / fast_cpu:.0f} x CPU  target >= "
-          f"{TARGET_SPEEDUP:g} x: {'met' if ratio >= TARGET_SPEEDUP else 'MISSED'}")
-    fast_mean = statistics.fmean(fast[0][2])
-    loop_mean = statistics.fmean(slow[0][2])
+    print(against_target("vectorized wall time", vectorized.wall, TARGET_SECONDS,
+                         at_most=True, unit="s", spec=".3f"))
+    print(against_target("speed-up in wall time", loop_wall / vectorized.wall,
+                         TARGET_SPEEDUP, unit="x", spec=".0f",
+                         note=f"{loop_cpu / vectorized.cpu:.0f} x in CPU time"))
+    fast_mean = statistics.fmean(fast[0][1])
+    loop_mean = statistics.fmean(slow[0][1])
     print(f"same model: mean v-hat {fast_mean:.5f} (vectorized) vs {loop_mean:.5f} (loop), "
           f"theory (1 - b^N) C_s = {theory_mean_speed(model, args.b, args.n):.5f} m/s")
     return 0

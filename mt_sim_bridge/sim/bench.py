@@ -17,28 +17,22 @@ It prints medians (of the raw chunks, of the bridge trials): physics steps per s
 real-time factor (sim seconds per wall second) and the bridge / raw ratio, each also per
 CPU second of the simulating process (this process for raw, the bridge process for the
 bridge), which does not move with the load of other processes on a shared machine.
-Targets: bridge >= 0.75 x raw, real-time factor >= 10 for N = 8. No figure is asserted.
+Targets: bridge >= 0.75 x raw for every N, real-time factor >= 10 for N = 8. No figure is
+asserted.
 """
 from __future__ import annotations
 
-import os
+import argparse
+import itertools
+import re
+import subprocess
+import tempfile
+import threading
 
-# Before rclpy is imported: DDS stays on this machine, in a domain of this run.
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.setdefault("ROS_DOMAIN_ID", str(200 + os.getpid() % 32))
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-import argparse  # noqa: E402
-import statistics  # noqa: E402
-import itertools  # noqa: E402
-import re  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import tempfile  # noqa: E402
-import threading  # noqa: E402
-import time  # noqa: E402
-
-from mt_robot.common.argtypes import integer  # noqa: E402
+from mt_robot.common import checks
+from mt_robot.common.argtypes import from_rule, integer
+from mt_robot.common.benchmark import (BenchError, add_runs, against_target, keep_ros_local,
+                                       median, timed, wait_for)
 
 RAW_CHUNK = 1.0       # s of sim time per raw rate sample
 STEPS_PER_SECOND = 240.0  # physics steps per sim second at the default time step
@@ -50,21 +44,18 @@ TARGET_RATIO, TARGET_RTF_N8 = 0.75, 10.0
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--modules", type=integer(1, 16), nargs="+", default=[3, 6, 8],
                         metavar="N", help="robot sizes (default 3 6 8)")
-    parser.add_argument("--rugosity", type=float, default=0.32, help="R_g (default 0.32)")
+    parser.add_argument("--rugosity", type=from_rule(checks.number(0, 2)), default=0.32,
+                        help="R_g, 0 to 2 (default 0.32)")
     # whole seconds: the raw rate is timed in 1 s chunks, the first one left out
     parser.add_argument("--sim-time", type=integer(2, 120), default=6, metavar="S",
                         help="whole sim seconds per measurement (default 6)")
-    parser.add_argument("--runs", type=integer(1, 20), default=BRIDGE_RUNS, metavar="K",
-                        help=f"bridge trials per N, median (default {BRIDGE_RUNS})")
+    add_runs(parser, BRIDGE_RUNS, "bridge trials per N")
     parser.add_argument("--no-lockstep", action="store_true",
                         help="skip the lock-step figures")
 
 
 def run(args: argparse.Namespace) -> int:
-    if not 0 <= args.rugosity <= 2:
-        print(f"bench sim: --rugosity {args.rugosity:g} is not allowed; expected a number "
-              "from 0 to 2", file=sys.stderr)
-        return 2
+    keep_ros_local()
     import rclpy
     rclpy.init()
     rows, failed = [], False
@@ -74,8 +65,7 @@ def run(args: argparse.Namespace) -> int:
             try:
                 runs = [bridge_rate(n, args.rugosity, args.sim_time, "fast")
                         for _ in range(args.runs)]
-                bridge = (statistics.median(r[0] for r in runs),
-                          statistics.median(r[1] for r in runs))
+                bridge = (median(r[0] for r in runs), median(r[1] for r in runs))
                 lockstep = None if args.no_lockstep else \
                     bridge_rate(n, args.rugosity, min(args.sim_time, 4.0), "lockstep")[0]
             except BenchError as err:
@@ -106,23 +96,20 @@ def raw_rate(n: int, rugosity: float, sim_time: float) -> tuple[float, float]:
     with World(robot, Terrain.generate(TerrainSpec(rugosity=rugosity))) as world:
         driver = GaitDriver(world, Gait(robot, GaitParams()))
         for _ in range(round(sim_time / RAW_CHUNK)):
-            steps, wall, cpu = world.step_count, time.perf_counter(), time.process_time()
-            driver.run(RAW_CHUNK)
+            steps = world.step_count
+            timing, _ = timed(driver.run, RAW_CHUNK)
             steps = world.step_count - steps
-            wall_rates.append(steps / (time.perf_counter() - wall))
-            cpu_rates.append(steps / (time.process_time() - cpu))
+            wall_rates.append(steps / timing.wall)
+            cpu_rates.append(steps / timing.cpu)
     return _median_after_first(wall_rates), _median_after_first(cpu_rates)
 
 
 def _median_after_first(values: list[float]) -> float:
-    return statistics.median(values[1:] if len(values) > 2 else values)
+    """The median without the first chunk (the world settling), when others remain."""
+    return median(values[1:] if len(values) > 2 else values)
 
 
 _RUN = itertools.count()
-
-
-class BenchError(RuntimeError):
-    """A measurement could not be made; the message says why."""
 
 
 def bridge_rate(n: int, rugosity: float, sim_time: float,
@@ -152,12 +139,12 @@ def bridge_rate(n: int, rugosity: float, sim_time: float,
         stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     gait = None
     try:
-        _wait(lambda: settings or bridge.poll() is not None, STARTUP_TIMEOUT,
-              "sim_bridge_node to start")
+        wait_for(lambda: settings or bridge.poll() is not None, STARTUP_TIMEOUT,
+                 "sim_bridge_node to start")
         gait = subprocess.Popen(node_command("gait_node") + common, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL, start_new_session=True)
-        _wait(lambda: bridge.poll() is not None, STARTUP_TIMEOUT + 20 * sim_time,
-              "the end of the trial")
+        wait_for(lambda: bridge.poll() is not None, STARTUP_TIMEOUT + 20 * sim_time,
+                 "the end of the trial")
     finally:
         for process in (bridge, gait):
             if process is not None and process.poll() is None:
@@ -176,14 +163,6 @@ def bridge_rate(n: int, rugosity: float, sim_time: float,
     return float(found.group(1)) * STEPS_PER_SECOND, float(found.group(2)) * STEPS_PER_SECOND
 
 
-def _wait(condition, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise BenchError(f"timed out after {timeout:.0f} s waiting for {what}")
-        time.sleep(0.05)
-
-
 def print_row(n, raw, bridge, lockstep) -> None:
     """One line per N: wall-clock figures, then per CPU second of the simulating process."""
     lock = "" if lockstep is None else f" | lockstep {lockstep / STEPS_PER_SECOND:5.2f}x"
@@ -195,15 +174,15 @@ def print_row(n, raw, bridge, lockstep) -> None:
 
 
 def print_verdict(rows) -> None:
-    ratios = [bridge[0] / raw[0] for _, raw, bridge, _ in rows]
-    cpu_ratios = [bridge[1] / raw[1] for _, raw, bridge, _ in rows]
-    short = [n for (n, *_), ratio in zip(rows, ratios) if ratio < TARGET_RATIO]
-    print(f"bridge/raw: median {statistics.median(ratios):.2f} (per CPU s "
-          f"{statistics.median(cpu_ratios):.2f}; target >= {TARGET_RATIO} for every N): "
-          + ("met" if not short else
-             f"NOT met for N = {', '.join(map(str, short))}"))
+    """The medians of bridge / raw over the sizes, then each size's ratio and N = 8's
+    real-time factor beside their targets."""
+    ratios = [(n, bridge[0] / raw[0], bridge[1] / raw[1]) for n, raw, bridge, _ in rows]
+    print(f"bridge/raw: median {median(r for _, r, _ in ratios):.2f} (per CPU s "
+          f"{median(c for *_, c in ratios):.2f}) over N = {', '.join(str(n) for n, *_ in rows)}")
+    for n, ratio, cpu_ratio in ratios:
+        print(against_target(f"N = {n} bridge/raw", ratio, TARGET_RATIO,
+                             note=f"per CPU s {cpu_ratio:.2f}"))
     for n, _, bridge, _ in rows:
         if n == 8:
-            rtf = bridge[0] / STEPS_PER_SECOND
-            print(f"N = 8 real-time factor {rtf:.2f} (target >= {TARGET_RTF_N8}): "
-                  f"{'met' if rtf >= TARGET_RTF_N8 else 'NOT met'}")
+            print(against_target("N = 8 real-time factor", bridge[0] / STEPS_PER_SECOND,
+                                 TARGET_RTF_N8))

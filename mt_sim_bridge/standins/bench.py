@@ -20,8 +20,6 @@ Figures are medians unless marked p99. Timing is never asserted; the targets are
 from __future__ import annotations
 
 import argparse
-import os
-import statistics
 import threading
 import time
 import timeit
@@ -30,7 +28,10 @@ from dataclasses import replace
 
 import can
 
-from mt_robot.common.argtypes import integer
+from mt_robot.common import checks
+from mt_robot.common.argtypes import from_rule, integer
+from mt_robot.common.benchmark import (BenchError, against_target, keep_ros_local, median,
+                                       wait_for)
 from mt_robot.can.bus import BusConfig, bus_names
 from mt_robot.can.diagnostics import percentile
 from mt_robot.can.driver import Driver, DriverSettings
@@ -42,12 +43,13 @@ from mt_robot.contract.description import Joint, load_robot
 CODEC_TARGET = 200_000
 ON_TIME_TARGET = 95.0
 COMMAND_RATE = 100.0
+SUBSCRIBE_TIMEOUT = 20.0  # s for the node's joint_commands subscription to match
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--duration", type=_up_to(15.0), default=4.0,
+    parser.add_argument("--duration", type=from_rule(checks.number(0, 15, open_low=True)), default=4.0,
                         help="seconds per timed run (default 4, at most 15)")
-    parser.add_argument("--rate", type=_up_to(1000.0), default=150.0,
+    parser.add_argument("--rate", type=from_rule(checks.number(0, 1000, open_low=True)), default=150.0,
                         help="driver cycle rate in Hz (default 150, at most 1000)")
     parser.add_argument("--actuators", type=integer(3, 48), default=24,
                         metavar="N", help="actuators driven (default 24, 3 to 48)")
@@ -59,20 +61,22 @@ def run(args: argparse.Namespace) -> int:
     duration = args.duration
     print(f"bench can: {args.actuators} actuators at {args.rate:g} Hz, {duration:g} s runs")
     codec = bench_codec(max(1_000, int(25_000 * duration)))
-    _report("codec", codec, f"target >= {CODEC_TARGET:,} frames/s: "
-            f"{'met' if codec['pack_frames_per_s'] >= CODEC_TARGET else 'NOT met'}")
+    _report("codec", codec, against_target("codec pack rate", codec["pack_frames_per_s"],
+                                           CODEC_TARGET, unit="frames/s", spec=",.0f"))
     raw = bench_raw_virtual(args.actuators)
     _report("python-can virtual, raw", raw)
     _report("bare loop", bench_loop(args.rate, duration))
     for buses in (1, 3):
         figures = bench_driver(args.actuators, buses, args.rate, duration)
-        note = ""
-        if buses == 1:
-            note = (f"target >= {ON_TIME_TARGET:g} % on time: "
-                    f"{'met' if figures['on_time_percent'] >= ON_TIME_TARGET else 'NOT met'}")
-        _report(f"driver core, {buses} bus{'es' if buses > 1 else ''}", figures, note)
+        verdict = against_target("cycles on time", figures["on_time_percent"],
+                                 ON_TIME_TARGET, unit="%", spec=".1f") if buses == 1 else ""
+        _report(f"driver core, {buses} bus{'es' if buses > 1 else ''}", figures, verdict)
     if not args.no_node:
-        _report("can_driver_node over DDS, 1 bus", bench_node(args.rate, duration))
+        try:
+            _report("can_driver_node over DDS, 1 bus", bench_node(args.rate, duration))
+        except BenchError as err:
+            print(f"\ncan_driver_node over DDS not measured: {err}")
+            return 1
     return 0
 
 
@@ -86,7 +90,7 @@ def bench_codec(count: int) -> dict:
                         data=codec.pack_reply(Feedback(1, 0.3, 1.0, 0.1, 30.0, 0)))
 
     def per_second(call) -> float:
-        return count / statistics.median(timeit.repeat(call, number=count, repeat=5))
+        return count / median(timeit.repeat(call, number=count, repeat=5))
 
     return {"pack_frames_per_s": per_second(lambda: codec.pack(command)),
             "command_messages_per_s": per_second(lambda: codec.command(1, command)),
@@ -152,7 +156,7 @@ def bench_driver(actuators: int, buses: int, rate: float, duration: float) -> di
             bus.shutdown()
     figures = _timing(runner.stats.summary())
     figures.update(_latency(driver.latencies))
-    figures["bus_load_percent"] = statistics.median(load)
+    figures["bus_load_percent"] = median(load)
     return figures
 
 
@@ -160,8 +164,7 @@ def bench_node(rate: float, duration: float) -> dict:
     """``can_driver_node`` (30 actuators: 8 modules) composed with the emulator; another
     node publishes ``joint_commands`` at 100 Hz. The latency is counted from the node's
     subscription callback (DDS transport is not included)."""
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ.setdefault("ROS_DOMAIN_ID", str(200 + os.getpid() % 30))
+    keep_ros_local()
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -191,9 +194,8 @@ def bench_node(rate: float, duration: float) -> dict:
     try:
         node.trigger_configure()
         node.trigger_activate()
-        deadline = time.monotonic() + 20.0
-        while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_for(publisher.get_subscription_count, SUBSCRIBE_TIMEOUT,
+                 "can_driver_node to subscribe to joint_commands")
         names = robot.joint_names
         _command_stream(lambda p: publisher.publish(
             JointState(name=names, position=[p] * len(names))), duration)
@@ -252,25 +254,13 @@ def _timing(summary: dict) -> dict:
             "skipped": summary["skipped"]}
 
 
-def _report(title: str, figures: dict, note: str = "") -> None:
+def _report(title: str, figures: dict, verdict: str = "") -> None:
+    """A block: the title, a line per figure, then the verdict line if there is one."""
     print(f"\n{title}")
     for key, value in figures.items():
         text = f"{value:,.1f}" if isinstance(value, float) and abs(value) >= 100 else \
             f"{value:.3f}" if isinstance(value, float) else f"{value}"
         print(f"  {key:<24} {text}")
-    if note:
-        print(f"  -> {note}")
+    if verdict:
+        print(f"  -> {verdict}")
 
-
-def _up_to(high: float):
-    """An argparse type: a number in (0, ``high``], else one line naming it."""
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            value = 0.0
-        if not 0 < value <= high:
-            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected a number "
-                                             f"> 0 and <= {high:g}")
-        return value
-    return parse

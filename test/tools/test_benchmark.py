@@ -90,9 +90,6 @@ def test_reference_lines_align_the_rates_and_give_the_ratio():
 def parser_with_runs() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="bench")
     benchmark.add_runs(parser, 3, "timed runs", aliases=("--repeats",))
-    parser.add_argument("--seconds", type=benchmark.number(0, 15, above=True))
-    parser.add_argument("--rugosity", type=benchmark.number(0, 2))
-    parser.add_argument("--rate", type=benchmark.number(1))
     return parser
 
 
@@ -107,16 +104,8 @@ def test_runs_defaults_and_takes_its_alias():
                       "from 1 to 20"),
     (["--runs", "21"], "argument --runs/--repeats: '21' is not allowed; expected an integer "
                        "from 1 to 20"),
-    (["--seconds", "0"], "argument --seconds: '0' is not allowed; expected a number > 0 and "
-                         "<= 15"),
-    (["--seconds", "15.5"], "argument --seconds: '15.5' is not allowed; expected a number > 0 "
-                            "and <= 15"),
-    (["--rugosity", "-0.1"], "argument --rugosity: '-0.1' is not allowed; expected a number "
-                             "from 0 to 2"),
-    (["--rugosity", "nan"], "argument --rugosity: 'nan' is not allowed; expected a number "
-                            "from 0 to 2"),
-    (["--rate", "fast"], "argument --rate: 'fast' is not allowed; expected a number >= 1"),
-    (["--rate", "inf"], "argument --rate: 'inf' is not allowed; expected a number >= 1"),
+    (["--repeats", "many"], "argument --runs/--repeats: 'many' is not allowed; expected an "
+                            "integer from 1 to 20"),
 ])
 def test_a_bad_value_is_one_line_naming_option_value_and_range(argv, message, capsys):
     with pytest.raises(SystemExit) as exit_info:
@@ -124,11 +113,6 @@ def test_a_bad_value_is_one_line_naming_option_value_and_range(argv, message, ca
     assert exit_info.value.code == 2
     error = capsys.readouterr().err.strip().splitlines()[-1]
     assert error == f"bench: error: {message}"
-
-
-def test_numbers_on_the_bounds_are_allowed():
-    args = parser_with_runs().parse_args(["--seconds", "15", "--rugosity", "0", "--rate", "1"])
-    assert (args.seconds, args.rugosity, args.rate) == (15.0, 0.0, 1.0)
 
 
 def test_wait_for_returns_once_the_condition_holds():
