@@ -70,6 +70,10 @@ class Rule:
             raise error(name, value, self.allowed)
         return value
 
+    def explained(self, why: str) -> "Rule":
+        """The same rule with the reason for it after its description."""
+        return Rule(f"{self.allowed} ({why})", self.test)
+
 
 def number(low: float | None = None, high: float | None = None, *, open_low: bool = False,
            open_high: bool = False, unit: str = "", low_name: str = "",
@@ -77,8 +81,8 @@ def number(low: float | None = None, high: float | None = None, *, open_low: boo
     """A finite number within ``low`` .. ``high`` (None: unbounded on that side), each end
     included unless ``open_low`` / ``open_high``; ``unit`` ends the description, and a
     bound that is another input's value is shown with its name (``low_name``)."""
-    def bound(value, name):
-        return f"{name} ({value})" if name else f"{value}"
+    def bound(value, name):   # another input's value, or a derived one: a short form
+        return f"{name} ({value:g})" if name else f"{value}"
 
     def test(value) -> bool:
         return is_number(value) \

@@ -31,14 +31,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
+from mt_robot.common import checks
 from mt_robot.contract.motors import MotorModel, load_motor_table
-from mt_robot.contract.paramfile import ConfigError, node_parameters, number, positive_number, require
+from mt_robot.contract.paramfile import (ConfigError, SettingError, checked, node_parameters,
+                                         positive_number, require)
 from mt_robot.contract.paths import config_file
 
 MIN_MODULES = 1
 MAX_MODULES = 16
 MAX_MOTOR_ID = 127
 SIDES = ("left", "right")
+#: The module counts N a robot may have.
+N_MODULES = checks.integer(MIN_MODULES, MAX_MODULES)
+#: The actuators' buses.
+BUSES = checks.Rule("a non-empty list of distinct bus names", lambda buses: isinstance(
+    buses, list) and bool(buses) and all(isinstance(bus, str) and bus for bus in buses)
+    and len(set(buses)) == len(buses))
 
 
 @dataclass(frozen=True)
@@ -194,10 +202,7 @@ def load_robot(n_modules: int, path: str | Path | None = None,
     Raises :class:`ConfigError` with the offending key, value and rule when the file or
     ``n_modules`` is invalid.
     """
-    if isinstance(n_modules, bool) or not isinstance(n_modules, int) \
-            or not MIN_MODULES <= n_modules <= MAX_MODULES:
-        raise ConfigError(f"n_modules: {n_modules!r} is not allowed; "
-                          f"expected an integer from {MIN_MODULES} to {MAX_MODULES}")
+    N_MODULES.check("n_modules", n_modules, SettingError)
     path = Path(path) if path is not None else config_file("robot.yaml")
     where = f"{path}: robot"
     robot = require(node_parameters(path), "robot", str(path))
@@ -230,27 +235,32 @@ def _leg(fields: Mapping[str, Any], where: str) -> LegGeometry:
     names = list(LegGeometry.__dataclass_fields__)
     _check_keys(fields, tuple(names), where)
     signed = ("lift_lower", "sprawl")
-    values = {name: (number if name in signed else positive_number)(fields, name, where)
-              for name in names}
-    if not values["lift_lower"] <= 0.0 < values["lift_upper"]:
-        raise ConfigError(f"{where}: lift_lower {values['lift_lower']} and lift_upper "
-                          f"{values['lift_upper']} must satisfy lift_lower <= 0 < lift_upper "
-                          "(0 is the stance pose)")
-    if not 0.0 <= values["sprawl"] < math.pi / 2 or \
-            not 0.0 <= values["sprawl"] + values["lift_lower"]:
-        raise ConfigError(f"{where}.sprawl: {values['sprawl']} is not allowed; expected an "
-                          "angle from 0 (vertical legs) to below pi/2 (horizontal), and "
-                          "sprawl + lift_lower >= 0 (a lowered foot stays on its side)")
+    values = {name: positive_number(fields, name, where)
+              for name in names if name not in signed}
+    values["lift_lower"] = float(checked(fields, "lift_lower", where, checks.number(
+        high=0).explained("0 is the stance pose")))
+    values["sprawl"] = float(checked(fields, "sprawl", where, _sprawl(values["lift_lower"])))
     return LegGeometry(**values)
+
+
+def _sprawl(lift_lower: float) -> checks.Rule:
+    """The leg's sprawl: from vertical (0) to below horizontal (pi/2), and at least
+    -lift_lower, so that a lowered foot stays on its side of the body."""
+    lowest = 0.0 - lift_lower   # 0.0, not -0.0, for a lift_lower of 0
+    return checks.number(lowest, math.pi / 2, open_high=True, low_name="-lift_lower",
+                         high_name="pi/2").explained("0 is vertical legs; at least "
+                                                     "-lift_lower keeps a lowered foot on its "
+                                                     "side")
 
 
 def _body_limits(fields: Mapping[str, Any], where: str) -> BodyJointLimits:
     _check_keys(fields, ("lower", "upper", "velocity"), where)
-    lower, upper = number(fields, "lower", where), number(fields, "upper", where)
-    if not lower < 0.0 < upper:
-        raise ConfigError(f"{where}: lower {lower} and upper {upper} must satisfy "
-                          "lower < 0 < upper (0 is the straight body)")
-    return BodyJointLimits(lower, upper, positive_number(fields, "velocity", where))
+    straight = "0 is the straight body"
+    lower = checked(fields, "lower", where, checks.number(high=0, open_high=True)
+                    .explained(straight))
+    upper = checked(fields, "upper", where, checks.POSITIVE.explained(straight))
+    return BodyJointLimits(float(lower), float(upper), positive_number(fields, "velocity",
+                                                                       where))
 
 
 def _joints(n_modules: int, leg: LegGeometry, body: dict[str, BodyJointLimits],
@@ -260,24 +270,20 @@ def _joints(n_modules: int, leg: LegGeometry, body: dict[str, BodyJointLimits],
                             "joints_per_bus", "first_motor_id"), where)
     motor_of = {kind: _motor(actuators, f"{kind}_motor", motors, where)
                 for kind in ("leg", "yaw", "pitch")}
-    buses = require(actuators, "buses", where)
-    if not isinstance(buses, list) or not buses or not all(
-            isinstance(bus, str) and bus for bus in buses) or len(set(buses)) != len(buses):
-        raise ConfigError(f"{where}.buses: {buses!r} is not allowed; "
-                          "expected a non-empty list of distinct bus names")
-    per_bus = _integer(actuators, "joints_per_bus", 1, MAX_MOTOR_ID, where)
-    first_id = _integer(actuators, "first_motor_id", 1, MAX_MOTOR_ID, where)
+    buses = checked(actuators, "buses", where, BUSES)
     specs = []
     for i in range(n_modules):
         specs += [(f"{leg_name(i, side)}_lift", "lift", i, motor_of["leg"]) for side in SIDES]
         if i < n_modules - 1:
             specs += [(f"body_{i}_{kind}", kind, i, motor_of[kind]) for kind in ("yaw", "pitch")]
-    if len(specs) > per_bus * len(buses):
-        raise ConfigError(f"{where}: {len(specs)} joints do not fit on {len(buses)} bus(es) "
-                          f"of joints_per_bus {per_bus}; add buses or raise joints_per_bus")
-    if first_id + min(per_bus, len(specs)) - 1 > MAX_MOTOR_ID:
-        raise ConfigError(f"{where}.first_motor_id: {first_id} + joints_per_bus exceeds the "
-                          f"largest motor id {MAX_MOTOR_ID}")
+    fewest = -(-len(specs) // len(buses))   # ceil: the joints must fit on the buses
+    per_bus = checked(actuators, "joints_per_bus", where, checks.integer(
+        fewest, MAX_MOTOR_ID).explained(f"{len(specs)} joints on {len(buses)} bus(es); or "
+                                        "add buses"))
+    on_one_bus = min(per_bus, len(specs))
+    first_id = checked(actuators, "first_motor_id", where, checks.integer(
+        1, MAX_MOTOR_ID - on_one_bus + 1).explained(f"the ids of {on_one_bus} joints on one "
+                                                    f"bus stay <= {MAX_MOTOR_ID}"))
     joints = []
     for index, (name, kind, module, motor) in enumerate(specs):
         bus, slot = divmod(index, per_bus)
@@ -290,16 +296,4 @@ def _joints(n_modules: int, leg: LegGeometry, body: dict[str, BodyJointLimits],
 
 def _motor(actuators: Mapping[str, Any], key: str, motors: dict[str, MotorModel],
            where: str) -> MotorModel:
-    name = require(actuators, key, where)
-    if name not in motors:
-        raise ConfigError(f"{where}.{key}: {name!r} is not allowed; "
-                          f"known motor models: {sorted(motors)}")
-    return motors[name]
-
-
-def _integer(mapping: Mapping[str, Any], key: str, low: int, high: int, where: str) -> int:
-    value = require(mapping, key, where)
-    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-        raise ConfigError(f"{where}.{key}: {value!r} is not allowed; "
-                          f"expected an integer from {low} to {high}")
-    return value
+    return motors[checked(actuators, key, where, checks.one_of(sorted(motors)))]

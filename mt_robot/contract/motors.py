@@ -10,8 +10,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from mt_robot.contract.paramfile import ConfigError, node_parameters, positive_number, require
+from mt_robot.common.checks import Rule
+from mt_robot.contract.paramfile import (ConfigError, SettingError, node_parameters,
+                                         positive_number, require)
 from mt_robot.contract.paths import config_file
+
+#: A model's CAN protocol family (mt_robot.can.protocol knows which are implemented).
+PROTOCOL = Rule("a protocol family name such as 'mit'",
+                lambda name: isinstance(name, str) and bool(name))
 
 
 @dataclass(frozen=True)
@@ -45,9 +51,6 @@ def _motor_model(name: str, fields: dict, where: str) -> MotorModel:
     if unknown:
         raise ConfigError(f"{where}: unknown key(s) {sorted(unknown)}; "
                           f"allowed: {[*keys, 'protocol']}")
-    protocol = fields.get("protocol", "mit")
-    if not isinstance(protocol, str) or not protocol:
-        raise ConfigError(f"{where}.protocol: {protocol!r} is not allowed; "
-                          "expected a protocol family name such as 'mit'")
-    return MotorModel(str(name), *(positive_number(fields, key, where) for key in keys),
-                      protocol)
+    ranges = [positive_number(fields, key, where) for key in keys]   # fields: a mapping
+    protocol = PROTOCOL.check(f"{where}.protocol", fields.get("protocol", "mit"), SettingError)
+    return MotorModel(str(name), *ranges, protocol)

@@ -14,9 +14,17 @@ from typing import Any, Mapping
 
 import yaml
 
+from mt_robot.common.checks import FINITE, POSITIVE, NotAllowed, Rule
+
 
 class ConfigError(ValueError):
     """A configuration value is missing or invalid; the message names the key and the rule."""
+
+
+class SettingError(ConfigError, NotAllowed):
+    """One configuration value is not allowed: a :class:`ConfigError` worded and kept as the
+    vocabulary's :class:`~mt_robot.common.checks.NotAllowed` (``name``, ``value``,
+    ``allowed``)."""
 
 
 def read_yaml(path: str | Path) -> Any:
@@ -157,22 +165,20 @@ def require(mapping: Mapping[str, Any], key: str, where: str) -> Any:
     return mapping[key]
 
 
+def checked(mapping: Mapping[str, Any], key: str, where: str, rule: Rule) -> Any:
+    """Return ``mapping[key]`` if ``rule`` allows it, else raise :class:`SettingError`
+    naming ``where.key``, the value and the rule."""
+    return rule.check(f"{where}.{key}", require(mapping, key, where), SettingError)
+
+
 def positive_number(mapping: Mapping[str, Any], key: str, where: str) -> float:
-    """Return a strictly positive finite number, or raise naming the key and the value."""
-    value = require(mapping, key, where)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0 \
-            or value == float("inf"):
-        raise ConfigError(f"{where}.{key}: {value!r} is not allowed; expected a number > 0")
-    return float(value)
+    """Return a finite number > 0 (:func:`checked` by the vocabulary's ``POSITIVE``)."""
+    return float(checked(mapping, key, where, POSITIVE))
 
 
 def number(mapping: Mapping[str, Any], key: str, where: str) -> float:
-    """Return a finite number, or raise naming the key and the value."""
-    value = require(mapping, key, where)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) \
-            or value != value or abs(value) == float("inf"):
-        raise ConfigError(f"{where}.{key}: {value!r} is not allowed; expected a finite number")
-    return float(value)
+    """Return a finite number (:func:`checked` by the vocabulary's ``FINITE``)."""
+    return float(checked(mapping, key, where, FINITE))
 
 
 def _deep_merge(target: dict[str, Any], source: Mapping[str, Any]) -> None:

@@ -16,6 +16,7 @@ from typing import Sequence
 
 import numpy as np
 
+from mt_robot.common import checks
 from mt_robot.ros.wire import JointStateReader
 
 
@@ -92,7 +93,7 @@ class CommandFilter:
         if velocities.size and velocities.shape != indices.shape:
             raise BadCommand(f"{velocities.size} velocities for {indices.size} names")
         if not all_finite(positions, velocities):
-            raise BadCommand("a position or velocity is not finite")
+            raise BadCommand(_not_finite(names, positions, velocities))
         return indices, positions, (velocities if velocities.size else 0.0)
 
     def _indices_of(self, names) -> np.ndarray:
@@ -111,6 +112,16 @@ class CommandFilter:
         self._names = names
         self._indices = np.array([self._index[name] for name in names])
         return self._indices
+
+
+def _not_finite(names, positions: np.ndarray, velocities: np.ndarray) -> str:
+    """The vocabulary's refusal of the first value that is not finite (there is one),
+    naming its joint."""
+    field, name, value = next(
+        (field, name, value)
+        for field, values in (("position", positions), ("velocity", velocities))
+        for name, value in zip(names, values.tolist()) if not checks.FINITE.test(value))
+    return checks.not_allowed(f"{field} of {name}", value, checks.FINITE.allowed)
 
 
 def all_finite(*arrays: np.ndarray) -> bool:

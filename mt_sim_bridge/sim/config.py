@@ -8,13 +8,13 @@ unit, range, when a live change takes effect); the node declares them from it, a
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from mt_robot.contract.paramfile import ConfigError, node_parameters
-from mt_sim_bridge.sim.terrain import DISTRIBUTIONS, SettingError, Terrain, TerrainSpec
+from mt_robot.common import checks
+from mt_robot.contract.paramfile import ConfigError, SettingError, node_parameters
+from mt_sim_bridge.sim.terrain import DISTRIBUTIONS, Terrain, TerrainSpec
 from mt_sim_bridge.sim.world import DEFAULT_TIME_STEP, WorldSettings
 
 NODE_NAME = "sim_bridge_node"
@@ -37,6 +37,26 @@ class Setting:
     high: float | None = None
     choices: tuple[str, ...] = ()
     applies: str = "reset"
+
+    def rule(self) -> checks.Rule:
+        """The values this parameter allows: its default's type, range and choices."""
+        default = self.default
+        if isinstance(default, bool):
+            return checks.BOOLEAN
+        if isinstance(default, str):
+            return checks.one_of(self.choices) if self.choices else ANY_STRING
+        if isinstance(default, list):
+            return RECTANGLE
+        if isinstance(default, int):
+            return checks.integer(self.low, self.high)
+        return checks.number(self.low, self.high, unit=self.unit)
+
+
+ANY_STRING = checks.Rule("a string", lambda value: isinstance(value, str))
+# any sequence of numbers: rclpy hands a live double-array change as array('d')
+RECTANGLE = checks.Rule("a list of 4 numbers [x_min, x_max, y_min, y_max]", lambda value: (
+    isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 4
+    and all(checks.is_number(x) for x in value)))
 
 
 SETTINGS = (
@@ -146,7 +166,7 @@ def config_from_values(values: Mapping[str, Any]) -> SimConfig:
                           f"{sorted(SETTING)}")
     v = {**defaults(), **values}
     for setting in SETTINGS:
-        _check_setting(setting, v[setting.name])
+        setting.rule().check(setting.name, v[setting.name], SettingError)
     try:
         world = WorldSettings(**{f.name: float(v[f.name]) for f in fields(WorldSettings)})
         world.validate()
@@ -177,31 +197,6 @@ def read_params_file(path: str | Path) -> tuple[int, str, SimConfig]:
         raise ConfigError(f"{path}: {NODE_NAME}: {err}") from None
 
 
-def _check_setting(setting: Setting, value: Any) -> None:
-    """Type, range and choices of one parameter value."""
-    default = setting.default
-    if isinstance(default, bool):
-        ok, allowed = isinstance(value, bool), "true or false"
-    elif isinstance(default, str):
-        ok = isinstance(value, str) and (not setting.choices or value in setting.choices)
-        allowed = f"one of {list(setting.choices)}" if setting.choices else "a string"
-    elif isinstance(default, list):
-        # any sequence of numbers: rclpy hands a live double-array change as array('d')
-        ok = isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 4 \
-            and all(_is_number(x) for x in value)
-        allowed = "a list of 4 numbers [x_min, x_max, y_min, y_max]"
-    elif isinstance(default, int):
-        ok = isinstance(value, int) and not isinstance(value, bool) \
-            and setting.low <= value <= setting.high
-        allowed = f"an integer from {setting.low} to {setting.high}"
-    else:
-        ok = _is_number(value) and setting.low <= value <= setting.high
-        allowed = f"a number from {setting.low} to {setting.high}" \
-            f"{' ' + setting.unit if setting.unit else ''}"
-    if not ok:
-        raise SettingError(setting.name, value, allowed)
-
-
 def _check_rates(config: SimConfig) -> None:
     """The control rate must be a whole number of steps, the publish rate a whole number
     of control steps."""
@@ -216,8 +211,3 @@ def _check_rates(config: SimConfig) -> None:
     if config.controls_per_publish < 1 or abs(ratio - config.controls_per_publish) > 1e-6:
         raise SettingError("publish_rate", config.publish_rate,
                            f"a rate that divides control_rate ({config.control_rate:g} Hz)")
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) \
-        and math.isfinite(value)

@@ -30,19 +30,21 @@ from pathlib import Path
 
 import numpy as np
 
-from mt_robot.contract.paramfile import ConfigError
+from mt_robot.common import checks
+from mt_robot.common.checks import Rule
+from mt_robot.contract.paramfile import ConfigError, SettingError
 
 DISTRIBUTIONS = ("uniform", "normal")
 FILE_FORMAT = "matter_transport.terrain"
 FILE_VERSION = 1
 
-
-class SettingError(ConfigError):
-    """One setting is invalid: ``name`` (the field), ``value`` and what is ``allowed``."""
-
-    def __init__(self, name: str, value, allowed: str):
-        super().__init__(f"{name} = {value!r} is not allowed; expected {allowed}")
-        self.name, self.value, self.allowed = name, value, allowed
+#: A rectangle (x_min, x_max, y_min, y_max), shown and tested as a list.
+BOX = Rule("[x_min, x_max, y_min, y_max] with x_min < x_max and y_min < y_max",
+           lambda box: len(box) == 4 and all(checks.is_number(v) for v in box)
+           and box[0] < box[1] and box[2] < box[3])
+#: A rectangle the robot's start point lies in.
+AROUND_START = Rule("a rectangle containing the start point (0, 0)",
+                    lambda box: box[0] < 0.0 < box[1] and box[2] < 0.0 < box[3])
 
 
 @dataclass(frozen=True)
@@ -69,26 +71,18 @@ class TerrainSpec:
 
     def validate(self) -> "TerrainSpec":
         """Return ``self`` or raise :class:`SettingError` naming the field, value and rule."""
-        _check(_finite(self.rugosity) and self.rugosity >= 0.0, "rugosity", self.rugosity,
-               "a finite number >= 0")
-        _check(_finite(self.block_size) and self.block_size > 0.0, "block_size",
-               self.block_size, "a finite number > 0 (m)")
-        _check(self.distribution in DISTRIBUTIONS, "distribution", self.distribution,
-               f"one of {list(DISTRIBUTIONS)}")
-        _check(isinstance(self.seed, int) and not isinstance(self.seed, bool)
-               and self.seed >= 0, "seed", self.seed, "an integer >= 0")
-        for name in ("extent", "pad"):
-            box = getattr(self, name)
-            _check(len(box) == 4 and all(_finite(v) for v in box)
-                   and box[0] < box[1] and box[2] < box[3], name, list(box),
-                   "[x_min, x_max, y_min, y_max] with x_min < x_max and y_min < y_max")
-        x0, x1, y0, y1 = self.extent
-        _check(x0 < 0.0 < x1 and y0 < 0.0 < y1, "extent", list(self.extent),
-               "a rectangle containing the start point (0, 0)")
-        _check(self.pad[0] >= x0 and self.pad[1] <= x1 and self.pad[2] >= y0
-               and self.pad[3] <= y1, "pad", list(self.pad), f"inside extent {list(self.extent)}")
-        _check(self.pad[0] < 0.0 < self.pad[1] and self.pad[2] < 0.0 < self.pad[3], "pad",
-               list(self.pad), "a rectangle containing the start point (0, 0)")
+        checks.NON_NEGATIVE.check("rugosity", self.rugosity, SettingError)
+        checks.number(0, open_low=True, unit="m").check("block_size", self.block_size,
+                                                        SettingError)
+        checks.one_of(DISTRIBUTIONS).check("distribution", self.distribution, SettingError)
+        checks.SEED.check("seed", self.seed, SettingError)
+        extent, pad = list(self.extent), list(self.pad)
+        for name, box in (("extent", extent), ("pad", pad)):
+            BOX.check(name, box, SettingError)
+        AROUND_START.check("extent", extent, SettingError)
+        Rule(f"inside extent {extent}", lambda box: box[0] >= extent[0] and box[1] <= extent[1]
+             and box[2] >= extent[2] and box[3] <= extent[3]).check("pad", pad, SettingError)
+        AROUND_START.check("pad", pad, SettingError)
         return self
 
     @property
@@ -220,13 +214,3 @@ class Terrain:
             and np.array_equal(self.heights, other.heights)
 
     __hash__ = None
-
-
-def _finite(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) \
-        and math.isfinite(value)
-
-
-def _check(ok: bool, name: str, value, allowed: str) -> None:
-    if not ok:
-        raise SettingError(name, value, allowed)

@@ -43,10 +43,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from mt_robot.common import checks
 from mt_robot.contract.description import RobotDescription
+from mt_robot.contract.paramfile import SettingError
 from mt_sim_bridge.sim.commands import all_finite
 from mt_sim_bridge.sim.servo import ServoLaw, StableServo
-from mt_sim_bridge.sim.terrain import SettingError, Terrain
+from mt_sim_bridge.sim.terrain import Terrain
 
 GRAVITY = 9.81  # m/s^2
 DEFAULT_TIME_STEP = 1.0 / 240.0
@@ -99,21 +101,19 @@ class WorldSettings:
 
     def validate(self) -> "WorldSettings":
         """Return ``self`` or raise :class:`SettingError` naming the field, value and rule."""
-        _check(_positive(self.time_step) and self.time_step <= 0.01, "time_step",
-               self.time_step, "a number in (0, 0.01] s")
-        _check(_positive(self.friction) and self.friction <= 10.0, "friction", self.friction,
-               "a number in (0, 10]")
-        _check(_positive(self.tracking_time_constant)
-               and self.tracking_time_constant >= self.time_step, "tracking_time_constant",
-               self.tracking_time_constant, f"a number >= time_step ({self.time_step}) s")
-        _check(_finite(self.knee_damping) and self.knee_damping >= 0.0, "knee_damping",
-               self.knee_damping, "a finite number >= 0 N*m*s/rad")
-        _check(_finite(self.contact_off_force) and self.contact_off_force >= 0.0,
-               "contact_off_force", self.contact_off_force, "a finite number >= 0 N")
-        _check(_finite(self.contact_on_force)
-               and self.contact_on_force > self.contact_off_force, "contact_on_force",
-               self.contact_on_force, f"a number > contact_off_force "
-               f"({self.contact_off_force}) N")
+        # In this order: a bound taken from another field has passed its own check.
+        checks.number(0, 0.01, open_low=True, unit="s").check(
+            "time_step", self.time_step, SettingError)
+        checks.number(0, 10, open_low=True).check("friction", self.friction, SettingError)
+        checks.number(self.time_step, unit="s", low_name="time_step").check(
+            "tracking_time_constant", self.tracking_time_constant, SettingError)
+        checks.number(0, unit="N*m*s/rad").check("knee_damping", self.knee_damping,
+                                                 SettingError)
+        checks.number(0, unit="N").check("contact_off_force", self.contact_off_force,
+                                         SettingError)
+        checks.number(self.contact_off_force, open_low=True, unit="N",
+                      low_name="contact_off_force").check(
+            "contact_on_force", self.contact_on_force, SettingError)
         return self
 
     @property
@@ -456,17 +456,3 @@ def contact_hysteresis(previous: list[bool], forces: list[float], on: float,
     """Contact states after a sample of normal ``forces``: a leg enters contact above
     ``on`` and, once in contact, stays in it down to ``off``."""
     return [force > on or (was and force >= off) for force, was in zip(forces, previous)]
-
-
-def _finite(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) \
-        and math.isfinite(value)
-
-
-def _positive(value) -> bool:
-    return _finite(value) and value > 0.0
-
-
-def _check(ok: bool, name: str, value, allowed: str) -> None:
-    if not ok:
-        raise SettingError(name, value, allowed)

@@ -88,3 +88,9 @@ def test_a_rule_of_its_own_words_its_refusal_the_same_way():
     with pytest.raises(NotAllowed, match=r"^buses = \['a', 'a'\] is not allowed; expected a "
                                          r"non-empty list of distinct bus names$"):
         buses.check("buses", ["a", "a"])
+
+
+def test_an_explained_rule_says_why_and_tests_the_same():
+    rule = checks.number(high=0).explained("0 is the stance pose")
+    assert rule.allowed == "a finite number <= 0 (0 is the stance pose)"
+    assert rule.test(-0.2) and not rule.test(0.1)

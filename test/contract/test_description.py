@@ -5,7 +5,8 @@ import pytest
 import yaml
 
 from mt_robot.contract.description import load_robot
-from mt_robot.contract.paramfile import ConfigError
+from mt_robot.contract.motors import load_motor_table
+from mt_robot.contract.paramfile import ConfigError, SettingError
 from mt_robot.contract.paths import config_file
 
 
@@ -61,17 +62,26 @@ def test_joints_split_over_buses(tmp_path):
 
 
 @pytest.mark.parametrize("edit, message", [
-    (lambda r: r["module"].update(mass=-1.0), "robot.module.mass: -1.0 is not allowed"),
+    (lambda r: r["module"].update(mass=-1.0), "robot.module.mass = -1.0 is not allowed; "
+     "expected a finite number > 0"),
     (lambda r: r["module"].pop("length"), "robot.module.length: missing"),
     (lambda r: r["leg"].update(colour="red"), "robot.leg: unknown key(s) ['colour']"),
-    (lambda r: r["actuators"].update(leg_motor="AK99"), "robot.actuators.leg_motor: 'AK99'"),
-    (lambda r: r["actuators"].update(buses=[]), "robot.actuators.buses: [] is not allowed"),
-    (lambda r: r["actuators"].update(joints_per_bus=4), "do not fit on 1 bus(es)"),
-    (lambda r: r["body_yaw"].update(lower=0.1), "must satisfy lower < 0 < upper"),
-    (lambda r: r["body_pitch"].update(upper=-0.1), "robot.body_pitch: lower -0.6 and upper"),
-    (lambda r: r["actuators"].update(pitch_motor="AK99"), "robot.actuators.pitch_motor: 'AK99'"),
-    (lambda r: r["leg"].update(sprawl=1.6), "robot.leg.sprawl: 1.6 is not allowed"),
-    (lambda r: r["leg"].update(sprawl=0.1), "sprawl + lift_lower >= 0"),
+    (lambda r: r["actuators"].update(leg_motor="AK99"), "robot.actuators.leg_motor = 'AK99' "
+     "is not allowed; expected one of ['AK10-9', 'AK60-6', "),
+    (lambda r: r["actuators"].update(buses=[]), "robot.actuators.buses = [] is not "
+     "allowed; expected a non-empty list of distinct bus names"),
+    (lambda r: r["actuators"].update(joints_per_bus=4), "joints_per_bus = 4 is not "
+     "allowed; expected an integer from 22 to 127 (22 joints on 1 bus(es); or add buses)"),
+    (lambda r: r["body_yaw"].update(lower=0.1), "robot.body_yaw.lower = 0.1 is not "
+     "allowed; expected a finite number < 0 (0 is the straight body)"),
+    (lambda r: r["body_pitch"].update(upper=-0.1), "robot.body_pitch.upper = -0.1 is "
+     "not allowed; expected a finite number > 0"),
+    (lambda r: r["actuators"].update(pitch_motor="AK99"), "robot.actuators.pitch_motor = "
+     "'AK99' is not allowed; expected one of"),
+    (lambda r: r["leg"].update(sprawl=1.6), "robot.leg.sprawl = 1.6 is not allowed; "
+     "expected a number in [-lift_lower (0.2), pi/2 (1.5708))"),
+    (lambda r: r["leg"].update(sprawl=0.1), "robot.leg.sprawl = 0.1 is not allowed; "
+     "expected a number in [-lift_lower (0.2), pi/2 (1.5708))"),
     (lambda r: r["module"].pop("bracket_mass"), "robot.module.bracket_mass: missing"),
 ])
 def test_bad_config_names_the_key(tmp_path, edit, message):
@@ -82,9 +92,26 @@ def test_bad_config_names_the_key(tmp_path, edit, message):
 
 @pytest.mark.parametrize("n", [0, 17, 2.0, True])
 def test_bad_module_count(n):
-    with pytest.raises(ConfigError, match="n_modules: .* expected an integer from 1 to 16"):
+    with pytest.raises(ConfigError, match=r"^n_modules = .* is not allowed; expected an "
+                                         r"integer from 1 to 16$"):
         load_robot(n)
 
+
+
+@pytest.mark.parametrize("fields, name, value, allowed", [
+    ({"t_max": 0}, "motors.AK60-6.t_max", 0, "a finite number > 0"),
+    ({"kp_max": "high"}, "motors.AK60-6.kp_max", "high", "a finite number > 0"),
+    ({"protocol": ""}, "motors.AK60-6.protocol", "", "a protocol family name such as 'mit'"),
+])
+def test_a_bad_motor_value_names_key_value_and_rule(tmp_path, fields, name, value, allowed):
+    document = yaml.safe_load(config_file("motors.yaml").read_text())
+    document["/**"]["ros__parameters"]["motors"]["AK60-6"].update(fields)
+    path = tmp_path / "motors.yaml"
+    path.write_text(yaml.safe_dump(document))
+    with pytest.raises(SettingError) as err:
+        load_motor_table(path)
+    assert str(err.value) == f"{path}: {name} = {value!r} is not allowed; expected {allowed}"
+    assert (err.value.value, err.value.allowed) == (value, allowed)
 
 def test_urdf_structure():
     robot = load_robot(4)

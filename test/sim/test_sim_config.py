@@ -47,6 +47,21 @@ def test_invalid_values_name_the_parameter(name, value, message):
     assert info.value.name == name
 
 
+
+@pytest.mark.parametrize("name, value, allowed", [
+    ("time_step", 0.5, "a number from 0.0001 to 0.01 s"),
+    ("terrain_seed", -1, "an integer from 0 to 2147483647"),
+    ("pacing", "slow", "one of ['fast', 'realtime', 'lockstep']"),
+    ("wait_for_commander", 1, "true or false"),
+    ("terrain_extent", [0.0, 1.0], "a list of 4 numbers [x_min, x_max, y_min, y_max]"),
+    ("rugosity", float("nan"), "a number from 0.0 to 2.0"),
+    ("contact_on_force", 0.05, "a finite number > contact_off_force (0.1) N"),
+])
+def test_a_refusal_is_the_vocabulary_line(name, value, allowed):
+    with pytest.raises(SettingError) as info:
+        config_from_values({name: value})
+    assert str(info.value) == f"{name} = {value!r} is not allowed; expected {allowed}"
+
 def test_unknown_parameters_are_rejected():
     with pytest.raises(ConfigError, match="unknown parameter"):
         config_from_values({"rugosty": 0.1})
@@ -68,8 +83,9 @@ def test_command_filter_merges_subsets_in_any_order():
     (["a", "a"], [0.0, 0.0], [], "named twice"),
     (["a", "b"], [0.0], [], "1 positions for 2 names"),
     (["a", "b"], [0.0, 0.0], [1.0], "1 velocities"),
-    (["a"], [math.nan], [], "not finite"),
-    (["a"], [0.0], [math.inf], "not finite"),
+    (["a"], [math.nan], [], r"^position of a = nan is not allowed; expected a finite number$"),
+    (["b", "a"], [0.0, 1.0], [0.0, math.inf],
+     r"^velocity of a = inf is not allowed; expected a finite number$"),
     ([], [], [], "no joint names"),
 ])
 def test_bad_commands_are_counted_and_change_nothing(names, positions, velocities, reason):
@@ -129,7 +145,8 @@ def test_serialized_commands_are_decoded_checked_and_merged():
     np.testing.assert_array_equal(command.velocities, [0.1, 0.0, 0.3])
     assert command.stamp_ns == 2_000_000_005
     msg.position = [4.0, math.nan]   # same names, a bad value: rejected, counted
-    with pytest.raises(BadCommand, match="not finite"):
+    with pytest.raises(BadCommand, match="^position of a = nan is not allowed; expected a "
+                                         "finite number$"):
         commands.accept_serialized(serialize_message(msg))
     with pytest.raises(BadCommand, match="malformed message: truncated"):
         commands.accept_serialized(serialize_message(msg)[:60])

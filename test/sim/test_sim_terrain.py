@@ -101,6 +101,13 @@ def test_invalid_specs_name_the_field(field, value, message):
     assert info.value.name == field
 
 
+def test_a_refused_box_is_shown_as_a_list_with_its_rule():
+    with pytest.raises(SettingError) as info:
+        TerrainSpec(pad=(-5.0, 0.1, -0.2, 0.2)).validate()
+    assert str(info.value) == "pad = [-5.0, 0.1, -0.2, 0.2] is not allowed; expected inside " \
+        "extent [-1.3, 4.8, -0.8, 0.8]"
+
+
 @pytest.mark.parametrize("pad_end", [0.2, 0.3, 0.25])
 def test_pad_ends_exactly_at_its_boundary(pad_end):
     """The default pad ends at x = 0.2 m: block edges are float sums (-1.3 + 15 * 0.1 is

@@ -194,13 +194,18 @@ def test_commands_are_clamped_and_checked():
     assert np.all(positions <= uppers + 0.02)
 
 
-@pytest.mark.parametrize("field, value", [("time_step", 0.0), ("friction", -1.0),
-                                          ("tracking_time_constant", 0.001),
-                                          ("contact_on_force", 0.05)])
-def test_invalid_settings_name_the_field(field, value):
+@pytest.mark.parametrize("field, value, allowed", [
+    ("time_step", 0.0, "a number in (0, 0.01] s"),
+    ("friction", -1.0, "a number in (0, 10]"),
+    ("tracking_time_constant", 0.001, "a finite number >= time_step (0.00416667) s"),
+    ("knee_damping", float("inf"), "a finite number >= 0 N*m*s/rad"),
+    ("contact_on_force", 0.05, "a finite number > contact_off_force (0.1) N"),
+])
+def test_invalid_settings_name_the_field(field, value, allowed):
     with pytest.raises(SettingError) as info:
         World(load_robot(1), FLAT, WorldSettings(**{field: value}))
     assert info.value.name == field
+    assert str(info.value) == f"{field} = {value!r} is not allowed; expected {allowed}"
 
 
 def test_a_robot_off_the_blocks_lands_on_the_floor():
