@@ -22,12 +22,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
 import tempfile
-import time
 from dataclasses import replace
 
-from mt_robot.common.argtypes import integer
+from mt_robot.common.benchmark import add_runs, against_target, median, median_timing, timed
 
 BENCH_TRIALS = 8
 SIZES = (3, 8)   # the single trial against raw stepping: fig4's lightest and heaviest robot
@@ -37,8 +35,7 @@ TARGET_RAW_RATIO, TARGET_SPEEDUP = 0.9, 1.7
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--runs", type=integer(1, 20), default=3, metavar="K",
-                        help="repetitions of each measurement (median; default 3, 1..20)")
+    add_runs(parser, 3, "repetitions of each measurement")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -51,28 +48,25 @@ def run(args: argparse.Namespace) -> int:
             print_single(n, single)
         walls = {}
         for jobs in sorted({1, 2, os.cpu_count() or 1}):
-            walls[jobs] = statistics.median(
+            walls[jobs] = median(
                 sweep_wall(trials, jobs, os.path.join(tmp, f"jobs{jobs}-{k}"))
                 for k in range(args.runs))
             print(f"{jobs} job(s): {len(trials)} trials in {walls[jobs]:.2f} s = "
                   f"{60 * len(trials) / walls[jobs]:.1f} trials per minute", flush=True)
-        speedup = walls[1] / walls[2]
-        print(f"speed-up of 2 jobs over 1: {speedup:.2f} (target >= {TARGET_SPEEDUP}): "
-              f"{_verdict(speedup >= TARGET_SPEEDUP)}", flush=True)
+        print(against_target("speed-up of 2 jobs over 1", walls[1] / walls[2],
+                             TARGET_SPEEDUP), flush=True)
     return 0
 
 
 def print_single(n: int, runs) -> None:
     """The medians of one trial against raw stepping, and the ratio beside its target."""
-    (job, job_cpu), (simulation, _), (raw, raw_cpu) = (
-        (statistics.median(r[k][0] for r in runs), statistics.median(r[k][1] for r in runs))
-        for k in range(3))
+    job, simulation, raw = (median_timing(r[k] for r in runs) for k in range(3))
     same = all(r[3] for r in runs)
-    print(f"N = {n}, R_g = 0.17, {PERIODS} periods: trial {job:.3f} s ({job_cpu:.3f} CPU s; "
-          f"simulation and bag alone {simulation:.3f} s) | raw stepping {raw:.3f} s "
-          f"({raw_cpu:.3f} CPU s) | same trajectory: {'yes' if same else 'NO'} | raw / trial "
-          f"{raw / job:.2f} (per CPU s {raw_cpu / job_cpu:.2f}; target >= "
-          f"{TARGET_RAW_RATIO}): {_verdict(raw / job >= TARGET_RAW_RATIO)}", flush=True)
+    print(f"N = {n}, R_g = 0.17, {PERIODS} periods: trial {job.wall:.3f} s ({job.cpu:.3f} CPU "
+          f"s; simulation and bag alone {simulation.wall:.3f} s) | raw stepping {raw.wall:.3f} "
+          f"s ({raw.cpu:.3f} CPU s) | same trajectory: {'yes' if same else 'NO'}", flush=True)
+    print(against_target(f"N = {n} raw / trial", raw.wall / job.wall, TARGET_RAW_RATIO,
+                         note=f"per CPU s {raw.cpu / job.cpu:.2f}"), flush=True)
 
 
 def bench_trials():
@@ -83,24 +77,17 @@ def bench_trials():
 
 
 def trial_against_raw(trial, out: str):
-    """``(wall, CPU)`` seconds of raw stepping of ``trial``, of its simulation alone (with
-    its bag) and of the whole job, in the order raw, simulation, job; and whether the raw
-    loop ended where the trial's odometry did."""
+    """The :class:`~mt_robot.common.benchmark.Timing` of the whole job, of its simulation
+    alone (with its bag) and of raw stepping of ``trial``, in the order job, simulation,
+    raw; and whether the raw loop ended where the trial's odometry did."""
     from mt_sim_bridge.experiment.measure import run_job
     from mt_sim_bridge.experiment.trial import build_stack, simulate
     stack = build_stack(trial)
     end_ns = stack.max_sim_time_ns   # the bench's trials all run to the period cap
-    raw, x = _timed(raw_stepping, stack, end_ns)
-    simulation, result = _timed(simulate, trial, stack, os.path.join(out, "simulation_only"))
-    job, _ = _timed(run_job, trial, out, V_OPEN)
+    raw, x = timed(raw_stepping, stack, end_ns)
+    simulation, result = timed(simulate, trial, stack, os.path.join(out, "simulation_only"))
+    job, _ = timed(run_job, trial, out, V_OPEN)
     return job, simulation, raw, result.end_ns == end_ns and x == float(result.run.odom.x[-1])
-
-
-def _timed(function, *args):
-    """``((wall s, CPU s), result)`` of ``function(*args)`` in this process."""
-    wall, cpu = time.perf_counter(), time.process_time()
-    result = function(*args)
-    return (time.perf_counter() - wall, time.process_time() - cpu), result
 
 
 def raw_stepping(stack, end_ns: int) -> float:
@@ -133,16 +120,13 @@ def raw_stepping(stack, end_ns: int) -> float:
 def sweep_wall(trials, jobs: int, out: str) -> float:
     """Wall seconds for ``trials`` on the local executor with ``jobs`` workers."""
     from mt_sim_bridge.experiment.executors import LocalExecutor
-    start = time.perf_counter()
-    executor = LocalExecutor(jobs)
-    try:
-        for trial, _, error in executor.run((t, out, V_OPEN) for t in trials):
-            if error is not None:
-                raise RuntimeError(f"trial {trial.trial_id} failed: {error}")
-    finally:
-        executor.close()
-    return time.perf_counter() - start
 
-
-def _verdict(met: bool) -> str:
-    return "met" if met else "NOT met"
+    def sweep() -> None:
+        executor = LocalExecutor(jobs)
+        try:
+            for trial, _, error in executor.run((t, out, V_OPEN) for t in trials):
+                if error is not None:
+                    raise RuntimeError(f"trial {trial.trial_id} failed: {error}")
+        finally:
+            executor.close()
+    return timed(sweep)[0].wall

@@ -1,7 +1,7 @@
-"""``bench gait``, ``sim``, ``can``, ``model``, ``analyze`` and ``record`` run end to end at a
-tiny size and print their figure lines in the documented format, each target in the
-harness's one wording, ``<figure>: <value> (target >= <target>): met|missed`` (no timing is
-judged here)."""
+"""``bench gait``, ``sim``, ``can``, ``model``, ``analyze``, ``record`` and ``experiment`` run
+end to end at a tiny size and print their figure lines in the documented format, each target
+in the harness's one wording, ``<figure>: <value> (target >= <target>): met|missed`` (no
+timing is judged here)."""
 from __future__ import annotations
 
 import re
@@ -72,6 +72,16 @@ BENCHES = {
         r"^capacity \(best median receive rate\): recorder_node \d+ msg/s, bare \d+ msg/s, "
         r"ratio \d+\.\d\d$",
     ]),
+    "experiment": (["--runs", "1"], [
+        rf"^N = 3, R_g = 0\.17, 4 periods: trial {NUMBER} s \({NUMBER} CPU s; simulation and "
+        rf"bag alone {NUMBER} s\) \| raw stepping {NUMBER} s \({NUMBER} CPU s\) \| same "
+        r"trajectory: yes$",
+        rf"^N = 3 raw / trial: {NUMBER} \(per CPU s {NUMBER}; target >= 0\.9\): {VERDICT}$",
+        rf"^N = 8 raw / trial: {NUMBER} \(per CPU s {NUMBER}; target >= 0\.9\): {VERDICT}$",
+        rf"^1 job\(s\): 8 trials in {NUMBER} s = {NUMBER} trials per minute$",
+        rf"^2 job\(s\): 8 trials in {NUMBER} s = {NUMBER} trials per minute$",
+        rf"^speed-up of 2 jobs over 1: {NUMBER} \(target >= 1\.7\): {VERDICT}$",
+    ]),
 }
 
 
@@ -98,7 +108,8 @@ def test_bench_prints_its_figures_at_a_tiny_size(bench):
     ("sim", "--rugosity=3", "a number from 0 to 2"),
     ("can", "--actuators=2", "an integer from 3 to 48"),
     ("can", "--duration=20", "a number in (0, 15]"),
-    ("model", "--repeats=0", "an integer from 1 to 20")])
+    ("model", "--repeats=0", "an integer from 1 to 20"),
+    ("experiment", "--runs=21", "an integer from 1 to 20")])
 def test_bad_sizes_are_refused_with_one_line(bench, option, allowed):
     process = NodeProcess("matter-transport", "bench", bench, option)
     assert process.wait(timeout=60) == 2
