@@ -47,10 +47,10 @@ SUBSCRIBE_TIMEOUT = 20.0  # s for the node's joint_commands subscription to matc
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--duration", type=from_rule(checks.number(0, 15, open_low=True)), default=4.0,
-                        help="seconds per timed run (default 4, at most 15)")
-    parser.add_argument("--rate", type=from_rule(checks.number(0, 1000, open_low=True)), default=150.0,
-                        help="driver cycle rate in Hz (default 150, at most 1000)")
+    parser.add_argument("--duration", type=from_rule(checks.number(0, 15, open_low=True)),
+                        default=4.0, help="seconds per timed run (default 4, at most 15)")
+    parser.add_argument("--rate", type=from_rule(checks.number(0, 1000, open_low=True)),
+                        default=150.0, help="driver cycle rate in Hz (default 150, at most 1000)")
     parser.add_argument("--actuators", type=integer(3, 48), default=24,
                         metavar="N", help="actuators driven (default 24, 3 to 48)")
     parser.add_argument("--no-node", action="store_true",
