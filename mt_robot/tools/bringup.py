@@ -31,11 +31,14 @@ from pathlib import Path
 
 import yaml
 
-from mt_robot.common.argtypes import integer
-from mt_robot.contract.description import MAX_MODULES, MIN_MODULES
-from mt_robot.contract.paramfile import (ConfigError, is_shared_section, node_parameters, read_yaml,
-                                params_sections, section_node_name)
+from mt_robot.common import checks
+from mt_robot.common.argtypes import from_rule, integer
+from mt_robot.contract.description import MAX_MODULES, MIN_MODULES, N_MODULES
+from mt_robot.contract.paramfile import (ConfigError, SettingError, is_shared_section,
+                                         node_parameters, params_sections, read_yaml,
+                                         section_node_name)
 from mt_robot.contract.paths import PACKAGE, config_file
+from mt_robot.ros import stack
 from mt_robot.ros.stack import NODE_NAMES, node_parameter_names
 
 #: How long a node may take to stop after SIGINT before it gets SIGTERM, then SIGKILL.
@@ -69,7 +72,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also record every topic to the bag directory DIR")
     parser.add_argument("--periods", type=integer(1), metavar="N",
                         help="with --sim: end the trial after N gait periods of sim time")
-    parser.add_argument("--n-modules", type=integer(MIN_MODULES, MAX_MODULES), metavar="N",
+    parser.add_argument("--n-modules", type=from_rule(N_MODULES, int), metavar="N",
                         help=f"override n_modules for every node that loads the robot "
                              f"({MIN_MODULES}..{MAX_MODULES})")
     parser.add_argument("--namespace", default="", help="ROS namespace of every node")
@@ -139,7 +142,7 @@ def check_namespace(namespace: str) -> str:
         validate_namespace(absolute)
     except InvalidNamespaceException as err:
         reason = str(err).splitlines()[0].split(": ", 1)[-1]
-        raise ConfigError(f"--namespace {namespace!r} is not allowed: {reason}") from None
+        raise SettingError("--namespace", namespace, f"a ROS namespace ({reason})") from None
     return absolute
 
 
@@ -179,12 +182,10 @@ def check_params_file(params: Path, started: list[str]) -> None:
 def _robot_of(params: Path):
     """The robot the file's ``/**`` section selects (the CAN driver's bus parameters)."""
     from mt_robot.contract.description import load_robot
-    from mt_robot.ros.stack import DEFAULT_MODULES
     shared = node_parameters(params, "")
-    n_modules = shared.get("n_modules", DEFAULT_MODULES)
-    if isinstance(n_modules, bool) or not isinstance(n_modules, int) \
-            or not MIN_MODULES <= n_modules <= MAX_MODULES:
-        n_modules = DEFAULT_MODULES  # the node itself refuses it, naming the value
+    n_modules = shared.get("n_modules", stack.DEFAULT_MODULES)
+    if not N_MODULES.test(n_modules):
+        n_modules = stack.DEFAULT_MODULES  # the node itself refuses it, naming the value
     return load_robot(n_modules, shared.get("robot_config") or None)
 
 
@@ -197,7 +198,8 @@ def prepare_log_dir(log_dir: Path, launches: list[NodeLaunch], namespace: str,
     try:
         log_dir.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise ConfigError(f"--log-dir {log_dir} is not allowed: {err.strerror}") from None
+        raise SettingError("--log-dir", str(log_dir), f"a folder that can be created "
+                           f"({err.strerror})") from None
     prefix = check_namespace(namespace) if namespace else ""
     sections = {launch.name: {**(own_section(params, launch.name) if prefix else {}),
                               **launch.overrides} for launch in launches}
@@ -225,22 +227,28 @@ def own_section(params: Path, node_name: str) -> dict:
 
 
 def trial_duration(params: Path, periods: int) -> float:
-    """Sim seconds for ``periods`` gait periods after the start ramp, from the params file;
-    :class:`ConfigError` past the bridge's longest trial (its ``max_sim_time`` range)."""
-    from mt_gait.gait import GaitParams
-    from mt_robot.ros.stack import node_parameters as stack_parameters
+    """Sim seconds for ``periods`` gait periods after the start ramp, from the params file
+    and, for what it does not set, gait_node's declared defaults (the node table: bring-up
+    does not import the gait); :class:`ConfigError` past the bridge's longest trial (its
+    ``max_sim_time`` range)."""
     gait = node_parameters(params, "gait_node")
-    period = float(gait.get("period", GaitParams.period))
-    ramp = float(gait.get("ramp_time", GaitParams.ramp_time))
-    duration = round(ramp + periods * period, 6)
-    longest = next(spec.high for spec in stack_parameters("sim_bridge_node")
+    specs = {spec.name: spec for spec in stack.node_parameters("gait_node")}
+    period, ramp = (_gait_setting(params, gait, specs[name]) for name in ("period", "ramp_time"))
+    longest = next(spec.high for spec in stack.node_parameters("sim_bridge_node")
                    if spec.name == "max_sim_time")
-    if duration > longest:
-        raise ConfigError(f"--periods {periods} is not allowed: {periods} periods of "
-                          f"{period} s after a {ramp} s ramp make {duration:g} s of sim time; "
-                          f"expected at most {int((longest - ramp) // period)} periods "
-                          f"({longest:g} s)")
+    duration = round(ramp + periods * period, 6)
+    checks.integer(1, int((longest - ramp) // period)).explained(
+        f"{periods} periods of {period} s after a {ramp} s ramp make {duration:g} s of sim "
+        f"time; the longest trial is {longest:g} s").check("--periods", periods, SettingError)
     return duration
+
+
+def _gait_setting(params: Path, values: dict, spec) -> float:
+    """gait_node's ``spec`` setting from the params file's ``values``, else its default;
+    checked against its declared range, as the node will check it."""
+    rule = checks.number(spec.low, spec.high, unit=spec.unit)
+    name = f"{params}: gait_node.{spec.name}"
+    return float(rule.check(name, values.get(spec.name, spec.default), SettingError))
 
 
 def default_log_dir() -> Path:

@@ -1,4 +1,5 @@
 """matter-transport bringup: separate processes from one params file, signals, exit codes."""
+import ast
 import os
 import re
 import signal
@@ -8,9 +9,11 @@ import pytest
 import yaml
 from sensor_msgs.msg import JointState
 
+from mt_robot.ros import stack
+from mt_robot.tools import bringup as bringup_module
 from mt_robot.tools import cli
 from mt_robot.tools.bringup import (OVERRIDES_FILE, Supervisor, check_params_file, plan_launches,
-                              prepare_log_dir, trial_duration)
+                                    prepare_log_dir, trial_duration)
 from mt_robot.contract.description import load_robot
 from mt_robot.contract.paramfile import ConfigError
 from mt_robot.contract.paths import config_file
@@ -79,6 +82,42 @@ def test_launch_plan_for_a_recorded_simulated_trial(tmp_path):
     assert launches[1].overrides["max_sim_time"] == trial_duration(params, 20)
     assert trial_duration(params, 20) == pytest.approx(1.0 + 20 * 2.0)
 
+
+
+def test_trial_duration_takes_what_the_file_leaves_out_from_the_node_table(tmp_path):
+    """Without period or ramp_time in the params file, the trial lasts gait_node's declared
+    defaults (mt_robot.ros.stack's node table), not values bring-up imports from mt_gait."""
+    def drop_gait_timing(params):
+        for key in ("period", "ramp_time"):
+            params["gait_node"]["ros__parameters"].pop(key, None)
+    path = Path(write_params(tmp_path, drop_gait_timing))
+    defaults = {spec.name: spec.default for spec in stack.node_parameters("gait_node")}
+    assert trial_duration(path, 3) == pytest.approx(defaults["ramp_time"]
+                                                    + 3 * defaults["period"])
+    path = Path(write_params(tmp_path, _section("gait_node", period=4, ramp_time=0.5)))
+    assert trial_duration(path, 3) == pytest.approx(0.5 + 3 * 4.0)    # the file's own
+
+
+def test_bringup_does_not_import_the_gait():
+    """Bring-up reads the gait's settings through the node table, by module name: no import
+    of mt_gait, wherever it stands (mt_gait lies above mt_robot in the layout)."""
+    tree = ast.parse(Path(bringup_module.__file__).read_text())
+    imported = {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import)
+                for alias in node.names}
+    imported |= {node.module for node in ast.walk(tree)
+                 if isinstance(node, ast.ImportFrom) and node.module}
+    assert sorted(name for name in imported if name.split(".")[0] == "mt_gait") == []
+
+
+@pytest.mark.parametrize("value, allowed", [("fast", "a number from 0.2 to 20.0 s"),
+                                            (-1.0, "a number from 0.2 to 20.0 s")])
+def test_a_bad_period_in_the_file_is_refused_before_the_trial_is_timed(tmp_path, value,
+                                                                       allowed):
+    path = Path(write_params(tmp_path, _section("gait_node", period=value)))
+    with pytest.raises(ConfigError) as info:
+        trial_duration(path, 3)
+    assert str(info.value) == f"{path}: gait_node.period = {value!r} is not allowed; " \
+        f"expected {allowed}"
 
 def test_bringup_settings_go_last_keyed_by_full_node_name(tmp_path):
     launches = plan_launches(config_file("matter_transport.yaml"), sim=True, record=None,
@@ -162,11 +201,13 @@ def test_a_key_another_started_node_declares_is_fine_under_shared(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--sim", "--periods", "1000000000"], "bringup: --periods 1000000000 is not allowed: "
-     "1000000000 periods of 2.0 s after a 1.0 s ramp make 2e+09 s of sim time; expected at "
-     "most 499999 periods (1e+06 s)"),
-    (["--namespace", "bad name!"], "bringup: --namespace 'bad name!' is not allowed: "),
-    (["--log-dir", "/proc/x"], "bringup: --log-dir /proc/x is not allowed: "),
+    (["--sim", "--periods", "1000000000"], "bringup: --periods = 1000000000 is not allowed; "
+     "expected an integer from 1 to 499999 (1000000000 periods of 2.0 s after a 1.0 s ramp "
+     "make 2e+09 s of sim time; the longest trial is 1e+06 s)"),
+    (["--namespace", "bad name!"], "bringup: --namespace = 'bad name!' is not allowed; "
+     "expected a ROS namespace ("),
+    (["--log-dir", "/proc/x"], "bringup: --log-dir = '/proc/x' is not allowed; expected a "
+     "folder that can be created ("),
 ])
 def test_bad_settings_give_one_line_and_exit_2(capsys, args, message):
     assert bringup_fails(capsys, *args).startswith(message)
