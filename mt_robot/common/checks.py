@@ -75,13 +75,31 @@ class Rule:
         return Rule(f"{self.allowed} ({why})", self.test)
 
 
+def _range(noun: str, low: str | None, high: str | None, open_low: bool = False,
+           open_high: bool = False) -> str:
+    """The words of a range of ``noun`` values from ``low`` to ``high`` (shown as given;
+    None: unbounded on that side)."""
+    if low is not None and high is not None:
+        if open_low or open_high:
+            return f"{noun} in {'(' if open_low else '['}{low}, {high}{')' if open_high else ']'}"
+        return f"{noun} from {low} to {high}"
+    if low is not None:
+        return f"{noun} {'>' if open_low else '>='} {low}"
+    if high is not None:
+        return f"{noun} {'<' if open_high else '<='} {high}"
+    return noun
+
+
 def number(low: float | None = None, high: float | None = None, *, open_low: bool = False,
            open_high: bool = False, unit: str = "", low_name: str = "",
            high_name: str = "") -> Rule:
     """A finite number within ``low`` .. ``high`` (None: unbounded on that side), each end
     included unless ``open_low`` / ``open_high``; ``unit`` ends the description, and a
     bound that is another input's value is shown with its name (``low_name``)."""
-    def bound(value, name):   # another input's value, or a derived one: a short form
+    def shown(value, name):
+        if value is None:
+            return None
+        # another input's value, or a derived one: named, in a short form
         return f"{name} ({value:g})" if name else f"{value}"
 
     def test(value) -> bool:
@@ -89,32 +107,17 @@ def number(low: float | None = None, high: float | None = None, *, open_low: boo
             and (low is None or (value > low if open_low else value >= low)) \
             and (high is None or (value < high if open_high else value <= high))
 
-    if low is not None and high is not None:
-        if open_low or open_high:
-            allowed = (f"a number in {'(' if open_low else '['}{bound(low, low_name)}, "
-                       f"{bound(high, high_name)}{')' if open_high else ']'}")
-        else:
-            allowed = f"a number from {bound(low, low_name)} to {bound(high, high_name)}"
-    elif low is not None:
-        allowed = f"a finite number {'>' if open_low else '>='} {bound(low, low_name)}"
-    elif high is not None:
-        allowed = f"a finite number {'<' if open_high else '<='} {bound(high, high_name)}"
-    else:
-        allowed = "a finite number"
+    # "a number from 0 to 1" is finite; "a number >= 0" alone would allow infinity
+    noun = "a number" if low is not None and high is not None else "a finite number"
+    allowed = _range(noun, shown(low, low_name), shown(high, high_name), open_low, open_high)
     return Rule(f"{allowed} {unit}" if unit else allowed, test)
 
 
 def integer(low: int | None = None, high: int | None = None) -> Rule:
     """An integer (bool excluded) from ``low`` to ``high``, both included (None: unbounded)."""
-    if low is not None and high is not None:
-        allowed = f"an integer from {low} to {high}"
-    elif low is not None:
-        allowed = f"an integer >= {low}"
-    elif high is not None:
-        allowed = f"an integer <= {high}"
-    else:
-        allowed = "an integer"
-    return Rule(allowed, lambda value: is_integer(value)
+    return Rule(_range("an integer", None if low is None else f"{low}",
+                       None if high is None else f"{high}"),
+                lambda value: is_integer(value)
                 and (low is None or value >= low) and (high is None or value <= high))
 
 
