@@ -2,7 +2,8 @@
 
 A complete file is described from its MCAP summary (statistics, channels, schemas) without
 decompressing anything; a file without a valid summary (recorder killed, copy cut short) is
-read through to its last complete chunk, and the report says so.
+read through to its last complete chunk, and the report says so. Both through
+:meth:`~mt_robot.bag.reader.BagReader.count_messages`.
 """
 from __future__ import annotations
 
@@ -10,10 +11,8 @@ import datetime
 from dataclasses import dataclass
 from pathlib import Path
 
-from mcap.reader import make_reader
-
 from mt_robot.bag.lock import is_being_written
-from mt_robot.bag.reader import BagReader, Damage, MessageCounts, channel_topic
+from mt_robot.bag.reader import BagReader, Damage, MessageCounts
 from mt_robot.bag.topic import Topic
 
 
@@ -40,33 +39,12 @@ class BagInfo:
 def bag_info(path: str | Path) -> BagInfo:
     """Describe the bag at ``path``; raises :class:`~mt_robot.bag.reader.BagError`."""
     with BagReader(path) as reader:
-        if reader.complete:
-            counts = _summary_counts(reader.mcap_path)
-            damage = None
-        else:
-            counts = reader.count_messages()
-            damage = reader.damage
+        counts = reader.count_messages()
         distro = (reader.metadata or {}).get("ros_distro") or \
             reader.mcap_metadata.get("rosbag2", {}).get("ROS_DISTRO", "")
         return BagInfo(reader.mcap_path, reader.size, reader.complete,
-                       reader.metadata is not None, distro, reader.library, counts, damage,
-                       is_being_written(reader.mcap_path.parent))
-
-
-def _summary_counts(mcap_path: Path) -> MessageCounts:
-    with open(mcap_path, "rb") as stream:
-        summary = make_reader(stream).get_summary()
-    stats = summary.statistics
-    counts = {}
-    for channel_id, channel in summary.channels.items():
-        schema = summary.schemas.get(channel.schema_id)
-        topic = channel_topic(channel.topic, channel.message_encoding, dict(channel.metadata),
-                              schema.name if schema else "", schema.encoding if schema else "",
-                              schema.data.decode("utf-8", errors="replace") if schema else "")
-        counts[topic] = stats.channel_message_counts.get(channel_id, 0)
-    if stats.message_count == 0:
-        return MessageCounts(counts, 0, 0)
-    return MessageCounts(counts, stats.message_start_time, stats.message_end_time)
+                       reader.metadata is not None, distro, reader.library, counts,
+                       reader.damage, is_being_written(reader.mcap_path.parent))
 
 
 def format_size(size: int) -> str:

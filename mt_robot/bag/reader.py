@@ -6,9 +6,21 @@ profile MCAP file, and reads its data section record by record: schemas, channel
 messages outside chunks and inside zstd/lz4/uncompressed chunks. A file whose writer was
 killed has no summary and ends in a partial record; reading stops before the first record
 that is incomplete or whose chunk fails its CRC or decompression, so every complete chunk
-is read and :attr:`BagReader.damage` says what was left. That is the reader behind
-``bag recover`` and the analysis; ``bag info`` also uses the summary of complete files
-(mcap's reader) so it does not decompress anything.
+is read and :attr:`BagReader.damage` says what was left. :meth:`BagReader.count_messages`
+takes a complete file's counts from its summary (channels, schemas, statistics) without
+decompressing anything. This is the one reader behind ``bag info``, ``bag recover`` and the
+analysis.
+
+Why not mcap's own reader: a thin layer over ``mcap.stream_reader.StreamReader`` (which
+raises at the damage after yielding every good record) was measured against this reader in
+one run on the same bags (``bench analyze``'s synthetic run, N = 6, 40 cycles, 25 208
+messages, 0.63 MiB, and a copy cut at 60 % of its size; medians of 7): it reads the bag 2.4
+times slower (103 against 42 ms; 2.7 times on the cut copy, 4 times for one topic) and
+makes the analysis (``load_run`` + ``analyze``, as ``analyze`` and the experiment report run
+it) 24 % slower on the complete bag (513 against 415 ms) and 17 % on the cut one (291
+against 250 ms), over the 10 % the project allows for it. mcap's stream reader alone, with
+no layer, already took 84 ms. Most of it is mcap parsing every record field by field in
+Python, message indexes included. docs/bags.md, "Benchmarks".
 
 Formats: MCAP specification (records, little-endian, strings and maps length-prefixed with
 uint32, byte arrays with uint32 or uint64 as the record defines).
@@ -34,7 +46,7 @@ MAGIC = b"\x89MCAP0\r\n"
 FOOTER_LENGTH = 1 + 8 + 8 + 8 + 4  # opcode, length, summary start, summary offset start, crc
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, \
     0x05, 0x06
-OP_METADATA, OP_DATA_END = 0x0C, 0x0F
+OP_STATISTICS, OP_METADATA, OP_DATA_END = 0x0B, 0x0C, 0x0F
 
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
@@ -43,6 +55,9 @@ _RECORD = struct.Struct("<BQ")
 _MESSAGE = struct.Struct("<HIQQ")
 _CHUNK = struct.Struct("<QQQI")
 _CHANNEL = struct.Struct("<HH")
+# message count, schema, channel, attachment, metadata and chunk counts, first and last time
+_STATISTICS = struct.Struct("<QHIIIIQQ")
+_CHANNEL_COUNT = struct.Struct("<HQ")
 
 
 class BagError(Exception):
@@ -182,7 +197,7 @@ class BagReader:
         wanted = None if topics is None else set(topics)
         keep: set[int] = set()
         buf, size, pos = self._map, self.size, self._data_start
-        self.chunks, self.damage = 0, None
+        self.topics, self._schemas, self.chunks, self.damage = {}, {}, 0, None
         last_reported = pos
         while True:
             if pos + 9 > size:
@@ -223,8 +238,11 @@ class BagReader:
             progress(size - last_reported)
 
     def count_messages(self) -> MessageCounts:
-        """Read every message and count them per topic, in channel order (topics without
-        messages too)."""
+        """Messages per topic, in channel order (topics without messages too): from the
+        summary of a complete file that has statistics, else by reading every message."""
+        summary = self._summary_counts() if self.complete else None
+        if summary is not None:
+            return summary
         counts: dict[Topic, int] = {}
         start = end = None
         for message in self.messages():
@@ -233,6 +251,31 @@ class BagReader:
             end = message.log_time if end is None else max(end, message.log_time)
         ordered = {topic: counts.get(topic, 0) for topic in self.topics.values()}
         return MessageCounts(ordered, start or 0, end or 0)
+
+    def _summary_counts(self) -> MessageCounts | None:
+        """Counts from the summary section's channels and statistics, which also set
+        :attr:`topics` and :attr:`chunks`; None without a summary or statistics."""
+        buf, footer = self._map, self.size - len(MAGIC) - FOOTER_LENGTH
+        pos = _U64.unpack_from(buf, footer + 9)[0]  # summary start; 0: no summary
+        if not self._data_start <= pos < footer:
+            return None
+        self.topics, self._schemas, keep = {}, {}, set()
+        statistics = None
+        while pos + 9 <= footer:
+            opcode, length = _RECORD.unpack_from(buf, pos)
+            body, pos = pos + 9, pos + 9 + length
+            if pos > footer:
+                return None  # a record runs into the footer: not a summary to trust
+            if opcode in (OP_SCHEMA, OP_CHANNEL):
+                self._definition(opcode, buf, body, None, keep)
+            elif opcode == OP_STATISTICS:
+                statistics = _statistics(buf, body, pos)
+        if statistics is None or not statistics[0].keys() <= self.topics.keys():
+            return None  # no statistics, or counts of channels the summary does not repeat
+        per_channel, start, end, self.chunks = statistics
+        counts = {topic: per_channel.get(channel_id, 0)
+                  for channel_id, topic in self.topics.items()}
+        return MessageCounts(counts, start, end)
 
     def _damaged(self, offset: int, reason: str) -> None:
         self.damage = Damage(offset, self.size - offset, reason)
@@ -319,6 +362,23 @@ def channel_topic(name: str, message_encoding: str, metadata: dict[str, str],
         profiles = ()  # not rosbag2's version-9 format; the messages are still readable
     return Topic(name, type_name, definition, profiles, metadata.get("topic_type_hash", ""),
                  message_encoding, schema_encoding)
+
+
+def _statistics(buf, body: int, end: int) -> tuple[dict[int, int], int, int, int] | None:
+    """(messages per channel id, first and last log time, chunk count) of the Statistics
+    record in ``buf[body:end]`` (the times 0, 0 for a file without messages); None if the
+    record is too short for its fields."""
+    counts_at = body + _STATISTICS.size + 4
+    if counts_at > end:
+        return None
+    messages, _, _, _, _, chunks, start, end_ns = _STATISTICS.unpack_from(buf, body)
+    stop = min(counts_at + _U32.unpack_from(buf, counts_at - 4)[0], end)
+    per_channel = dict(_CHANNEL_COUNT.unpack_from(buf, pos)
+                       for pos in range(counts_at, stop - _CHANNEL_COUNT.size + 1,
+                                        _CHANNEL_COUNT.size))
+    if not messages:
+        start = end_ns = 0
+    return per_channel, start, end_ns, chunks
 
 
 def _string(buf, pos: int) -> tuple[str, int]:

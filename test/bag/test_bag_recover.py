@@ -6,11 +6,14 @@ import os
 import signal
 
 import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from mt_robot.tools import cli
 from mt_robot.bag import metadata as bag_metadata
+from mt_robot.bag import msgdefs
 from mt_robot.bag.info import bag_info, format_info
 from mt_robot.bag.reader import BagError, BagReader
 from mt_robot.bag.recover import recover
@@ -173,3 +176,59 @@ def test_a_stray_file_never_rewrites_the_bags_metadata(tmp_path):
     assert (bag / "metadata.yaml").read_bytes() == own
     assert (bag / "stray.mcap").read_bytes() == data[:len(data) // 2]
     assert not (bag / "stray.mcap.truncated").exists()
+
+
+def _counts_by_reading(path) -> tuple[dict[str, int], int, int]:
+    """Messages per topic and the first and last log time, every message read."""
+    with BagReader(path) as reader:
+        times = {}
+        for message in reader.messages():
+            times.setdefault(message.topic.name, []).append(message.log_time)
+        names = [topic.name for topic in reader.topics.values()]
+    every = [t for stamps in times.values() for t in stamps]
+    return {name: len(times.get(name, [])) for name in names}, min(every), max(every)
+
+
+def test_info_of_a_complete_bag_reads_its_summary_only(tmp_path):
+    bag = tmp_path / "run"
+    write_sample_bag(bag, count=30, flush_every=10)
+    path = bag / "run_0.mcap"
+    by_reading = _counts_by_reading(path)
+    info = bag_info(bag)
+    assert info.complete and info.damage is None
+    assert ({t.name: n for t, n in info.counts.counts.items()}, info.counts.start_ns,
+            info.counts.end_ns) == by_reading == ({"/contacts/intended": 30, "/odom": 30,
+                                                   "/gait_parameters": 1}, 1, 10**9 + 29 * 10**7)
+    with BagReader(bag) as reader:
+        reader.count_messages()
+        assert reader.chunks == 3 and len(reader.topics) == 3
+    # a chunk made unreadable changes nothing: nothing but the summary is read
+    with open(path, "rb") as stream:
+        chunk = make_reader(stream).get_summary().chunk_indexes[1]
+    data = bytearray(path.read_bytes())
+    data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+    assert bag_info(bag).counts == info.counts
+    with BagReader(bag) as reader:
+        assert len(list(reader.messages())) == 21
+        assert reader.damage.offset == chunk.chunk_start_offset
+
+
+@pytest.mark.parametrize("options", [{"use_statistics": False}, {"repeat_channels": False}])
+def test_info_of_a_complete_file_with_a_partial_summary_reads_the_messages(tmp_path, options):
+    # a summary without statistics, or without the channels they count: read through
+    path = tmp_path / "other_0.mcap"
+    with open(path, "wb") as stream:
+        writer = Writer(stream, **options)
+        writer.start(profile="ros2", library="test")
+        schema = writer.register_schema("std_msgs/msg/String", "ros2msg",
+                                        msgdefs.message_definition("std_msgs/msg/String")
+                                        .encode())
+        channel = writer.register_channel("/chatter", "cdr", schema)
+        for k in range(5):
+            writer.add_message(channel, 10 + k, _string(k), 10 + k)
+        writer.finish()
+    info = bag_info(path)
+    assert info.complete and info.damage is None
+    assert ({t.name: n for t, n in info.counts.counts.items()}, info.counts.start_ns,
+            info.counts.end_ns) == ({"/chatter": 5}, 10, 14)
