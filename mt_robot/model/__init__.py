@@ -10,6 +10,8 @@ Pure numpy/scipy/matplotlib (no rclpy). See docs/model.md for the model and its 
 * :mod:`~mt_robot.model.quantities`: theory mean, D-hat intervals, p0(N), N_{eps,p0}, the
   bound and :func:`plan`.
 * :mod:`~mt_robot.model.figures`: Figure 3E-H (:func:`write_fig3`).
+* :mod:`~mt_robot.model.limits`: the size limits of a run (inputs are checked with the
+  rules of :mod:`mt_robot.common.checks`).
 * :mod:`~mt_robot.model.cli` and :mod:`~mt_robot.model.bench`: ``matter-transport model`` and
   ``matter-transport bench model``.
 """
