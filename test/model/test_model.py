@@ -179,10 +179,12 @@ def test_simulate_rejects_invalid_inputs(kwargs, message):
 
 
 @pytest.mark.parametrize("build,message", [
-    (lambda: TransportModel(gamma=0.0), r"gamma = 0.0 is not allowed; expected a finite number > 0"),
+    (lambda: TransportModel(gamma=0.0),
+     r"gamma = 0.0 is not allowed; expected a finite number > 0"),
     (lambda: TransportModel(tau=-1.0), r"tau = -1.0 is not allowed"),
     (lambda: TransportModel(v_open=float("inf")), r"v_open = inf is not allowed"),
-    (lambda: RaisedParabola(ripple=1.5), r"ripple = 1.5 is not allowed; expected a number from 0 to 1"),
+    (lambda: RaisedParabola(ripple=1.5),
+     r"ripple = 1.5 is not allowed; expected a number from 0 to 1"),
     (lambda: RaisedParabola(mean_force=0.0), r"mean_force = 0.0 is not allowed"),
     (lambda: TabulatedProfile([0.0, 0.5], [1.0]), r"same length"),
     (lambda: TabulatedProfile([0.5], [1.0]), r"at least 2 samples"),
