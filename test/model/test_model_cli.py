@@ -2,6 +2,7 @@
 import argparse
 import csv
 import json
+import re
 
 import matplotlib.image
 import numpy as np
@@ -239,8 +240,12 @@ def test_loop_reference_simulates_the_same_model():
 def test_bench_prints_both_times_and_the_ratio(capsys):
     assert run(["--trials", "20000", "--loop-trials", "200", "--repeats", "1"], bench) == 0
     out = capsys.readouterr().out
-    for text in ("vectorized:  median", "python loop: median", "speed-up:", "same model"):
+    for text in ("vectorized:  median", "python loop: median", "same model"):
         assert text in out
+    assert re.search(r"^vectorized wall time: [\d.]+ s \(target <= 2 s\): (met|missed)$", out,
+                     re.MULTILINE)
+    assert re.search(r"^speed-up in wall time: \d+ x \(\d+ x in CPU time; target >= 50 x\): "
+                     r"(met|missed)$", out, re.MULTILINE)
 
 
 @pytest.mark.parametrize("argv, message", [

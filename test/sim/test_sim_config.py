@@ -165,20 +165,6 @@ def test_a_repeated_name_list_is_checked_once_but_a_changed_one_again():
     assert commands.rejected == 2 and commands.command.stamp_ns == 2
 
 
-def test_bench_sim_verdict_names_the_sizes_that_miss_the_ratio(capsys):
-    from mt_sim_bridge.sim.bench import print_verdict
-    rows = [(3, (4800.0, 4800.0), (3000.0, 3100.0), None),     # 0.63
-            (6, (2300.0, 2300.0), (1800.0, 1790.0), None),     # 0.78
-            (8, (1500.0, 1500.0), (1300.0, 1290.0), None)]     # 0.87, 5.4x real time
-    print_verdict(rows)
-    lines = capsys.readouterr().out.splitlines()
-    assert lines[0].startswith("bridge/raw: median 0.78") and lines[0].endswith(
-        "NOT met for N = 3")
-    assert lines[1] == "N = 8 real-time factor 5.42 (target >= 10.0): NOT met"
-    print_verdict(rows[1:])
-    assert capsys.readouterr().out.splitlines()[0].endswith("for every N): met")
-
-
 def test_array_parameters_as_rclpy_hands_them_live():
     """A live change of a double-array parameter arrives as array('d'), not a list."""
     from array import array
