@@ -16,21 +16,47 @@ The file follows the MCAP ``ros2`` profile as rosbag2's MCAP storage plugin writ
 :meth:`BagWriter.flush` ends the chunk in progress and hands it to the operating system, so
 a process killed afterwards leaves a file whose complete chunks ``matter-transport bag
 recover`` restores. The writer is not thread-safe; the recorder calls it from one thread.
+
+The data section is laid out here (:class:`_McapFile`), not by mcap's ``Writer``: that
+spends about 5 us of Python on each message (a record object, a seek back per record for
+its length), a fifth of what an in-process experiment trial costs beyond its physics. The
+file is the one mcap's ``Writer`` writes (zstd chunks of ``chunk_size``, every index,
+statistics, summary offsets, summary CRC), byte for byte: ``test_bag_writer`` checks it.
 """
 from __future__ import annotations
 
+import struct
+import zlib
+from functools import lru_cache
 from pathlib import Path
+from typing import BinaryIO, Iterable
 
-from mcap.writer import CompressionType, Writer
+import zstandard
+from mcap.opcode import Opcode
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Metadata,
+                          MetadataIndex, Schema, Statistics, SummaryOffset)
+from mcap.data_stream import RecordBuilder
+from mcap.writer import MCAP0_MAGIC
 
 from mt_robot.bag import metadata as bag_metadata
 from mt_robot.bag.lock import BagLock
-from mt_robot.bag.qos import dump_profiles
+from mt_robot.bag.qos import QosProfile, dump_profiles
 from mt_robot.bag.topic import Topic
 
 PROFILE = "ros2"
 LIBRARY = "matter_transport mt_robot.bag"
 CHUNK_SIZE = 1024 * 1024
+# a Message record's opcode, length, channel id, sequence, log and publish time
+_MESSAGE_HEADER = struct.Struct("<BQHIQQ")
+_MESSAGE_FIELDS = 2 + 4 + 8 + 8
+
+
+# A bag's channels offer a handful of distinct profiles, and a process writes many bags (an
+# experiment's worker one a trial): each YAML text is made once (0.35 ms each, 3 ms of an
+# experiment trial's 9 channels).
+@lru_cache(maxsize=64)
+def _profiles_text(profiles: tuple[QosProfile, ...]) -> str:
+    return dump_profiles(list(profiles))
 
 
 def default_file_name(directory: Path) -> str:
@@ -58,49 +84,57 @@ class BagWriter:
         except OSError:
             self._lock.release()
             raise
-        self._mcap = Writer(self._stream, chunk_size=chunk_size,
-                            compression=CompressionType.ZSTD)
-        self._mcap.start(profile=PROFILE, library=LIBRARY)
+        self._mcap = _McapFile(self._stream, chunk_size)
+        self._mcap.start(PROFILE, LIBRARY)
         self._stream.flush()  # from now on the file is a (recoverable) MCAP file
         self._schema_ids: dict[str, int] = {}
         self.topics: dict[int, Topic] = {}
-        self.counts: dict[int, int] = {}
-        self.start_ns: int | None = None
-        self.end_ns: int | None = None
         self.closed = False
 
     def add_topic(self, topic: Topic) -> int:
         """Register ``topic`` (its schema once per type) and return its channel id."""
         schema_id = self._schema_ids.get(topic.type)
         if schema_id is None:
-            schema_id = self._mcap.register_schema(
-                name=topic.type, encoding=topic.schema_encoding,
-                data=topic.definition.encode("utf-8"))
+            schema_id = self._mcap.register_schema(topic.type, topic.schema_encoding,
+                                                   topic.definition.encode("utf-8"))
             self._schema_ids[topic.type] = schema_id
         channel_id = self._mcap.register_channel(
-            topic=topic.name, message_encoding=topic.serialization_format,
-            schema_id=schema_id,
-            metadata={"offered_qos_profiles": dump_profiles(list(topic.qos_profiles)),
-                      "topic_type_hash": topic.type_hash})
+            topic.name, topic.serialization_format, schema_id,
+            {"offered_qos_profiles": _profiles_text(tuple(topic.qos_profiles)),
+             "topic_type_hash": topic.type_hash})
         self.topics[channel_id] = topic
-        self.counts[channel_id] = 0
         return channel_id
 
     def write(self, channel_id: int, data: bytes, log_time: int,
               publish_time: int | None = None, sequence: int = 0) -> None:
         """Append one serialized message; times in nanoseconds (publish defaults to log)."""
-        self._mcap.add_message(channel_id=channel_id, log_time=log_time, data=data,
-                               publish_time=log_time if publish_time is None else publish_time,
-                               sequence=sequence)
-        self.counts[channel_id] += 1
-        if self.start_ns is None or log_time < self.start_ns:
-            self.start_ns = log_time
-        if self.end_ns is None or log_time > self.end_ns:
-            self.end_ns = log_time
+        self._mcap.add_messages(((channel_id, data, log_time,
+                                  log_time if publish_time is None else publish_time,
+                                  sequence),))
+
+    def write_messages(self, messages: Iterable[tuple[int, bytes, int, int, int]]) -> None:
+        """Append ``(channel id, data, log time, publish time, sequence)`` messages in
+        order, as :meth:`write` would one by one."""
+        self._mcap.add_messages(messages)
+
+    @property
+    def counts(self) -> dict[int, int]:
+        """Messages written per channel id."""
+        return {cid: self._mcap.channel_counts.get(cid, 0) for cid in self.topics}
+
+    @property
+    def start_ns(self) -> int | None:
+        """The earliest log time written (None before the first message)."""
+        return self._mcap.start_time if self._mcap.message_count else None
+
+    @property
+    def end_ns(self) -> int | None:
+        """The latest log time written (None before the first message)."""
+        return self._mcap.end_time if self._mcap.message_count else None
 
     @property
     def message_count(self) -> int:
-        return sum(self.counts.values())
+        return self._mcap.message_count
 
     def flush(self) -> None:
         """End the chunk in progress and pass everything written so far to the OS."""
@@ -108,7 +142,8 @@ class BagWriter:
 
     def metadata(self) -> dict:
         """The rosbag2 version-9 metadata mapping of what was written so far."""
-        topics = [bag_metadata.TopicCount(topic, self.counts[cid])
+        counts = self.counts
+        topics = [bag_metadata.TopicCount(topic, counts[cid])
                   for cid, topic in self.topics.items()]
         return bag_metadata.bag_metadata(self.path.name, topics, self.start_ns or 0,
                                          self.end_ns or 0)
@@ -133,3 +168,168 @@ class BagWriter:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class _McapFile:
+    """An MCAP file as mcap's ``Writer(stream, chunk_size, CompressionType.ZSTD)`` writes it
+    with its defaults (every index, repeated schemas and channels, statistics, summary
+    offsets and CRC, no data section CRC), messages laid out straight into the chunk."""
+
+    def __init__(self, stream: BinaryIO, chunk_size: int):
+        self._stream, self._chunk_size = stream, chunk_size
+        self._records = RecordBuilder()      # records outside the chunks
+        self._schemas: list[Schema] = []
+        self._channels: list[Channel] = []
+        self._chunk = bytearray()            # records of the chunk in progress
+        self._chunk_messages = 0
+        self._chunk_start = self._chunk_end = 0
+        self._index: dict[int, list[int]] = {}   # channel -> log time, offset, ... in chunk
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self.channel_counts: dict[int, int] = {}   # in the order of their first message
+        self.message_count = self.start_time = self.end_time = self._chunk_count = 0
+
+    def start(self, profile: str, library: str) -> None:
+        self._stream.write(MCAP0_MAGIC)
+        Header(profile, library).write(self._records)
+        self._flush_records()
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        schema = Schema(id=len(self._schemas) + 1, data=data, encoding=encoding, name=name)
+        self._schemas.append(schema)
+        self._add_to_chunk(schema)
+        return schema.id
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
+                         metadata: dict[str, str]) -> int:
+        channel = Channel(id=len(self._channels) + 1, topic=topic,
+                          message_encoding=message_encoding, schema_id=schema_id,
+                          metadata=metadata)
+        self._channels.append(channel)
+        self._add_to_chunk(channel)
+        return channel.id
+
+    def _add_to_chunk(self, record) -> None:
+        builder = RecordBuilder()
+        record.write(builder)
+        self._chunk += builder.end()
+        self._maybe_finish_chunk()
+
+    def add_messages(self, messages: Iterable[tuple[int, bytes, int, int, int]]) -> None:
+        """Append ``(channel id, data, log time, publish time, sequence)`` messages."""
+        chunk, index, counts = self._chunk, self._index, self.channel_counts
+        pack, opcode, size = _MESSAGE_HEADER.pack, Opcode.MESSAGE, self._chunk_size
+        for channel_id, data, log_time, publish_time, sequence in messages:
+            if self.message_count == 0:
+                self.start_time = self.end_time = log_time
+            elif log_time < self.start_time:
+                self.start_time = log_time
+            elif log_time > self.end_time:
+                self.end_time = log_time
+            self.message_count += 1
+            counts[channel_id] = counts.get(channel_id, 0) + 1
+            if self._chunk_messages == 0:
+                self._chunk_start = self._chunk_end = log_time
+            elif log_time < self._chunk_start:
+                self._chunk_start = log_time
+            elif log_time > self._chunk_end:
+                self._chunk_end = log_time
+            self._chunk_messages += 1
+            index.setdefault(channel_id, []).extend((log_time, len(chunk)))
+            chunk += pack(opcode, _MESSAGE_FIELDS + len(data), channel_id, sequence, log_time,
+                          publish_time)
+            chunk += data
+            if len(chunk) > size:
+                self._finish_chunk()
+
+    def _maybe_finish_chunk(self) -> None:
+        if len(self._chunk) > self._chunk_size:
+            self._finish_chunk()
+
+    def _finish_chunk(self) -> None:
+        """Write the chunk in progress (if it holds a message) and its message indexes."""
+        if self._chunk_messages == 0:
+            return
+        self._chunk_count += 1
+        data = bytes(self._chunk)
+        compressed = zstandard.compress(data)
+        chunk = Chunk(compression="zstd", data=compressed,
+                      message_start_time=self._chunk_start, message_end_time=self._chunk_end,
+                      uncompressed_crc=zlib.crc32(data), uncompressed_size=len(data))
+        self._flush_records()
+        chunk_start = self._stream.tell()
+        chunk.write(self._records)
+        chunk_length = self._records.count
+        self._flush_records()
+        index_start = self._stream.tell()
+        offsets = {}
+        for channel_id, entries in self._index.items():
+            offsets[channel_id] = index_start + self._records.count
+            self._records.write(struct.pack(f"<BQHI{len(entries)}Q", Opcode.MESSAGE_INDEX,
+                                            6 + 8 * len(entries), channel_id, 8 * len(entries),
+                                            *entries))
+        index_length = self._records.count
+        self._flush_records()
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=self._chunk_start, message_end_time=self._chunk_end,
+            chunk_start_offset=chunk_start, chunk_length=chunk_length,
+            message_index_offsets=offsets, message_index_length=index_length,
+            compression="zstd", compressed_size=len(compressed), uncompressed_size=len(data)))
+        self._chunk.clear()
+        self._index.clear()
+        self._chunk_messages = 0
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        self._flush_records()
+        offset = self._stream.tell()
+        Metadata(name=name, metadata=data).write(self._records)
+        self._metadata_indexes.append(MetadataIndex(offset=offset, length=self._records.count,
+                                                    name=name))
+        self._flush_records()
+
+    def flush(self) -> None:
+        """End the chunk in progress and flush the stream."""
+        self._finish_chunk()
+        self._flush_records()
+        self._stream.flush()
+
+    def finish(self) -> None:
+        """The chunk in progress, the data end, the summary and the footer."""
+        self._finish_chunk()
+        DataEnd(0).write(self._records)
+        self._flush_records()
+        summary_start = self._stream.tell()
+        summary = RecordBuilder()
+        offsets = []
+        statistics = Statistics(
+            attachment_count=0, channel_count=len(self._channels),
+            channel_message_counts=self.channel_counts, chunk_count=self._chunk_count,
+            message_count=self.message_count, metadata_count=len(self._metadata_indexes),
+            message_start_time=self.start_time, message_end_time=self.end_time,
+            schema_count=len(self._schemas))
+        for opcode, records in ((Opcode.SCHEMA, self._schemas),
+                                (Opcode.CHANNEL, self._channels),
+                                (Opcode.STATISTICS, [statistics]),
+                                (Opcode.CHUNK_INDEX, self._chunk_indexes),
+                                (Opcode.ATTACHMENT_INDEX, []),
+                                (Opcode.METADATA_INDEX, self._metadata_indexes)):
+            group_start = summary.count
+            for record in records:
+                record.write(summary)
+            offsets.append(SummaryOffset(group_opcode=opcode,
+                                         group_start=summary_start + group_start,
+                                         group_length=summary.count - group_start))
+        offset_start = summary_start + summary.count
+        for offset in offsets:
+            offset.write(summary)
+        data = summary.end()
+        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start,
+                                     offset_start), zlib.crc32(data))
+        self._stream.write(data)
+        Footer(summary_start=summary_start, summary_offset_start=offset_start,
+               summary_crc=crc).write(self._records)
+        self._flush_records()
+        self._stream.write(MCAP0_MAGIC)
+
+    def _flush_records(self) -> None:
+        self._stream.write(self._records.end())

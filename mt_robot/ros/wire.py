@@ -72,6 +72,22 @@ class JointStateFrames:
             buffer[self._slices[field]] = data.tobytes()
         return bytes(buffer)
 
+    def pack_rows(self, stamps_ns: Sequence[int], *tables) -> list[bytes]:
+        """The messages :meth:`pack` gives for each stamp of ``stamps_ns`` and the row of
+        each table (one per field of ``fields``, a row of values per stamp), byte for
+        byte, laid out at once (0.3 against 2 to 5 us a message)."""
+        if len(tables) != len(self.fields):
+            raise ValueError(f"expected {len(self.fields)} tables ({', '.join(self.fields)}), "
+                             f"got {len(tables)}")
+        rows = _stamped_rows(self._buffer, stamps_ns)
+        for field, values in zip(self.fields, tables):
+            data = np.asarray(values, dtype="<f8")
+            if data.shape != (len(rows), len(self.names)):
+                raise ValueError(f"{field}: expected {len(rows)} rows of {len(self.names)} "
+                                 f"values, got shape {data.shape}")
+            _put_doubles(rows, self._slices[field].start, data)
+        return _messages(rows)
+
 
 class ClockFrame:
     """rosgraph_msgs/Clock messages."""
@@ -111,6 +127,21 @@ class OdometryFrame:
         struct.pack_into("<7d", buffer, self._pose, *position, *orientation)
         struct.pack_into("<6d", buffer, self._twist, *linear, *angular)
         return bytes(buffer)
+
+    def pack_rows(self, stamps_ns: Sequence[int], positions, orientations, linear,
+                  angular) -> list[bytes]:
+        """The messages :meth:`pack` gives for each stamp of ``stamps_ns`` and the row of
+        each table (``positions`` k x 3, ``orientations`` k x 4, ``linear`` and ``angular``
+        k x 3), byte for byte, laid out at once."""
+        rows = _stamped_rows(self._buffer, stamps_ns)
+        tables = [np.asarray(table, dtype="<f8")
+                  for table in (positions, orientations, linear, angular)]
+        if [table.shape for table in tables] != [(len(rows), n) for n in (3, 4, 3, 3)]:
+            raise ValueError(f"expected tables of {len(rows)} rows of 3, 4, 3 and 3 values, "
+                             f"got shapes {[table.shape for table in tables]}")
+        _put_doubles(rows, self._pose, np.hstack(tables[:2]))
+        _put_doubles(rows, self._twist, np.hstack(tables[2:]))
+        return _messages(rows)
 
 
 class JointStateView(NamedTuple):
@@ -214,6 +245,33 @@ def _doubles_at(data: bytes, offset: int, order: str) -> tuple[np.ndarray, int]:
 def _pack_stamp(buffer: bytearray, stamp_ns: int) -> None:
     """Write header.stamp (sec int32, nanosec uint32) at the start of the body."""
     struct.pack_into("<iI", buffer, len(ENCAPSULATION), *divmod(stamp_ns, 10**9))
+
+
+def _stamped_rows(frame: bytearray, stamps_ns: Sequence[int]) -> np.ndarray:
+    """A table of copies of ``frame``, one row per stamp, header.stamp written in each."""
+    stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+    sec, nanosec = np.divmod(stamps, 10**9)
+    if len(sec) and not (-2**31 <= sec.min() and sec.max() < 2**31):
+        raise ValueError("a stamp's seconds do not fit header.stamp.sec (int32)")
+    rows = np.empty((len(stamps), len(frame)), dtype=np.uint8)
+    rows[:] = np.frombuffer(frame, dtype=np.uint8)
+    start = len(ENCAPSULATION)
+    rows[:, start:start + 4] = sec.astype("<i4").view(np.uint8).reshape(-1, 4)
+    rows[:, start + 4:start + 8] = nanosec.astype("<u4").view(np.uint8).reshape(-1, 4)
+    return rows
+
+
+def _put_doubles(rows: np.ndarray, offset: int, values: np.ndarray) -> None:
+    """Write the k x n little-endian doubles ``values`` at byte ``offset`` of every row."""
+    data = np.ascontiguousarray(values, dtype="<f8")
+    width = 8 * data.shape[1]
+    rows[:, offset:offset + width] = data.view(np.uint8).reshape(len(rows), width)
+
+
+def _messages(rows: np.ndarray) -> list[bytes]:
+    """The rows of a table as one bytes object each."""
+    data, size = rows.tobytes(), rows.shape[1]
+    return [data[k:k + size] for k in range(0, len(data), size)]
 
 
 def _align(body: bytearray, size: int) -> None:

@@ -33,44 +33,49 @@ ROBOT_DESCRIPTION = f"/{analysis_run.ROBOT_DESCRIPTION}"
 
 class RunCollector:
     """Collects a trial's messages (topic name, serialized bytes, log time) as they are
-    written; :meth:`run_data` is the analysis's view of the bag."""
+    written; :meth:`run_data` is the analysis's view of the bag.
+
+    Messages are only kept while the trial runs and decoded at the end: decoding each one
+    as it came cost 18 ms of an N = 3 trial (its code and data cold after every physics
+    step), the same work in one pass at the end a few.
+    """
 
     def __init__(self, topics: dict[str, str]):
         self.topics = dict(topics)           # name -> type
-        self.count = 0
-        self._joints: dict[str, list] = {kind: [] for kind in JOINT_TOPICS.values()}
-        self._odom: list[tuple] = []
-        self._documents: dict[str, list] = {kind: [] for kind in DOCUMENT_TOPICS.values()}
-        self._urdf: list[tuple[int, str]] = []
+        self._messages: dict[str, list[tuple[bytes, int]]] = {name: [] for name in topics}
+
+    @property
+    def count(self) -> int:
+        """Messages collected."""
+        return sum(len(messages) for messages in self._messages.values())
 
     def add(self, name: str, data: bytes, log_time: int) -> None:
-        self.count += 1
-        if name in JOINT_TOPICS:
-            self._joints[JOINT_TOPICS[name]].append((data, log_time))
-        elif name == ODOM:
-            self._odom.append(odometry_pose(data))
-        elif name in DOCUMENT_TOPICS:
-            self._documents[DOCUMENT_TOPICS[name]].append((log_time, json.loads(_text(data))))
-        elif name == ROBOT_DESCRIPTION:
-            self._urdf.append((log_time, _text(data)))
+        """Message ``data`` on topic ``name`` (one of :attr:`topics`) logged at
+        ``log_time``."""
+        self._messages[name].append((data, log_time))
 
     def run_data(self, path: Path) -> RunData:
         """The RunData of the complete bag at ``path``, as ``load_run`` builds it."""
         run = RunData(Path(path), "/", True, None, self.count, topics=dict(self.topics))
-        run.intended, run.measured, run.joint_states = (
-            _joint_series(self._joints[kind]) for kind in ("intended", "measured",
-                                                           "joint_states"))
-        rows = sorted(self._odom, key=lambda row: row[0])
+        for name, kind in JOINT_TOPICS.items():
+            setattr(run, kind, _joint_series(self._messages.get(name, [])))
+        rows = sorted((odometry_pose(data) for data, _ in self._messages.get(ODOM, [])),
+                      key=lambda row: row[0])
         if rows:
             data = np.array([row[1:] for row in rows], dtype=float)
             run.odom = OdomSeries(np.array([row[0] for row in rows], dtype=np.int64),
                                   data[:, 0], data[:, 1], data[:, 2])
-        run.gait_parameters = sorted(self._documents["gait_parameters"], key=lambda r: r[0])
+        documents = {kind: [(log_time, json.loads(_text(data)))
+                            for data, log_time in self._messages.get(name, [])]
+                     for name, kind in DOCUMENT_TOPICS.items()}
+        run.gait_parameters = sorted(documents["gait_parameters"], key=lambda r: r[0])
         for kind in ("sim_settings", "trial_summary"):   # the last one
-            if self._documents[kind]:
-                setattr(run, kind, max(self._documents[kind], key=lambda row: row[0])[1])
-        if self._urdf:
-            run.robot_description = max(self._urdf, key=lambda row: row[0])[1]
+            if documents[kind]:
+                setattr(run, kind, max(documents[kind], key=lambda row: row[0])[1])
+        urdf = [(log_time, _text(data))
+                for data, log_time in self._messages.get(ROBOT_DESCRIPTION, [])]
+        if urdf:
+            run.robot_description = max(urdf, key=lambda row: row[0])[1]
         return run
 
 

@@ -11,8 +11,9 @@ order lock-step pacing imposes on them, so a trial gives the odometry of
 * at each control step where a tick falls due the bridge publishes ``/clock`` and waits;
   gait_node ticks at that clock value (its ticker's grid, late by less than a control step),
   starts the gait at its first tick with t > 0 (``autostart``), and publishes the setpoints
-  stamped with it; the bridge merges them (:class:`~mt_sim_bridge.sim.commands.CommandFilter`,
-  from the serialized bytes, as it takes them) and steps on;
+  stamped with it; the bridge merges them (:class:`~mt_sim_bridge.sim.commands.CommandFilter`:
+  the node decodes them from the bytes it takes, the trial hands over the same float64
+  values) and steps on;
 * every ``publish_rate`` the bridge publishes ``joint_states``, ``contacts/measured`` and
   ``odom`` (:class:`~mt_sim_bridge.sim.state_frames.StateFrames`) and the session's outcome
   monitor looks at the robot; when the session has finished the gait ticks once more at the
@@ -25,7 +26,13 @@ publisher sequence numbers; log time and publish time are the sim time of the pu
 (the recorder logs its node's sim clock at reception, a little later, and the source
 timestamp of a live publisher is wall time). Unlike a live recording, which misses what
 the nodes publish before the recorder has subscribed, it holds the whole trial from sim
-time 0.
+time 0. For speed the trial keeps the values of the frequent messages (setpoints, intended
+contacts and, without contact feedback, the state) and lays their bytes out a few hundred
+at a time (:class:`TrialBag`); they are the bytes the nodes' per-message frames give.
+
+**Speed** (``matter-transport bench experiment``, docs/experiments.md, "Speed"): what a
+trial costs beyond stepping the world is the bookkeeping of each control step, tick and
+state sample; every hand-made shortcut here says what it saved.
 
 **Contact feedback** (a gait with ``feedback: true``, README.md, "Contact feedback"): the
 tick runs gait_node's :class:`~mt_gait.feedback.GaitFeedback` on the gait sample's intended
@@ -52,15 +59,16 @@ from __future__ import annotations
 import json
 import struct
 from dataclasses import dataclass, replace
+from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from mt_gait.feedback import (STATE_NAMES, ContactSource, FeedbackSettings, GaitFeedback,
                                LatestContacts, TickResult, body_pitch_limit,
                                check_feedback_settings)
-from mt_gait.gait import GaitParams, GaitRunner, check_gait_params
+from mt_gait.gait import GaitParams, GaitRunner, GaitSample, check_gait_params
 from mt_robot.analysis.run import RunData
 from mt_robot.bag.qos import LATCHED, VOLATILE
 from mt_robot.bag.topic import installed_topic
@@ -74,7 +82,7 @@ from mt_sim_bridge.sim.config import SimConfig, read_params_file
 from mt_sim_bridge.experiment.run_data import RunCollector
 from mt_sim_bridge.sim.outcome import STALLED
 from mt_sim_bridge.sim.session import COMPLETED, SimSession
-from mt_sim_bridge.sim.state_frames import StateFrames, settings_document
+from mt_sim_bridge.sim.state_frames import StateFrames, StateSample, settings_document
 from mt_sim_bridge.sim.trial import TrialSummary
 
 GAIT_NODE, BRIDGE = "gait_node", "sim_bridge_node"
@@ -92,6 +100,8 @@ TOPICS = {
 }
 #: gait_node's extra topic with contact feedback on.
 FEEDBACK_STATE = "/feedback/state"
+#: the bridge's state messages, in the order it publishes them.
+STATE_TOPICS = ("/joint_states", "/contacts/measured", "/odom")
 FEEDBACK_TOPICS = {FEEDBACK_STATE: ("sensor_msgs/msg/JointState", (GAIT_NODE,), VOLATILE)}
 
 
@@ -159,24 +169,55 @@ def build_stack(trial: TrialSpec, params: str | Path | None = None) -> Stack:
     """The stack of ``trial`` over the params file ``params`` (default: the installed
     ``config/matter_transport.yaml``), bridge pacing lock-step; raises ConfigError naming
     the setting."""
-    params = params or config_file("matter_transport.yaml")
-    values = {**node_parameters(params, GAIT_NODE), **dict(trial.gait_overrides)}
+    params = Path(params or config_file("matter_transport.yaml"))
+    gait_values, config = _params_file(*_file_stamp(params))
+    values = {**gait_values, **dict(trial.gait_overrides)}
     gait = GaitParams(**{name: values[name] for name in GaitParams.__dataclass_fields__
                          if name in values})
-    robot = load_robot(trial.n_modules, values.get("robot_config") or None)
+    robot_config = values.get("robot_config") or None
+    robot = _robot(trial.n_modules, robot_config,
+                   _file_stamp(Path(robot_config or config_file("robot.yaml"))),
+                   _file_stamp(config_file("motors.yaml")))
     try:
         check_gait_params(gait, robot)
         feedback = feedback_of(values, robot)
     except ValueError as err:
         raise ConfigError(f"gait {trial.gait}, N = {trial.n_modules}: {err}") from None
     rate_hz = float(values.get("rate_hz", 100.0))
-    _, _, config = read_params_file(params)
     terrain = replace(config.terrain, rugosity=trial.rugosity, seed=trial.seed,
                       distribution=trial.distribution).validate()
     duration = round(gait.ramp_time + trial.period_cap * gait.period, 6)  # bringup --periods
     config = replace(config, terrain=terrain, terrain_file="", pacing="lockstep",
                      command_rate=rate_hz, max_sim_time=duration)
     return Stack(robot, gait, rate_hz, config, feedback)
+
+
+def _file_stamp(path: Path) -> tuple[str, int, int]:
+    """``(path, modification time ns, size)`` of a file, so a cache of what was parsed from
+    it misses once the file changes (a missing file: the parser says so)."""
+    try:
+        stat = path.stat()
+    except OSError:
+        return str(path), -1, -1
+    return str(path), stat.st_mtime_ns, stat.st_size
+
+
+# A sweep's worker builds every trial's stack from the same files: parsing them (the params
+# file twice, robot.yaml, motors.yaml) cost 12 ms a trial, a tenth of an N = 3 trial's cost
+# beyond its physics, so each is parsed once per process and version of the file.
+@lru_cache(maxsize=8)
+def _params_file(path: str, mtime_ns: int, size: int) -> tuple[dict, SimConfig]:
+    """gait_node's parameter values and the bridge's settings in the params file ``path``
+    (the values are shared: callers copy before changing them)."""
+    gait_values = node_parameters(path, GAIT_NODE)
+    return gait_values, read_params_file(path)[2]
+
+
+@lru_cache(maxsize=32)
+def _robot(n_modules: int, robot_config: str | None, *file_stamps) -> RobotDescription:
+    """load_robot(n_modules, robot_config); ``file_stamps`` of the files it reads key the
+    cache."""
+    return load_robot(n_modules, robot_config)
 
 
 def feedback_of(values: dict, robot: RobotDescription) -> Feedback | None:
@@ -194,6 +235,17 @@ def feedback_of(values: dict, robot: RobotDescription) -> Feedback | None:
 
 
 
+# Every trial's bag has the same topics: their definitions and type hashes were read from
+# the interface files for each trial (4 ms, 3 % of an N = 3 trial's cost beyond physics).
+_installed_topic = lru_cache(maxsize=64)(installed_topic)
+
+
+@lru_cache(maxsize=16)
+def _description_message(robot: RobotDescription) -> bytes:
+    """``robot_description`` of ``robot``, made once per robot in a process (1 ms)."""
+    return string_message(robot.to_urdf())
+
+
 def string_message(text: str) -> bytes:
     """A serialized std_msgs/String, padded with zeros to a multiple of 4 bytes as rclpy's
     serializer pads it."""
@@ -204,7 +256,17 @@ def string_message(text: str) -> bytes:
 
 class TrialBag:
     """The bag of one trial: a channel per topic of :data:`TOPICS` and a sequence number per
-    publisher, as the recorder writes them; every message also goes to :attr:`collector`."""
+    publisher, as the recorder writes them; every message also goes to :attr:`collector`.
+
+    Messages wait in a list and go to the writer and the collector about :data:`BATCH` at
+    a time (:meth:`write_batch`, and at :meth:`close`): one by one, each cost the trial a
+    few calls with their code cold after a physics step (the writer alone 7 us a message,
+    a tenth of an N = 3 trial's cost beyond physics, with mcap's Writer). A message
+    written :meth:`later` gets its bytes then, laid out with the others of its topic in
+    the batch at once (:class:`Rows`).
+    """
+
+    BATCH = 512
 
     def __init__(self, directory: Path, topics: dict = TOPICS):
         self.directory = Path(directory)
@@ -213,20 +275,80 @@ class TrialBag:
         self.collector = RunCollector({name: spec[0] for name, spec in topics.items()})
         self._channels = {}
         for name, (type_name, publishers, qos) in topics.items():
-            topic = installed_topic(name, type_name, tuple(qos for _ in publishers))
+            topic = _installed_topic(name, type_name, tuple(qos for _ in publishers))
             self._channels[name] = self.writer.add_topic(topic)
-        self._sequence: dict[tuple[str, str], int] = {}
+        self._sequence = {(name, node): 0 for name, spec in topics.items() for node in spec[1]}
+        self._first_publisher = {name: spec[1][0] for name, spec in topics.items()}
+        self._pending: list[tuple[str, bytes | None, int, int]] = []
+        self._sources: list = []
 
     def write(self, name: str, data: bytes, time_ns: int, publisher: str | None = None) -> None:
         """Message ``data`` on topic ``name`` published at sim time ``time_ns`` by
-        ``publisher`` (default: the topic's only publisher)."""
-        key = (name, publisher or self.topics[name][1][0])
-        self._sequence[key] = sequence = self._sequence.get(key, 0) + 1
-        self.writer.write(self._channels[name], data, time_ns, time_ns, sequence)
-        self.collector.add(name, data, time_ns)
+        ``publisher`` (default: the topic's first publisher)."""
+        self._queue(name, data, time_ns, publisher)
+
+    def later(self, name: str, time_ns: int) -> None:
+        """A message on topic ``name`` published at sim time ``time_ns`` whose values went
+        to a source of :meth:`lay_out`: it gives the bytes when the bag writes them."""
+        self._queue(name, None, time_ns, None)
+
+    def _queue(self, name: str, data: bytes | None, time_ns: int,
+               publisher: str | None) -> None:
+        key = (name, publisher or self._first_publisher[name])
+        self._sequence[key] = sequence = self._sequence[key] + 1
+        self._pending.append((name, data, time_ns, sequence))
+
+    def write_batch(self) -> None:
+        """Write the waiting messages if they are :data:`BATCH` or more (call it where every
+        message written :meth:`later` has its values with its source)."""
+        if len(self._pending) >= self.BATCH:
+            self._write_pending()
+
+    def lay_out(self, source):
+        """Register and return ``source``: its ``take()`` returns, by topic, the messages
+        written :meth:`later` since its last call, in order."""
+        self._sources.append(source)
+        return source
+
+    def _write_pending(self) -> None:
+        laid_out = {name: iter(messages) for source in self._sources
+                    for name, messages in source.take().items()}
+        messages, channels, add = [], self._channels, self.collector.add
+        for name, data, time_ns, sequence in self._pending:
+            if data is None:
+                data = next(laid_out[name])
+            messages.append((channels[name], data, time_ns, time_ns, sequence))
+            add(name, data, time_ns)
+        self.writer.write_messages(messages)
+        self._pending = []
 
     def close(self) -> None:
+        self._write_pending()
         self.writer.close()
+
+
+class Rows:
+    """The values of ``topic``'s messages until the bag writes them: ``pack_rows(stamps,
+    *tables)`` lays them out (a table per value argument of :meth:`add`, a row per
+    message)."""
+
+    def __init__(self, topic: str, pack_rows: Callable[..., list[bytes]]):
+        self.topic, self._pack_rows = topic, pack_rows
+        self._stamps: list[int] = []
+        self._values: list[tuple] = []
+
+    def add(self, stamp_ns: int, *values) -> None:
+        self._stamps.append(stamp_ns)
+        self._values.append(values)
+
+    def take(self) -> dict[str, list[bytes]]:
+        """The messages of the values added since the last call, in order."""
+        if not self._stamps:
+            return {}
+        messages = self._pack_rows(self._stamps, *(list(column)
+                                                   for column in zip(*self._values)))
+        self._stamps, self._values = [], []
+        return {self.topic: messages}
 
 
 @dataclass(frozen=True)
@@ -281,8 +403,11 @@ class _Gait:
     def __init__(self, stack: Stack, bag: TrialBag):
         self.robot, self.bag = stack.robot, bag
         self.runner = GaitRunner(stack.robot, stack.gait)
-        self.commands = JointStateFrames(stack.robot.joint_names, ("position", "velocity"))
-        self.contacts = JointStateFrames(stack.robot.leg_names, ("position",))
+        # laid out when the bag writes them: packing two messages a tick cost 5 us
+        self.commands = bag.lay_out(Rows("/joint_commands", JointStateFrames(
+            stack.robot.joint_names, ("position", "velocity")).pack_rows))
+        self.contacts = bag.lay_out(Rows("/contacts/intended", JointStateFrames(
+            stack.robot.leg_names, ("position",)).pack_rows))
         self.feedback = _Feedback(stack, bag) if stack.feedback else None
         self.start_ns: int | None = None
 
@@ -291,8 +416,9 @@ class _Gait:
                        string_message(json.dumps(self.runner.parameters_document())),
                        time_ns)
 
-    def tick(self, now_ns: int) -> bytes:
-        """One tick at clock value ``now_ns``; returns the serialized joint command."""
+    def tick(self, now_ns: int) -> GaitSample:
+        """One tick at clock value ``now_ns``: the joint command and intended contacts
+        published; returns the sample they hold."""
         if self.start_ns is None and now_ns > 0:   # autostart at the first tick with t > 0
             self.start_ns = now_ns
             self.runner.start(now_ns * 1e-9)
@@ -304,11 +430,11 @@ class _Gait:
                 self.publish_parameters(now_ns)
             if result.updated:
                 self.feedback.publish_state(now_ns)
-        command = self.commands.pack(now_ns, sample.positions, sample.velocities)
-        self.bag.write("/joint_commands", command, now_ns)
-        self.bag.write("/contacts/intended", self.contacts.pack(now_ns, sample.contacts),
-                       now_ns)
-        return command
+        self.commands.add(now_ns, sample.positions, sample.velocities)
+        self.bag.later(self.commands.topic, now_ns)
+        self.contacts.add(now_ns, sample.contacts)
+        self.bag.later(self.contacts.topic, now_ns)
+        return sample
 
 
 def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
@@ -318,21 +444,24 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
     session = SimSession(robot, config, config.load_terrain())
     try:
         frames, commands = StateFrames(robot), CommandFilter(robot.joint_names)
+        joint_names = tuple(robot.joint_names)   # the filter knows this tuple once checked
         gait = _Gait(stack, bag)
-        urdf = string_message(robot.to_urdf())
+        urdf = _description_message(robot)
         for node in (GAIT_NODE, BRIDGE):
             bag.write("/robot_description", urdf, 0, node)
         gait.publish_parameters(0)
         bag.write("/sim_settings", string_message(
             settings_document(config, session.terrain, robot)), 0)
-        watch = _Watch(trial, session)
+        watch, states = _Watch(trial, session), _States(bag, frames)
 
         def publish_state() -> None:
-            for name, data in zip(("/joint_states", "/contacts/measured", "/odom"),
+            if gait.feedback is None:
+                states.add(session.time_ns, frames.sample(session.world))
+                return
+            for name, data in zip(STATE_TOPICS,   # gait_node's feedback takes one of them
                                   frames.state_messages(session.world, session.time_ns)):
                 bag.write(name, data, session.time_ns)
-                if gait.feedback is not None:
-                    gait.feedback.receive(name, data)
+                gait.feedback.receive(name, data)
 
         def publish_summary() -> TrialSummary:
             summary = session.summary(stack.gait.period)
@@ -345,12 +474,18 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
         while not session.finished():
             if session.command_due():   # the bridge holds the clock until the tick's command
                 starting = gait.start_ns is None
-                commands.accept_serialized(gait.tick(session.time_ns))
+                # the bridge's CommandFilter decodes these numbers from the bytes it takes;
+                # merging the sample's own (the same float64 values and stamp) saves the
+                # decoding, 10 us a tick (9 ms of an N = 3 trial)
+                sample = gait.tick(session.time_ns)
+                commands.accept(joint_names, sample.positions, sample.velocities,
+                                session.time_ns)
                 if starting and gait.start_ns is not None:   # as the bridge on gait_parameters
                     session.trial.set_steady_from(gait.start_ns * 1e-9 + stack.gait.ramp_time)
             if session.advance(commands.command):
                 publish_state()
                 watch.sample(session, gait.start_ns)
+            bag.write_batch()
         if session.command_due():   # gait_node sees the last clock value too
             gait.tick(session.time_ns)
         publish_state()             # the bridge's end of trial: the state once more
@@ -362,6 +497,33 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
         bag.close()
     return SimResult(outcome, gait.start_ns or 0, end_ns, summary,
                      bag.collector.run_data(bag_dir))
+
+
+class _States:
+    """The bridge's state messages (:data:`STATE_TOPICS`), laid out when the bag writes
+    them: packing them at each publication cost 10 us (6 ms of an N = 3 trial, more with
+    the code cold after physics steps)."""
+
+    def __init__(self, bag: TrialBag, frames: StateFrames):
+        self.bag, self.frames = bag, frames
+        self._stamps: list[int] = []
+        self._samples: list[StateSample] = []
+        bag.lay_out(self)
+
+    def add(self, stamp_ns: int, sample: StateSample) -> None:
+        """The state messages of ``sample`` published at ``stamp_ns``."""
+        self._stamps.append(stamp_ns)
+        self._samples.append(sample)
+        for name in STATE_TOPICS:
+            self.bag.later(name, stamp_ns)
+
+    def take(self) -> dict[str, list[bytes]]:
+        """The messages of the samples added since the last call, by topic."""
+        if not self._stamps:
+            return {}
+        messages = self.frames.pack_samples(self._stamps, self._samples)
+        self._stamps, self._samples = [], []
+        return dict(zip(STATE_TOPICS, messages))
 
 
 def summary_document(summary: TrialSummary) -> str:

@@ -29,6 +29,10 @@ class SimSession:
         self.robot = robot
         self.steps = 0          # physics steps since the session began
         self.control_steps = 0  # control steps since the session began
+        # sim time now and one control step ago, ns, set as the session advances: each
+        # control step asks for them several times (computing them each time cost 3 us a
+        # step, 7 ms of a 9 s trial)
+        self._time_ns = self._previous_ns = 0
         self._schedule = LockstepSchedule(config.command_rate)
         self._steps_per_control = config.steps_per_control
         self._controls_per_publish = config.controls_per_publish
@@ -40,7 +44,7 @@ class SimSession:
     @property
     def time_ns(self) -> int:
         """Sim time in nanoseconds."""
-        return self._ns(self.steps)
+        return self._time_ns
 
     @property
     def time(self) -> float:
@@ -67,10 +71,7 @@ class SimSession:
     def command_due(self) -> bool:
         """True if a command falls due at the current time: the commanding timer fires when
         the clock reached this time, so lock-step must wait for its message."""
-        if self.control_steps == 0:
-            return False
-        previous = self._ns(self.steps - self._steps_per_control)
-        return self._schedule.due(previous, self.time_ns)
+        return self.control_steps > 0 and self._schedule.due(self._previous_ns, self._time_ns)
 
     def must_wait(self, command: JointTargets) -> bool:
         """True if the step must wait for a newer command than ``command``: lock-step at
@@ -93,6 +94,7 @@ class SimSession:
         self.world.step(self._steps_per_control)
         self.steps += self._steps_per_control
         self.control_steps += 1
+        self._previous_ns, self._time_ns = self._time_ns, self._ns(self.steps)
         if self.trial.needs_sample(self.time):
             self.trial.sample(self.time, *self.world.base_xy())
         publish = self.control_steps % self._controls_per_publish == 0

@@ -10,6 +10,7 @@ physics step.
 from __future__ import annotations
 
 import json
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
@@ -17,7 +18,7 @@ from mt_robot.contract.description import RobotDescription
 from mt_robot.ros.wire import ClockFrame, JointStateFrames, OdometryFrame
 from mt_sim_bridge.sim.config import SimConfig
 from mt_sim_bridge.sim.terrain import Terrain
-from mt_sim_bridge.sim.world import World
+from mt_sim_bridge.sim.world import BaseState, ContactSample, JointSample, World
 
 
 class StateFrames:
@@ -42,19 +43,52 @@ class StateFrames:
         and forces, and the pose of
         ``base_link`` in ``odom`` (the world frame, where the robot starts) with its twist
         in ``base_link``."""
-        joints, knees = world.joint_sample(), world.knee_sample()
+        joints, knees, contacts, base = self.sample(world)
         joint_states = self.joints.pack(
             stamp_ns, np.concatenate((joints.position, knees.position)),
             np.concatenate((joints.velocity, knees.velocity)),
             np.concatenate((joints.effort, knees.effort)))
-        contacts = world.contact_sample()
         measured = self.contacts.pack(stamp_ns, contacts.in_contact, contacts.normal_force)
-        base = world.base_state()
         orientation = base.orientation.tolist()
         odom = self.odom.pack(stamp_ns, base.position.tolist(), orientation,
                               in_body_frame(orientation, base.linear_velocity.tolist()),
                               in_body_frame(orientation, base.angular_velocity.tolist()))
         return joint_states, measured, odom
+
+    @staticmethod
+    def sample(world: World) -> StateSample:
+        """What the state messages of ``world`` now hold."""
+        return StateSample(world.joint_sample(), world.knee_sample(), world.contact_sample(),
+                           world.base_state())
+
+    def pack_samples(self, stamps_ns: Sequence[int], samples: Sequence[StateSample]
+                     ) -> tuple[list[bytes], list[bytes], list[bytes]]:
+        """The :meth:`state_messages` of each of ``samples`` stamped with ``stamps_ns``
+        (the same bytes), laid out at once: ``joint_states``, ``contacts/measured`` and
+        ``odom`` messages."""
+        def table(part: int, field: str) -> np.ndarray:
+            return np.array([getattr(sample[part], field) for sample in samples])
+
+        joint_states = self.joints.pack_rows(stamps_ns, *(
+            np.hstack((table(0, field), table(1, field)))
+            for field in ("position", "velocity", "effort")))
+        measured = self.contacts.pack_rows(stamps_ns, table(2, "in_contact"),
+                                           table(2, "normal_force"))
+        orientation = table(3, "orientation").T
+        odom = self.odom.pack_rows(
+            stamps_ns, table(3, "position"), orientation.T,
+            np.transpose(in_body_frame(orientation, table(3, "linear_velocity").T)),
+            np.transpose(in_body_frame(orientation, table(3, "angular_velocity").T)))
+        return joint_states, measured, odom
+
+
+class StateSample(NamedTuple):
+    """The world's measurements the state messages hold."""
+
+    joints: JointSample
+    knees: JointSample
+    contacts: ContactSample
+    base: BaseState
 
 
 def settings_document(config: SimConfig, terrain: Terrain, robot: RobotDescription) -> str:
@@ -66,10 +100,11 @@ def settings_document(config: SimConfig, terrain: Terrain, robot: RobotDescripti
     return json.dumps(settings)
 
 
-def in_body_frame(quaternion: list[float], vector: list[float]) -> tuple[float, ...]:
+def in_body_frame(quaternion, vector) -> tuple:
     """World-frame ``vector`` in the frame of orientation ``quaternion`` (x, y, z, w, unit):
-    the transposed rotation matrix times the vector (plain floats: numpy's per-call cost is
-    larger than the arithmetic)."""
+    the transposed rotation matrix times the vector. For one sample plain floats (numpy's
+    per-call cost is larger than the arithmetic); for many, rows of arrays (quaternion 4 x
+    k, vector 3 x k), element by element the same operations, so the same values."""
     x, y, z, w = quaternion
     a, b, c = vector
     return ((1 - 2 * (y * y + z * z)) * a + 2 * (x * y + z * w) * b + 2 * (x * z - y * w) * c,

@@ -326,3 +326,41 @@ def test_topic_selection():
                                       "/odometry")] == [True, True, False, False]
     with pytest.raises(ValueError, match="parameter exclude = '\\[' is not allowed"):
         TopicSelection.from_parameters("", "[", False)
+
+
+@pytest.mark.parametrize("chunk_size, flush_every", [(1024 * 1024, None), (600, None),
+                                                     (1, None), (4096, 7)])
+def test_the_file_is_the_one_mcaps_writer_writes(tmp_path, chunk_size, flush_every):
+    """BagWriter lays out the data section itself: the same calls into mcap's Writer (with
+    rosbag2's metadata record, as BagWriter.close adds it) give the same bytes, whatever
+    the chunk boundaries (inside the schemas and channels too, with chunk_size 1)."""
+    write_sample_bag(tmp_path / "ours", count=30, flush_every=flush_every,
+                     chunk_size=chunk_size)
+    with BagReader(tmp_path / "ours") as reader:
+        messages = list(reader.messages())
+        topics = [reader.topics[channel_id] for channel_id in sorted(reader.topics)]
+    meta = bag_metadata.read_metadata_yaml(tmp_path / "ours")
+    theirs = tmp_path / "theirs.mcap"
+    with open(theirs, "wb") as stream:
+        writer = Writer(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        writer.start(profile="ros2", library="matter_transport mt_robot.bag")
+        schemas, channels = {}, {}
+        for topic in topics:
+            if topic.type not in schemas:
+                schemas[topic.type] = writer.register_schema(topic.type, "ros2msg",
+                                                             topic.definition.encode())
+            channels[topic.name] = writer.register_channel(
+                topic.name, "cdr", schemas[topic.type],
+                {"offered_qos_profiles": dump_profiles(list(topic.qos_profiles)),
+                 "topic_type_hash": topic.type_hash})
+        odom = 0
+        for message in messages:   # in the order written
+            writer.add_message(channels[message.topic.name], message.log_time, message.data,
+                               message.publish_time, message.sequence)
+            odom += message.topic.name == "/odom"
+            if flush_every and message.topic.name == "/odom" and odom % flush_every == 0:
+                writer.flush()
+        writer.add_metadata(bag_metadata.MCAP_RECORD, {
+            bag_metadata.MCAP_KEY: bag_metadata.dump(meta), "ROS_DISTRO": meta["ros_distro"]})
+        writer.finish()
+    assert (tmp_path / "ours" / "ours_0.mcap").read_bytes() == theirs.read_bytes()

@@ -72,6 +72,39 @@ def test_bad_uses_are_refused():
         frames.pack(0, [1.0, 2.0, 3.0])
 
 
+@pytest.mark.parametrize("fields", [("position", "velocity"), ("position",),
+                                    ("position", "velocity", "effort")])
+def test_rows_are_the_messages_pack_gives(fields):
+    """pack_rows lays out many messages at once: each row is pack's message, byte for
+    byte (bool contacts too, as the gait's intended contacts are packed)."""
+    names = load_robot(3).joint_names
+    frames = JointStateFrames(names, fields)
+    rng = np.random.default_rng(len(fields))
+    stamps = [0, 1, 5 * 10**9 + 7, 1_797_143_946_211_997_702, 2**31 * 10**9 - 1]
+    tables = [rng.normal(size=(len(stamps), len(names))) for _ in fields]
+    tables[-1] = tables[-1] > 0
+    assert frames.pack_rows(stamps, *tables) == \
+        [frames.pack(stamp, *rows) for stamp, *rows in zip(stamps, *tables)]
+    assert frames.pack_rows([], *(table[:0] for table in tables)) == []
+    odometry = OdometryFrame("odom", "base_link")
+    poses = [rng.normal(size=(len(stamps), n)) for n in (3, 4, 3, 3)]
+    assert odometry.pack_rows(stamps, *poses) == \
+        [odometry.pack(stamp, *rows) for stamp, *rows in zip(stamps, *poses)]
+
+
+def test_bad_rows_are_refused():
+    frames = JointStateFrames(["a", "b"], ("position",))
+    with pytest.raises(ValueError, match="expected 1 tables"):
+        frames.pack_rows([0], [[1.0, 2.0]], [[3.0, 4.0]])
+    with pytest.raises(ValueError, match="position: expected 2 rows of 2 values"):
+        frames.pack_rows([0, 1], [[1.0, 2.0]])
+    with pytest.raises(ValueError, match="do not fit header.stamp.sec"):
+        frames.pack_rows([2**31 * 10**9], [[1.0, 2.0]])
+    with pytest.raises(ValueError, match="expected tables of 1 rows of 3, 4, 3 and 3"):
+        OdometryFrame("odom", "base_link").pack_rows([0], [[0.0] * 3], [[0.0] * 3],
+                                                     [[0.0] * 3], [[0.0] * 3])
+
+
 @pytest.mark.parametrize("stamp_ns", [0, 1, 12_345_678_901, 2**31 * 10**9 - 1])
 def test_clock_frame_is_exact_cdr(stamp_ns):
     data = ClockFrame().pack(stamp_ns)

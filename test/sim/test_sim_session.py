@@ -9,6 +9,7 @@ from mt_robot.contract.description import load_robot
 from mt_sim_bridge.sim.commands import JointTargets
 from mt_sim_bridge.sim.config import config_from_values, defaults
 from mt_sim_bridge.sim.session import SimSession
+from mt_sim_bridge.sim.state_frames import StateFrames
 from mt_sim_bridge.sim.terrain import Terrain, TerrainSpec
 
 
@@ -72,4 +73,21 @@ def test_watching_an_arrival_ends_the_trial_as_reached():
     walk(sim, Gait(sim.robot, GaitParams()), 20.0)
     assert sim.trial_outcome() == "reached" and sim.finished()
     assert 0.05 <= sim.world.base_xy()[0] - x0 < 0.1
+    sim.close()
+
+
+def test_state_messages_laid_out_at_once_are_the_published_ones():
+    """An experiment trial keeps the state samples and packs their messages later, all at
+    once (StateFrames.pack_samples): the bytes the bridge publishes at each sample."""
+    sim = session(n_modules=2)
+    frames, gait = StateFrames(sim.robot), Gait(sim.robot, GaitParams())
+    stamps, samples, published = [], [], []
+    while len(stamps) < 12:
+        sample = gait.sample(sim.time)
+        if sim.advance(JointTargets(sample.positions, sample.velocities, sim.time_ns)):
+            stamps.append(sim.time_ns)
+            samples.append(frames.sample(sim.world))
+            published.append(frames.state_messages(sim.world, sim.time_ns))
+    assert stamps == [round(k * 4 / 240 * 1e9) for k in range(1, 13)]   # 60 Hz of 240 Hz
+    assert frames.pack_samples(stamps, samples) == tuple(map(list, zip(*published)))
     sim.close()
