@@ -19,7 +19,8 @@ from typing import Any, Iterable, Mapping
 import can
 import yaml
 
-from mt_robot.contract.paramfile import ConfigError
+from mt_robot.common import checks
+from mt_robot.contract.paramfile import ConfigError, SettingError
 
 #: Error classes (arbitration id bits of an error frame), from linux/can/error.h.
 ERR_TX_TIMEOUT = 0x001
@@ -43,6 +44,8 @@ DEFAULT_INTERFACE = "socketcan"
 DEFAULT_BITRATE = 1_000_000
 MIN_BITRATE = 10_000
 MAX_BITRATE = 8_000_000
+INTERFACE = checks.one_of(sorted(can.VALID_INTERFACES)).explained("python-can's interfaces")
+BITRATE = checks.integer(MIN_BITRATE, MAX_BITRATE).explained("bit/s")
 
 
 class BusOpenError(RuntimeError):
@@ -61,16 +64,11 @@ class BusConfig:
 
     def __post_init__(self) -> None:
         where = f"buses.{self.name}"
-        if self.interface not in can.VALID_INTERFACES:
-            raise ConfigError(f"{where}.interface: {self.interface!r} is not allowed; "
-                              f"python-can interfaces: {sorted(can.VALID_INTERFACES)}")
+        INTERFACE.check(f"{where}.interface", self.interface, SettingError)
         if not self.channel:
             raise ConfigError(f"{where}.channel: empty; expected the interface's channel "
                               "(can0, PCAN_USBBUS1, /dev/ttyACM0, ...)")
-        if isinstance(self.bitrate, bool) or not isinstance(self.bitrate, int) \
-                or not MIN_BITRATE <= self.bitrate <= MAX_BITRATE:
-            raise ConfigError(f"{where}.bitrate: {self.bitrate!r} is not allowed; expected "
-                              f"an integer from {MIN_BITRATE} to {MAX_BITRATE} bit/s")
+        BITRATE.check(f"{where}.bitrate", self.bitrate, SettingError)
         _check_options(self.options, f"{where}.options")
 
     def kwargs(self) -> dict[str, Any]:

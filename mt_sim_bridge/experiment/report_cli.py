@@ -14,24 +14,14 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mt_robot.common.argtypes import integer
+from mt_robot.common import checks
+from mt_robot.common.argtypes import from_rule, integer
 from mt_sim_bridge.experiment import report
 
 #: Bags analysed per (gait, R_g, N) for Fig. 4B unless --bags-per-cell says otherwise.
 DEFAULT_BAGS_PER_CELL = 3
-
-
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = -1.0
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected a positive "
-                                         "number (m)")
-    return value
+#: --distance: a finite distance > 0, m.
+DISTANCE = from_rule(checks.number(0, open_low=True, unit="m"))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="results folder of `matter-transport experiment run`")
     parser.add_argument("--out", type=Path, default=None, metavar="OUT",
                         help="folder for the figures and tables (default DIR/report)")
-    parser.add_argument("--distance", type=_positive, default=report.HEADLINE_DISTANCE,
+    parser.add_argument("--distance", type=DISTANCE, default=report.HEADLINE_DISTANCE,
                         metavar="D",
                         help="D of the T_[D] tables and Fig. 4E, m; one of the spec's "
                              f"distances (default {report.HEADLINE_DISTANCE:g})")

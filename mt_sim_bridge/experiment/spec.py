@@ -31,7 +31,6 @@ SHA-256, which tells one sweep's results from another's.
 from __future__ import annotations
 
 import hashlib
-import math
 import re
 from dataclasses import dataclass, fields
 from importlib import resources
@@ -42,12 +41,14 @@ from typing import Any
 import yaml
 
 from mt_gait.gait import GaitParams
+from mt_robot.common import checks
 from mt_robot.contract.description import MAX_MODULES, MIN_MODULES
 from mt_sim_bridge.sim.config import SETTING
 from mt_sim_bridge.sim.terrain import DISTRIBUTIONS
 
 BUILT_IN = ("fig4", "fig4-quick", "feedback", "feedback-cm")
 GAIT_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+NAME = checks.Rule("a non-empty string", lambda value: isinstance(value, str) and bool(value))
 GAIT_FIELDS = tuple(f.name for f in fields(GaitParams))
 #: Gait parameters a spec may not change: experiments measure transport along +x.
 FIXED_GAIT_FIELDS = ("direction",)
@@ -140,12 +141,9 @@ def parse_spec(document: Any) -> Spec:
     get = document.get
     rugosity, seed = SETTING["rugosity"], SETTING["terrain_seed"]
     name = get("name", "custom")
-    if not isinstance(name, str) or not name:
-        raise SpecError(f"name = {_show(name)} is not allowed; expected a non-empty string")
-    distribution = get("distribution", "uniform")
-    if distribution not in DISTRIBUTIONS:
-        raise SpecError(f"distribution = {_show(distribution)} is not allowed; expected one "
-                        f"of {list(DISTRIBUTIONS)}")
+    _check("name", name, NAME)
+    distribution = _check("distribution", get("distribution", "uniform"),
+                          checks.one_of(DISTRIBUTIONS))
     return Spec(
         name=name,
         n_modules=_integers("n_modules", document["n_modules"], MIN_MODULES, MAX_MODULES),
@@ -198,14 +196,9 @@ def _gait_value(where: str, value: Any, spec) -> Any:
     """``value`` checked against gait_node's parameter spec ``spec`` (its type and range or
     choices)."""
     if isinstance(spec.default, bool):
-        if not isinstance(value, bool):
-            raise SpecError(f"{where} = {_show(value)} is not allowed; expected true or false")
-        return value
+        return _check(where, value, checks.BOOLEAN)
     if isinstance(spec.default, str):
-        if value not in spec.choices:
-            raise SpecError(f"{where} = {_show(value)} is not allowed; expected one of "
-                            f"{', '.join(spec.choices)}")
-        return value
+        return _check(where, value, checks.one_of(spec.choices))
     if isinstance(spec.default, float):
         return _number(where, value, spec.low, spec.high)
     return _integer(where, value, int(spec.low), int(spec.high))
@@ -233,21 +226,19 @@ def _list(key: str, value: Any, allowed: str) -> list:
 
 
 def _integer(key: str, value: Any, low: int, high: int) -> int:
-    if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
-        raise SpecError(f"{key} = {_show(value)} is not allowed; expected an integer from "
-                        f"{low} to {high}")
-    return value
+    return _check(key, value, checks.integer(low, high))
 
 
 def _number(key: str, value: Any, low: float, high: float, low_open: bool = False) -> float:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) \
-        and math.isfinite(value) and (low < value if low_open else low <= value) \
-        and value <= high
-    if not ok:
-        bound = "above" if low_open else "from"
-        raise SpecError(f"{key} = {_show(value)} is not allowed; expected a number {bound} "
-                        f"{low:g} to {high:g}")
-    return float(value)
+    return float(_check(key, value, checks.number(low, high, open_low=low_open)))
+
+
+def _check(key: str, value: Any, rule: checks.Rule) -> Any:
+    """``value`` if ``rule`` allows it, else a :class:`SpecError` in the vocabulary's words
+    (a list or mapping shown as the YAML it was written as)."""
+    if not rule.test(value):
+        raise SpecError(f"{key} = {checks.refusal(_show(value), rule.allowed)}")
+    return value
 
 
 def _show(value: Any) -> str:

@@ -21,6 +21,7 @@ from dataclasses import fields, replace
 from pathlib import Path
 
 from mt_robot.common.argtypes import integer
+from mt_robot.common.checks import not_allowed
 from mt_robot.contract.paramfile import ConfigError
 
 DEFAULT_CALIBRATION = "sim_calibration.yaml"
@@ -101,7 +102,7 @@ def run_terrain(args: argparse.Namespace) -> int:
     except SettingError as err:
         if overrides.get(err.name) is None:
             return _fail(err)
-        return _fail(f"--{err.name} {err.value!r} is not allowed; expected {err.allowed}")
+        return _fail(f"--{not_allowed(err.name, err.value, err.allowed)}")
     except ConfigError as err:
         return _fail(err)
     except OSError as err:

@@ -21,11 +21,12 @@ def frame(arbitration_id: int = 1, data: bytes = bytes(8)) -> can.Message:
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    (dict(interface="vcan"), r"buses.can0.interface: 'vcan' is not allowed; python-can "
-                             r"interfaces: \[.*'socketcan'"),
+    (dict(interface="vcan"), r"buses.can0.interface = 'vcan' is not allowed; expected one of "
+                             r"\[.*'socketcan'.*\] \(python-can's interfaces\)"),
     (dict(channel=""), "buses.can0.channel: empty"),
-    (dict(bitrate=5), "buses.can0.bitrate: 5 is not allowed; expected an integer from 10000"),
-    (dict(bitrate=True), "buses.can0.bitrate: True is not allowed"),
+    (dict(bitrate=5), r"buses.can0.bitrate = 5 is not allowed; expected an integer from 10000 "
+                      r"to 8000000 \(bit/s\)"),
+    (dict(bitrate=True), "buses.can0.bitrate = True is not allowed"),
     (dict(options={"channel": "x"}), "'channel' is not allowed here"),
     (dict(options={"not a name": 1}), "key 'not a name' is not a keyword argument name"),
 ])

@@ -294,8 +294,8 @@ def test_a_distance_the_sweep_did_not_measure_exits_2(results_dir, capsys):
     (["--calibration-periods", "21"], "argument --calibration-periods: '21' is not allowed; "
                                       "expected an integer from 1 to 20"),
     (["--bags-per-cell", "some"], "argument --bags-per-cell: 'some' is not allowed"),
-    (["--distance", "-1"], "argument --distance: '-1' is not allowed; expected a positive "
-                           "number (m)"),
+    (["--distance", "-1"], "argument --distance: '-1' is not allowed; expected a finite "
+                           "number > 0 m"),
 ])
 def test_bad_options_exit_2_with_one_line(results_dir, capsys, argv, message):
     with pytest.raises(SystemExit) as stop:

@@ -98,7 +98,7 @@ def test_cli_errors_name_what_is_wrong(tmp_path, capsys):
     assert exit_info.value.code == 2
     assert "--periods: '0' is not allowed" in capsys.readouterr().err
     assert cli(["sim", "terrain", "--rugosity", "-1", "--output", str(tmp_path / "t")]) == 2
-    assert "--rugosity -1.0 is not allowed" in capsys.readouterr().err
+    assert "--rugosity = -1.0 is not allowed; expected" in capsys.readouterr().err
 
 
 def test_cli_terrain_saves_what_the_bridge_would_build(tmp_path):
