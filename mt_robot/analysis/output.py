@@ -21,6 +21,7 @@ import numpy as np
 from mt_robot.analysis import stats
 from mt_robot.analysis.bacs import contact_intervals, intended_windows
 from mt_robot.analysis.report import Report, find_value
+from mt_robot.model.transport import duration_cdf
 
 NS = 1e9
 
@@ -198,7 +199,7 @@ def write_plots(report: Report, out: Path) -> list[Path]:
         axes.step(np.concatenate(([0.0], x)), np.concatenate(([0.0], f)), where="post",
                   label=f"measured (n = {len(x)})")
         u = np.linspace(0.0, 1.0, 101)
-        axes.plot(u, stats.model_cdf(u, report.loss.b_hat), "--",
+        axes.plot(u, duration_cdf(u, report.loss.b_hat), "--",
                   label=f"G, b = {report.loss.b_hat:.3f}")
         title = "CDF of $\\tau_u/\\tau$"
         if report.fit:

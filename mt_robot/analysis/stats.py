@@ -2,7 +2,8 @@
 
 * **b-hat**: the fraction of lost bacs among the observed ones, with an exact
   (Clopper-Pearson) confidence interval (``scipy.stats.binomtest``).
-* **G**: the model's distribution of ``u = tau_u / tau``,
+* **G**: the model's distribution of ``u = tau_u / tau``
+  (:func:`mt_robot.model.transport.duration_cdf`),
   ``G(u) = (1 - b) u + b`` on ``[0, 1]``: a bac is lost (``u = 0``) with probability ``b``,
   else ``u`` is uniform on ``(0, 1]``. The empirical CDF of ``u`` is compared with G at
   ``b = b-hat``. Goodness of fit: the atom at 0 is what b-hat estimates, so the test is on
@@ -38,12 +39,6 @@ def loss_rate(lost: int, n: int, confidence: float = 0.95) -> LossRate | None:
     interval = stats.binomtest(lost, n).proportion_ci(confidence_level=confidence,
                                                        method="exact")
     return LossRate(lost, n, lost / n, float(interval.low), float(interval.high), confidence)
-
-
-def model_cdf(u: np.ndarray, b: float) -> np.ndarray:
-    """The paper's ``G(u) = (1 - b) u + b`` for ``u`` in [0, 1] (0 below, 1 above)."""
-    u = np.asarray(u, dtype=float)
-    return np.where(u < 0, 0.0, np.where(u >= 1, 1.0, (1.0 - b) * u + b))
 
 
 def ecdf(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -101,6 +101,13 @@ def iter_blocks(n_trials: int, n_legs: int, n_periods: int,
         yield slice(first, min(first + size, n_trials)), np.random.Generator(np.random.SFC64(child))
 
 
+def duration_cdf(u: np.ndarray, b: float) -> np.ndarray:
+    """G, the distribution of u = tau_u / tau: ``G(u) = (1 - b) u + b`` on [0, 1] (0 below,
+    1 above); the atom b at 0 is the lost contacts. :func:`draw_contacts` draws from it."""
+    u = np.asarray(u, dtype=float)
+    return np.where(u < 0, 0.0, np.where(u >= 1, 1.0, (1.0 - b) * u + b))
+
+
 def draw_contacts(rng: np.random.Generator, b: float, shape: tuple[int, ...],
                   work: Workspace | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Draw (c1 / tau, tau_u / tau) for contacts of the given shape, as float32.

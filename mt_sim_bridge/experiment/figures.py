@@ -31,6 +31,7 @@ import numpy as np  # noqa: E402
 
 from mt_robot.model.figures import write_csv  # noqa: E402
 from mt_robot.analysis import stats  # noqa: E402
+from mt_robot.model.transport import duration_cdf  # noqa: E402
 from mt_sim_bridge.experiment import report  # noqa: E402
 from mt_sim_bridge.experiment.prediction import Prediction  # noqa: E402
 
@@ -242,10 +243,10 @@ def figS5(results: report.Results, losses: dict[tuple[str, float], report.Loss],
             b = loss.rate.b_hat
             ax.step(np.concatenate(([0.0], x)), np.concatenate(([0.0], f)), where="post",
                     color=f"C{i}", label=f"R_g = {rugosity:g}: {len(x)} bacs")
-            ax.plot(S5_GRID, stats.model_cdf(S5_GRID, b), "--", color=f"C{i}", lw=1,
+            ax.plot(S5_GRID, duration_cdf(S5_GRID, b), "--", color=f"C{i}", lw=1,
                     label=f"G, b-hat = {b:.3f}")
             empirical = np.searchsorted(x, S5_GRID, side="right") / len(x)
-            model = stats.model_cdf(S5_GRID, b)
+            model = duration_cdf(S5_GRID, b)
             rows += [[gait, rugosity, float(u), float(e), float(g), b]
                      for u, e, g in zip(S5_GRID, empirical, model)]
         ax.set(xlabel="tau_u / tau", ylabel="cumulative fraction of bacs", xlim=(0, 1.02),

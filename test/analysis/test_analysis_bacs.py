@@ -15,6 +15,7 @@ from mt_robot.analysis.contacts import (EFFORT_THRESHOLD_FACTOR, default_effort_
 from mt_robot.analysis.run import OdomSeries
 from mt_robot.analysis.synthetic import MS, Placement, SyntheticRun, expected_bacs, signals
 from mt_robot.contract.description import load_robot
+from mt_robot.model.transport import duration_cdf
 
 LEGS = ("leg_0_left", "leg_0_right", "leg_1_left", "leg_1_right")
 
@@ -187,7 +188,7 @@ def test_loss_rate_interval_is_clopper_pearson():
 
 
 def test_model_cdf_and_duration_fit():
-    assert stats.model_cdf(np.array([-1, 0, 0.5, 1, 2]), 0.2).tolist() == \
+    assert duration_cdf(np.array([-1, 0, 0.5, 1, 2]), 0.2).tolist() == \
         pytest.approx([0, 0.2, 0.6, 1, 1])
     rng = np.random.default_rng(3)
     from_model = np.where(rng.random(400) < 0.2, 0.0, rng.random(400))
