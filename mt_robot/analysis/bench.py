@@ -1,12 +1,23 @@
-"""``matter-transport bench analyze``: analysis throughput beside raw read + rclpy decode.
+"""``matter-transport bench analyze``: analysis throughput beside raw read + rclpy decode,
+and the analysis time with mcap's reader beside the hand-made one.
 
 One synthetic bag of a simulated run (N modules, every topic at the sample rate, with
 ``joint_commands`` and ``/clock``; bacs placed at random with losses) is analysed
 (:func:`~mt_robot.analysis.run.load_run` + :func:`~mt_robot.analysis.report.analyze`:
-reading, decoding the topics it needs, bacs, cycles, statistics; no file output), and the
-same bag is read with mcap's reader and every message deserialized by rclpy. Both figures
-are messages of the bag per second, medians of ``--runs`` runs, in one process. Target:
-analysis >= 0.7 x the raw read.
+reading, decoding the topics it needs, bacs, cycles, statistics; no file output). The
+analysis runs twice: once with the hand-made reader (:mod:`mt_robot.bag.reader`, the
+product's) and once with mcap's reader behind the thinnest layer that yields the same
+messages (:mod:`mt_robot.analysis.bench_mcap_reader`, the yardstick). The same bag is also
+read with mcap's reader and every message deserialized by rclpy. Within each of the
+``--runs`` runs the three measurements follow each other, so a slow spell of the shared
+machine falls on all three; the figures are medians over the runs, in one process.
+
+Targets: the analysis >= 0.7 x the raw read, in messages per second. Issue 14 keeps the
+hand-made reader only while mcap's reader makes the analysis more than 10 % slower: the
+ratio mcap / hand-made of the analysis time is held against 1.1, and the line says which
+reader that verdict keeps. The two readers must give the same messages (topic, times,
+sequence number, bytes), chunk count and damage offset, for the bag and for a copy cut
+inside a chunk (the product reader's other job); otherwise the bench exits with code 1.
 """
 from __future__ import annotations
 
@@ -14,13 +25,22 @@ import argparse
 import importlib
 import shutil
 import tempfile
+from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 
+from mt_robot.analysis import run as run_module
+from mt_robot.analysis.bench_mcap_reader import McapLayerReader
+from mt_robot.bag.reader import BagReader
 from mt_robot.common.argtypes import integer
-from mt_robot.common.benchmark import (add_runs, against_target, keep_ros_local, median_rate,
-                                       reference_lines, timed, timed_runs)
+from mt_robot.common.benchmark import (Timing, add_runs, against_target, keep_ros_local,
+                                       median, median_rate, reference_lines, timed)
 
 TARGET_RATIO = 0.7
+#: Issue 14: mcap's reader replaces the hand-made one unless it costs more than 10 %.
+READER_TARGET = 1.1
+#: Where the copy of the bag is cut, as a fraction of its size: inside a chunk.
+CUT_AT = 0.6
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,7 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="leg pairs N, 1..16 (default 6)")
     parser.add_argument("--cycles", type=integer(1, 100_000), default=40,
                         help="gait cycles of 1 s at 100 Hz, the size of the bag (default 40)")
-    add_runs(parser, 3, "runs of the analysis and of the raw read")
+    add_runs(parser, 3, "runs of the analysis with each reader and of the raw read")
 
 
 def baseline(bag: Path) -> int:
@@ -50,21 +70,90 @@ def baseline(bag: Path) -> int:
     return count
 
 
-def analysis(bag: Path) -> int:
-    """The analysis of the bag, as ``analyze`` runs it without writing files; the count."""
+@contextmanager
+def reading_with(reader_class):
+    """:func:`~mt_robot.analysis.run.load_run` reads through ``reader_class`` meanwhile.
+    It takes no reader argument: the name ``BagReader`` of its module is swapped and put
+    back."""
+    product_reader = run_module.BagReader
+    run_module.BagReader = reader_class
+    try:
+        yield
+    finally:
+        run_module.BagReader = product_reader
+
+
+def analysis(bag: Path, reader_class=BagReader) -> int:
+    """The analysis of the bag, as ``analyze`` runs it without writing files, reading it
+    with ``reader_class``; the message count."""
     from mt_robot.analysis.report import analyze
-    from mt_robot.analysis.run import load_run
-    run = load_run(bag)
+    with reading_with(reader_class):
+        run = run_module.load_run(bag)
     report = analyze(run)
     assert report.bacs and not report.missing, report.missing
     return run.message_count
 
 
-def message_rate(function, bag: Path, runs: int) -> tuple[float, int]:
-    """Median messages/s of ``function(bag)`` over ``runs`` calls, and the message count."""
-    calls = timed_runs(runs, lambda _: function(bag))
-    count = calls[-1][1]
-    return median_rate(count, (timing for timing, _ in calls)), count
+#: What one run measures, in this order: name and function of the bag.
+MEASUREMENTS = (("hand-made", analysis),
+                ("mcap", partial(analysis, reader_class=McapLayerReader)),
+                ("raw", baseline))
+
+
+def measure(bag: Path, runs: int) -> tuple[dict[str, list[Timing]], int]:
+    """The timings of each of :data:`MEASUREMENTS` over ``runs`` runs, and the bag's
+    message count (which every measurement must have seen)."""
+    timings: dict[str, list[Timing]] = {name: [] for name, _ in MEASUREMENTS}
+    counts = set()
+    for _ in range(runs):
+        for name, function in MEASUREMENTS:
+            timing, count = timed(function, bag)
+            timings[name].append(timing)
+            counts.add(count)
+    assert len(counts) == 1, f"the measurements saw different message counts: {counts}"
+    return timings, counts.pop()
+
+
+def read_all(reader_class, bag: Path) -> tuple[list, int, int | None]:
+    """Every message ``reader_class`` yields for the bag, its chunk count and the offset of
+    the damage (None: the data section is intact)."""
+    with reader_class(bag) as reader:
+        messages = list(reader.messages())
+        return messages, reader.chunks, reader.damage and reader.damage.offset
+
+
+def same_messages(bags: dict[str, Path]) -> tuple[bool, str]:
+    """Whether both readers give the same messages, chunks and damage offset for every bag
+    of ``bags`` (label: path), and what each gave."""
+    same, facts = True, []
+    for label, bag in bags.items():
+        ours = read_all(BagReader, bag)
+        same = same and ours == read_all(McapLayerReader, bag)
+        damage = "intact" if ours[2] is None else f"damage at byte {ours[2]}"
+        facts.append(f"{label}: {len(ours[0])} messages, {ours[1]} chunks, {damage}")
+    return same, "; ".join(facts)
+
+
+def cut_copy(bag: Path, folder: Path) -> Path:
+    """A folder holding the bag's MCAP file cut at :data:`CUT_AT` of its size, as a killed
+    writer leaves it (no metadata.yaml)."""
+    data = next(bag.glob("*.mcap")).read_bytes()
+    folder.mkdir()
+    (folder / "cut_0.mcap").write_bytes(data[:int(len(data) * CUT_AT)])
+    return folder
+
+
+def reader_line(ratio: float, hand_made: float, mcap: float, same: bool) -> str:
+    """The target line of the reader decision: the ratio of the analysis times beside 1.1,
+    and which reader the verdict keeps."""
+    line = against_target("mcap reader / hand-made reader analysis time", ratio,
+                          READER_TARGET, at_most=True,
+                          note=f"{mcap * 1000:.0f} against {hand_made * 1000:.0f} ms")
+    if not same:
+        return f"{line}, but the readers gave different messages: no verdict"
+    if ratio <= READER_TARGET:
+        return f"{line}, so mcap's reader should replace the hand-made one"
+    return f"{line}, so the hand-made reader is justified (mcap's costs over 10 % more)"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -80,14 +169,21 @@ def run(args: argparse.Namespace) -> int:
         size = sum(p.stat().st_size for p in bag.iterdir())
         print(f"synthetic bag: N = {args.modules}, {args.cycles} cycles, {size / 2**20:.1f} "
               f"MiB, written in {writing.wall:.1f} s")
-        ours, count = message_rate(analysis, bag, args.runs)
-        raw, raw_count = message_rate(baseline, bag, args.runs)
-        assert raw_count == count
+        same, facts = same_messages({"bag": bag, f"cut at {CUT_AT * 100:.0f} %":
+                                     cut_copy(bag, folder / "cut")})
+        timings, count = measure(bag, args.runs)
     finally:
         shutil.rmtree(folder, ignore_errors=True)
     print(f"{count} messages, median of {args.runs}:")
-    for line in reference_lines(("raw read + rclpy deserialize", raw),
-                                ("analysis (load + analyze)", ours), "msg/s"):
+    for line in reference_lines(("raw read + rclpy deserialize",
+                                 median_rate(count, timings["raw"])),
+                                ("analysis (load + analyze)",
+                                 median_rate(count, timings["hand-made"])), "msg/s"):
         print(line)
-    print(against_target("analysis / raw read", ours / raw, TARGET_RATIO))
-    return 0
+    print(against_target("analysis / raw read", median_rate(count, timings["hand-made"]) /
+                         median_rate(count, timings["raw"]), TARGET_RATIO))
+    print(f"same messages from mcap's reader and the hand-made reader: "
+          f"{'yes' if same else 'NO'} ({facts})")
+    hand_made, mcap = (median(t.wall for t in timings[name]) for name in ("hand-made", "mcap"))
+    print(reader_line(mcap / hand_made, hand_made, mcap, same))
+    return 0 if same else 1

@@ -60,6 +60,11 @@ BENCHES = {
         r"^  raw read \+ rclpy deserialize +\d+ msg/s$",
         r"^  analysis \(load \+ analyze\) +\d+ msg/s   ratio \d+\.\d\d$",
         rf"^analysis / raw read: \d+\.\d\d \(target >= 0\.7\): {VERDICT}$",
+        r"^same messages from mcap's reader and the hand-made reader: yes \(bag: \d+ messages, "
+        r"\d+ chunks, intact; cut at 60 %: \d+ messages, \d+ chunks, damage at byte \d+\)$",
+        r"^mcap reader / hand-made reader analysis time: \d+\.\d\d \(\d+ against \d+ ms; "
+        r"target <= 1\.1\): (met, so mcap's reader should replace the hand-made one|missed, "
+        r"so the hand-made reader is justified \(mcap's costs over 10 % more\))$",
     ]),
     "record": (["--rates", "200", "--seconds", "0.2", "--messages", "200"], [
         r"^writer alone, \d+-byte messages, median of 5 x 200:$",
