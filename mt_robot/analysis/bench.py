@@ -14,8 +14,9 @@ machine falls on all three; the figures are medians over the runs, in one proces
 
 Targets: the analysis >= 0.7 x the raw read, in messages per second. Issue 14 keeps the
 hand-made reader only while mcap's reader makes the analysis more than 10 % slower: the
-ratio mcap / hand-made of the analysis time is held against 1.1, and the line says which
-reader that verdict keeps. The two readers must give the same messages (topic, times,
+ratio mcap / hand-made of the analysis CPU time (the median of the runs' ratios, each run
+timing both back to back) is held against 1.1, and the line says which reader that
+verdict keeps. The two readers must give the same messages (topic, times,
 sequence number, bytes), chunk count and damage offset, for the bag and for a copy cut
 inside a chunk (the product reader's other job); otherwise the bench exits with code 1.
 """
@@ -25,7 +26,6 @@ import argparse
 import importlib
 import shutil
 import tempfile
-from contextlib import contextmanager
 from functools import partial
 from pathlib import Path
 
@@ -70,25 +70,11 @@ def baseline(bag: Path) -> int:
     return count
 
 
-@contextmanager
-def reading_with(reader_class):
-    """:func:`~mt_robot.analysis.run.load_run` reads through ``reader_class`` meanwhile.
-    It takes no reader argument: the name ``BagReader`` of its module is swapped and put
-    back."""
-    product_reader = run_module.BagReader
-    run_module.BagReader = reader_class
-    try:
-        yield
-    finally:
-        run_module.BagReader = product_reader
-
-
 def analysis(bag: Path, reader_class=BagReader) -> int:
     """The analysis of the bag, as ``analyze`` runs it without writing files, reading it
     with ``reader_class``; the message count."""
     from mt_robot.analysis.report import analyze
-    with reading_with(reader_class):
-        run = run_module.load_run(bag)
+    run = run_module.load_run(bag, reader_class=reader_class)
     report = analyze(run)
     assert report.bacs and not report.missing, report.missing
     return run.message_count
@@ -143,12 +129,19 @@ def cut_copy(bag: Path, folder: Path) -> Path:
     return folder
 
 
+def paired_ratio(slower, faster) -> float:
+    """The median over runs of one run's CPU time over the other's: the two are timed back
+    to back in each run, so a spell of load from other work on this shared machine hits
+    both (wall-time ratios of the same runs swung from 1.05 to 1.24)."""
+    return median(a.cpu / b.cpu for a, b in zip(slower, faster))
+
+
 def reader_line(ratio: float, hand_made: float, mcap: float, same: bool) -> str:
-    """The target line of the reader decision: the ratio of the analysis times beside 1.1,
-    and which reader the verdict keeps."""
-    line = against_target("mcap reader / hand-made reader analysis time", ratio,
+    """The target line of the reader decision: the ratio of the analysis CPU times beside
+    1.1, and which reader the verdict keeps."""
+    line = against_target("mcap reader / hand-made reader analysis CPU time", ratio,
                           READER_TARGET, at_most=True,
-                          note=f"{mcap * 1000:.0f} against {hand_made * 1000:.0f} ms")
+                          note=f"median {mcap * 1000:.0f} against {hand_made * 1000:.0f} ms")
     if not same:
         return f"{line}, but the readers gave different messages: no verdict"
     if ratio <= READER_TARGET:
@@ -184,6 +177,7 @@ def run(args: argparse.Namespace) -> int:
                          median_rate(count, timings["raw"]), TARGET_RATIO))
     print(f"same messages from mcap's reader and the hand-made reader: "
           f"{'yes' if same else 'NO'} ({facts})")
-    hand_made, mcap = (median(t.wall for t in timings[name]) for name in ("hand-made", "mcap"))
-    print(reader_line(mcap / hand_made, hand_made, mcap, same))
+    print(reader_line(paired_ratio(timings["mcap"], timings["hand-made"]),
+                      median(t.cpu for t in timings["hand-made"]),
+                      median(t.cpu for t in timings["mcap"]), same))
     return 0 if same else 1

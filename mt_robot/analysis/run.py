@@ -110,9 +110,11 @@ def find_namespace(topic_names, namespace: str | None) -> str:
 
 
 def load_run(path: str | Path, namespace: str | None = None,
-             progress: Callable[[int], None] | None = None) -> RunData:
+             progress: Callable[[int], None] | None = None,
+             reader_class: type = BagReader) -> RunData:
     """Read the bag at ``path``; raises :class:`~mt_robot.bag.reader.BagError` if it is not
-    a readable rosbag2 MCAP bag or ValueError for an ambiguous namespace.
+    a readable rosbag2 MCAP bag or ValueError for an ambiguous namespace. ``reader_class``
+    reads it (``bench analyze`` passes mcap's reader to compare).
 
     The file is read once. Topics are known only as their channels appear, so every topic
     whose name ends like one of :data:`TOPICS` is decoded into compact rows as it streams
@@ -121,7 +123,7 @@ def load_run(path: str | Path, namespace: str | None = None,
     decoder = MessageDecoder()
     problems: list[str] = []
     collectors: dict[str, _Collector] = {}
-    with BagReader(path) as reader:
+    with reader_class(path) as reader:
         count = 0
         for message in reader.messages(progress=progress):
             count += 1

@@ -62,7 +62,8 @@ BENCHES = {
         rf"^analysis / raw read: \d+\.\d\d \(target >= 0\.7\): {VERDICT}$",
         r"^same messages from mcap's reader and the hand-made reader: yes \(bag: \d+ messages, "
         r"\d+ chunks, intact; cut at 60 %: \d+ messages, \d+ chunks, damage at byte \d+\)$",
-        r"^mcap reader / hand-made reader analysis time: \d+\.\d\d \(\d+ against \d+ ms; "
+        r"^mcap reader / hand-made reader analysis CPU time: \d+\.\d\d "
+        r"\(median \d+ against \d+ ms; "
         r"target <= 1\.1\): (met, so mcap's reader should replace the hand-made one|missed, "
         r"so the hand-made reader is justified \(mcap's costs over 10 % more\))$",
     ]),
