@@ -187,7 +187,26 @@ class _McapFile:
         self._chunk_indexes: list[ChunkIndex] = []
         self._metadata_indexes: list[MetadataIndex] = []
         self.channel_counts: dict[int, int] = {}   # in the order of their first message
-        self.message_count = self.start_time = self.end_time = self._chunk_count = 0
+        self._written = (0, 0, 0)   # messages in finished chunks, first and last log time
+        self._chunk_count = 0
+
+    @property
+    def message_count(self) -> int:
+        return self._written[0] + self._chunk_messages
+
+    @property
+    def start_time(self) -> int:
+        """The earliest log time (0 before the first message)."""
+        if not self._written[0] or not self._chunk_messages:
+            return self._written[1] if self._written[0] else self._chunk_start
+        return min(self._written[1], self._chunk_start)
+
+    @property
+    def end_time(self) -> int:
+        """The latest log time (0 before the first message)."""
+        if not self._written[0] or not self._chunk_messages:
+            return self._written[2] if self._written[0] else self._chunk_end
+        return max(self._written[2], self._chunk_end)
 
     def start(self, profile: str, library: str) -> None:
         self._stream.write(MCAP0_MAGIC)
@@ -220,14 +239,6 @@ class _McapFile:
         chunk, index, counts = self._chunk, self._index, self.channel_counts
         pack, opcode, size = _MESSAGE_HEADER.pack, Opcode.MESSAGE, self._chunk_size
         for channel_id, data, log_time, publish_time, sequence in messages:
-            if self.message_count == 0:
-                self.start_time = self.end_time = log_time
-            elif log_time < self.start_time:
-                self.start_time = log_time
-            elif log_time > self.end_time:
-                self.end_time = log_time
-            self.message_count += 1
-            counts[channel_id] = counts.get(channel_id, 0) + 1
             if self._chunk_messages == 0:
                 self._chunk_start = self._chunk_end = log_time
             elif log_time < self._chunk_start:
@@ -235,6 +246,7 @@ class _McapFile:
             elif log_time > self._chunk_end:
                 self._chunk_end = log_time
             self._chunk_messages += 1
+            counts[channel_id] = counts.get(channel_id, 0) + 1
             index.setdefault(channel_id, []).extend((log_time, len(chunk)))
             chunk += pack(opcode, _MESSAGE_FIELDS + len(data), channel_id, sequence, log_time,
                           publish_time)
@@ -250,6 +262,7 @@ class _McapFile:
         """Write the chunk in progress (if it holds a message) and its message indexes."""
         if self._chunk_messages == 0:
             return
+        self._written = (self.message_count, self.start_time, self.end_time)
         self._chunk_count += 1
         data = bytes(self._chunk)
         compressed = zstandard.compress(data)

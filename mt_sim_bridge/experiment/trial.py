@@ -11,9 +11,9 @@ order lock-step pacing imposes on them, so a trial gives the odometry of
 * at each control step where a tick falls due the bridge publishes ``/clock`` and waits;
   gait_node ticks at that clock value (its ticker's grid, late by less than a control step),
   starts the gait at its first tick with t > 0 (``autostart``), and publishes the setpoints
-  stamped with it; the bridge merges them (:class:`~mt_sim_bridge.sim.commands.CommandFilter`:
-  the node decodes them from the bytes it takes, the trial hands over the same float64
-  values) and steps on;
+  stamped with it; the bridge merges them (:class:`~mt_sim_bridge.sim.commands.CommandFilter`;
+  the command names every joint, so its values replace the command in force: the trial
+  commands them itself) and steps on;
 * every ``publish_rate`` the bridge publishes ``joint_states``, ``contacts/measured`` and
   ``odom`` (:class:`~mt_sim_bridge.sim.state_frames.StateFrames`) and the session's outcome
   monitor looks at the robot; when the session has finished the gait ticks once more at the
@@ -77,7 +77,7 @@ from mt_robot.contract.description import RobotDescription, load_robot
 from mt_robot.contract.paramfile import ConfigError, node_parameters
 from mt_robot.contract.paths import config_file
 from mt_robot.ros.wire import ENCAPSULATION, JointStateFrames, JointStateReader
-from mt_sim_bridge.sim.commands import CommandFilter
+from mt_sim_bridge.sim.commands import JointTargets
 from mt_sim_bridge.sim.config import SimConfig, read_params_file
 from mt_sim_bridge.experiment.run_data import RunCollector
 from mt_sim_bridge.sim.outcome import STALLED
@@ -443,8 +443,9 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
     bag = TrialBag(bag_dir, stack.topics)
     session = SimSession(robot, config, config.load_terrain())
     try:
-        frames, commands = StateFrames(robot), CommandFilter(robot.joint_names)
-        joint_names = tuple(robot.joint_names)   # the filter knows this tuple once checked
+        frames, n_joints = StateFrames(robot), len(robot.joint_names)
+        # the bridge's command before any message: every joint at 0
+        command = JointTargets(np.zeros(n_joints), np.zeros(n_joints), -1)
         gait = _Gait(stack, bag)
         urdf = _description_message(robot)
         for node in (GAIT_NODE, BRIDGE):
@@ -474,18 +475,19 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
         while not session.finished():
             if session.command_due():   # the bridge holds the clock until the tick's command
                 starting = gait.start_ns is None
-                # the bridge's CommandFilter decodes these numbers from the bytes it takes;
-                # merging the sample's own (the same float64 values and stamp) saves the
-                # decoding, 10 us a tick (9 ms of an N = 3 trial)
+                # gait_node's command names every joint, so the bridge's CommandFilter
+                # replaces the command in force with its values (decoded from the bytes: the
+                # same float64 numbers); a non-finite one, which the filter refuses, makes
+                # the world raise. Decoding and merging cost 19 us a tick, 17 ms of an N = 3
+                # trial.
                 sample = gait.tick(session.time_ns)
-                commands.accept(joint_names, sample.positions, sample.velocities,
-                                session.time_ns)
+                command = JointTargets(sample.positions, sample.velocities, session.time_ns)
                 if starting and gait.start_ns is not None:   # as the bridge on gait_parameters
                     session.trial.set_steady_from(gait.start_ns * 1e-9 + stack.gait.ramp_time)
-            if session.advance(commands.command):
+            if session.advance(command):
                 publish_state()
                 watch.sample(session, gait.start_ns)
-            bag.write_batch()
+                bag.write_batch()
         if session.command_due():   # gait_node sees the last clock value too
             gait.tick(session.time_ns)
         publish_state()             # the bridge's end of trial: the state once more
