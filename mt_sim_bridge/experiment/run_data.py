@@ -35,9 +35,9 @@ class RunCollector:
     """Collects a trial's messages (topic name, serialized bytes, log time) as they are
     written; :meth:`run_data` is the analysis's view of the bag.
 
-    Messages are only kept while the trial runs and decoded at the end: decoding each one
-    as it came cost 18 ms of an N = 3 trial (its code and data cold after every physics
-    step), the same work in one pass at the end a few.
+    Messages are only kept while the trial runs and decoded at the end: collecting them as
+    they came (the odometry and documents decoded one by one, with the code cold after
+    every physics step) cost an N = 3 trial 18 ms, one pass at the end about 2.
     """
 
     def __init__(self, topics: dict[str, str]):

@@ -403,7 +403,7 @@ class _Gait:
     def __init__(self, stack: Stack, bag: TrialBag):
         self.robot, self.bag = stack.robot, bag
         self.runner = GaitRunner(stack.robot, stack.gait)
-        # laid out when the bag writes them: packing two messages a tick cost 5 us
+        # laid out when the bag writes them: packing a tick's two messages cost 4 to 9 us
         self.commands = bag.lay_out(Rows("/joint_commands", JointStateFrames(
             stack.robot.joint_names, ("position", "velocity")).pack_rows))
         self.contacts = bag.lay_out(Rows("/contacts/intended", JointStateFrames(
@@ -478,8 +478,8 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
                 # gait_node's command names every joint, so the bridge's CommandFilter
                 # replaces the command in force with its values (decoded from the bytes: the
                 # same float64 numbers); a non-finite one, which the filter refuses, makes
-                # the world raise. Decoding and merging cost 19 us a tick, 17 ms of an N = 3
-                # trial.
+                # the world raise. Decoding and merging cost 17 to 25 us a tick (N = 3 to 8),
+                # 16 to 22 ms of a 9 s trial.
                 sample = gait.tick(session.time_ns)
                 command = JointTargets(sample.positions, sample.velocities, session.time_ns)
                 if starting and gait.start_ns is not None:   # as the bridge on gait_parameters
