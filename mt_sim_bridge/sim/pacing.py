@@ -121,8 +121,8 @@ class Pacer:
 
     def _repeat(self, now: float) -> tuple[float, bool]:
         """(seconds until /clock is due again, whether it is due now)."""
-        due = now - self._clock_at >= CLOCK_REPEAT
-        return (now if due else self._clock_at) + CLOCK_REPEAT - now, due
+        due_at = self._clock_at + CLOCK_REPEAT
+        return (CLOCK_REPEAT, True) if now >= due_at else (due_at - now, False)
 
     def _wait(self, now: float) -> Decision:
         if self._wait_began is None:

@@ -232,8 +232,9 @@ def test_bad_commands_services_and_live_parameters(ros_node):
         wait_until(lambda: "rejected joint command" in bridge.output(), 10, "the warning")
         wait_until(lambda: summary and json.loads(summary[-1][1].data)["rejected_commands"]
                    == 3, 10, "the whole burst counted in trial_summary")
+        # the NaN, sent last
         assert json.loads(summary[-1][1].data)["last_rejection"] == \
-            "a position or velocity is not finite"      # the NaN, sent last
+            "position of leg_0_left_lift = nan is not allowed; expected a finite number"
         assert now() <= 12_500_000      # wait_for_commander: held at the first command tick
         target = [0.3 if "lift" in name else 0.0 for name in names]
         publisher.publish(JointState(name=names, position=target))
