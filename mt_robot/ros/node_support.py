@@ -1,6 +1,7 @@
 """What every node of the stack shares: declared parameters with descriptors, one-line
 start-up errors, a refusal of parameters a node does not know, and a ``main`` that spins
-and shuts down cleanly on Ctrl-C or SIGTERM.
+(or runs the node's own main loop beside a spinning executor thread) and shuts down cleanly
+on Ctrl-C or SIGTERM.
 
 Nodes describe their parameters as :class:`ParamSpec` tuples; rclpy then enforces ranges
 and read-only flags for live changes (``ros2 param set``) with its own reason text, and the
