@@ -7,6 +7,7 @@ The ``ros`` marker (pytest.ini) marks the tests that start processes or DDS part
 so ``pytest -m "not ros"`` runs the pure ones alone. A test without the marker that starts
 a process or initialises rclpy fails, naming what it started, so the marker stays true.
 """
+import contextlib
 import fcntl
 import multiprocessing.process
 import os
@@ -58,26 +59,44 @@ def _stop_leftover_processes():
         process.stop(timeout=5.0)
 
 
-@pytest.fixture(autouse=True)
-def _pure_unless_marked_ros(request, monkeypatch):
-    """Refuse processes and rclpy contexts in a test that does not carry the ``ros`` marker."""
-    if request.node.get_closest_marker("ros"):
+@contextlib.contextmanager
+def _refusing_processes_unless_ros(item):
+    """Refuse processes, worker processes and rclpy contexts while an item that does not
+    carry the ``ros`` marker is set up or runs: its own body and every fixture it sets up,
+    those of module or session scope included (they are set up with their first test)."""
+    if item.get_closest_marker("ros"):
         yield
         return
 
     def refuse(what):
         def refused(*args, **kwargs):
-            raise AssertionError(f"{request.node.nodeid} {what} but is not marked ros: add "
+            raise AssertionError(f"{item.nodeid} {what} but is not marked ros: add "
                                  "pytestmark = pytest.mark.ros to its module")
         return refused
 
-    monkeypatch.setattr(subprocess.Popen, "__init__", refuse("starts a process"))
-    monkeypatch.setattr(multiprocessing.process.BaseProcess, "start",
-                        refuse("starts a worker process"))
+    patch = pytest.MonkeyPatch()
+    patch.setattr(subprocess.Popen, "__init__", refuse("starts a process"))
+    patch.setattr(multiprocessing.process.BaseProcess, "start",
+                  refuse("starts a worker process"))
     try:
         import rclpy.context
     except ImportError:   # no rclpy: nothing to guard
         pass
     else:
-        monkeypatch.setattr(rclpy.context.Context, "init", refuse("initialises rclpy"))
-    yield
+        patch.setattr(rclpy.context.Context, "init", refuse("initialises rclpy"))
+    try:
+        yield
+    finally:
+        patch.undo()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_setup(item):
+    with _refusing_processes_unless_ros(item):
+        yield
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item):
+    with _refusing_processes_unless_ros(item):
+        yield

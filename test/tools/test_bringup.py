@@ -351,6 +351,7 @@ def two_robots(tmp_path_factory):
             "gait_logs": {ns: (logs[ns] / "gait_node.log").read_text() for ns in ROBOTS}}
 
 
+@pytest.mark.ros
 def test_two_namespaced_robots_run_their_trials_without_cross_talk(two_robots):
     """Both lock-step trials end, every topic of a robot's nodes is under its namespace
     (but ``/clock``, ``/rosout``, ``/parameter_events``), each bridge took its own gait_node's commands only (the other
@@ -374,6 +375,7 @@ def test_two_namespaced_robots_run_their_trials_without_cross_talk(two_robots):
     assert {"/r2/joint_commands", "/r2/gait_parameters"} <= gait["publishes"]
 
 
+@pytest.mark.ros
 def test_two_namespaced_robots_each_keep_their_own_clock(two_robots):
     """bringup remaps /clock to <namespace>/clock for a simulated robot's nodes: with both
     bridges on the one /clock each gait_node took the other's sim time for a restarted
@@ -384,6 +386,7 @@ def test_two_namespaced_robots_each_keep_their_own_clock(two_robots):
         assert two_robots["summaries"][ns]["distance"] > 0.45
 
 
+@pytest.mark.ros
 def test_the_params_file_applies_to_namespaced_robots(two_robots):
     """The file's `sim_bridge_node:` section (R_g = 0.17) reaches /r1/sim_bridge_node too:
     bringup carries it under the namespaced name (it ran R_g = 0 before)."""
