@@ -32,8 +32,9 @@ from mt_robot.ros.wire import JointStateFrames
 from mt_robot.ros.clock_ticker import ClockTicker
 from mt_robot.ros.qos import LATCHED
 from mt_robot.contract.description import load_robot
-from mt_robot.ros.node_support import (ParamSpec, StartupError, declare_parameters,
-                                   robot_parameters, run_node)
+from mt_robot.contract.parameters import ParamSpec
+from mt_robot.ros.node_support import (StartupError, declare_parameters,
+                                       robot_parameters, run_node)
 
 NODE_NAME = "gait_node"
 DEFAULTS = GaitParams()

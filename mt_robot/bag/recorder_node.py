@@ -36,8 +36,9 @@ from mt_robot.bag.qos import QosProfile, QosTime
 from mt_robot.bag.selection import TopicSelection
 from mt_robot.bag.topic import installed_topic
 from mt_robot.bag.writer import CHUNK_SIZE, BagWriter
-from mt_robot.ros.node_support import (ParamSpec, StartupError, declare_parameters,
-                                   refuse_unknown_parameters, run_node)
+from mt_robot.contract.parameters import ParamSpec
+from mt_robot.ros.node_support import (StartupError, declare_parameters,
+                                       refuse_unknown_parameters, run_node)
 
 NODE_NAME = "recorder_node"
 #: Messages one callback takes from its subscription before yielding to the executor, so

@@ -24,8 +24,9 @@ from mt_robot.can.diagnostics import Status, cycle_status
 from mt_robot.can.driver import Driver, DriverSettings, EstopLatched
 from mt_robot.can.runner import CycleRunner
 from mt_robot.contract.description import RobotDescription, load_robot
-from mt_robot.ros.node_support import (ParamSpec, StartupError, declare_parameters,
-                                   robot_parameters, run_node)
+from mt_robot.contract.parameters import ParamSpec
+from mt_robot.ros.node_support import (StartupError, declare_parameters,
+                                       robot_parameters, run_node)
 
 NODE_NAME = "can_driver_node"
 DEFAULTS = DriverSettings()

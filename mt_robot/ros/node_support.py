@@ -20,7 +20,6 @@ import difflib
 import re
 import sys
 import threading
-from dataclasses import dataclass
 from typing import Any, Callable, Iterable
 
 import rclpy
@@ -32,8 +31,10 @@ from rclpy.executors import (ExternalShutdownException, ShutdownException,
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from mt_robot.common.checks import not_allowed
+from mt_robot.contract.parameters import ParamSpec
 from mt_robot.contract.paramfile import (ConfigError, RosArguments, parse_ros_arguments,
-                                shared_parameter_names)
+                                         shared_parameter_names)
 
 #: The ROS arguments :func:`init_ros` started this process's node with.
 _process_arguments: RosArguments | None = None
@@ -50,64 +51,19 @@ class StartupError(Exception):
     """A node cannot start with its configuration; the message is one line for the user."""
 
 
-@dataclass(frozen=True)
-class ParamSpec:
-    """One declared parameter: default (its type is the parameter's type), documentation,
-    an optional inclusive range [low, high] with an optional integer step, the allowed
-    string values ``choices`` (empty: any), read-only flag."""
-
-    name: str
-    default: Any
-    description: str
-    unit: str = ""
-    low: float | None = None
-    high: float | None = None
-    step: int | None = None
-    read_only: bool = False
-    choices: tuple[str, ...] = ()
-
-    def allowed(self) -> str:
-        """What values are allowed, in words."""
-        if self.choices:
-            return f"one of {', '.join(self.choices)}"
-        if isinstance(self.default, (list, tuple)):
-            kinds = {type(item) for item in self.default}
-            kind = _KINDS.get(kinds.pop(), "value") if len(kinds) == 1 else "value"
-            return f"a list of {kind}s{self._range()}"
-        kind = f"{_ARTICLE[type(self.default)]} {_KINDS[type(self.default)]}"
-        if self.step and self.low is not None:
-            values = range(int(self.low), int(self.high) + 1, self.step)
-            return f"one of {list(values)}" if len(values) <= 4 else \
-                f"an integer from {self.low} to {self.high}"
-        return f"{kind}{self._range()}"
-
-    def _range(self) -> str:
-        if self.low is None:
-            return ""
-        return f" from {self.low} to {self.high}{' ' + self.unit if self.unit else ''}"
-
-    def descriptor(self) -> ParameterDescriptor:
-        text = f"{self.description}{f' [{self.unit}]' if self.unit else ''}"
-        descriptor = ParameterDescriptor(description=text, read_only=self.read_only,
-                                         additional_constraints=f"allowed: {self.allowed()}")
-        if self.low is not None and isinstance(self.default, float):
-            descriptor.floating_point_range = [FloatingPointRange(
-                from_value=float(self.low), to_value=float(self.high), step=0.0)]
-        elif self.low is not None and isinstance(self.default, int):
-            descriptor.integer_range = [IntegerRange(
-                from_value=int(self.low), to_value=int(self.high), step=self.step or 1)]
-        return descriptor
-
-    def refusal(self, value: Any) -> str | None:
-        """Why ``value`` is refused by a check rclpy does not make (``choices``), or None."""
-        if self.choices and value not in self.choices:
-            return f"parameter {self.name} = {value!r} is not allowed; expected " \
-                   f"{self.allowed()}"
-        return None
-
-
-_KINDS = {bool: "boolean", int: "integer", float: "number", str: "string"}
-_ARTICLE = {bool: "a", int: "an", float: "a", str: "a"}
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """The rclpy descriptor of ``spec``: its text, read-only flag and range, which rclpy
+    enforces for live changes."""
+    text = f"{spec.description}{f' [{spec.unit}]' if spec.unit else ''}"
+    described = ParameterDescriptor(description=text, read_only=spec.read_only,
+                                    additional_constraints=f"allowed: {spec.allowed()}")
+    if spec.low is not None and isinstance(spec.default, float):
+        described.floating_point_range = [FloatingPointRange(
+            from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
+    elif spec.low is not None and isinstance(spec.default, int):
+        described.integer_range = [IntegerRange(
+            from_value=int(spec.low), to_value=int(spec.high), step=spec.step or 1)]
+    return described
 
 
 def robot_parameters() -> tuple[ParamSpec, ...]:
@@ -174,12 +130,12 @@ def _declare(node: Node, spec: ParamSpec) -> Any:
         # -p period:=3 means 3.0, as a live ``ros2 param set`` does (integers_as_doubles).
         overrides[spec.name], = integers_as_doubles([overrides[spec.name]], {spec.name})
     try:
-        value = node.declare_parameter(spec.name, spec.default, spec.descriptor()).value
+        value = node.declare_parameter(spec.name, spec.default, descriptor(spec)).value
     except (InvalidParameterValueException, InvalidParameterTypeException):
         # rclpy's exceptions do not carry the rejected value; the override table does.
         value = overrides[spec.name].value if spec.name in overrides else spec.default
-        raise StartupError(f"parameter {spec.name} = {value!r} is not allowed; expected "
-                           f"{spec.allowed()}") from None
+        raise StartupError(f"parameter {not_allowed(spec.name, value, spec.allowed())}") \
+            from None
     refusal = spec.refusal(value)
     if refusal:
         raise StartupError(refusal)

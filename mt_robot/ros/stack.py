@@ -10,7 +10,8 @@ from __future__ import annotations
 import importlib
 
 from mt_robot.contract.description import RobotDescription, load_robot
-from mt_robot.ros.node_support import RCLPY_PARAMETERS, ParamSpec
+from mt_robot.contract.parameters import ParamSpec
+from mt_robot.ros.node_support import RCLPY_PARAMETERS
 
 #: executable -> module that defines its parameters.
 NODE_MODULES = {

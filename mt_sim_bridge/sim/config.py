@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from mt_robot.common import checks
+from mt_robot.contract.parameters import ParamSpec
 from mt_robot.contract.paramfile import ConfigError, SettingError, node_parameters
 from mt_sim_bridge.sim.terrain import DISTRIBUTIONS, Terrain, TerrainSpec
 from mt_sim_bridge.sim.world import DEFAULT_TIME_STEP, WorldSettings
@@ -24,35 +25,22 @@ _TERRAIN = TerrainSpec()
 
 
 @dataclass(frozen=True)
-class Setting:
-    """One parameter: default (its type is the parameter's type), meaning, unit, inclusive
-    range or allowed choices, and when a live change takes effect: ``now``, at the next
-    ``~/reset`` (``reset``), or never (``fixed``: read-only)."""
+class Setting(ParamSpec):
+    """One parameter of the simulator: a :class:`ParamSpec` that also says when a live
+    change takes effect: ``now``, at the next ``~/reset`` (``reset``), or never (``fixed``:
+    read-only)."""
 
-    name: str
-    default: Any
-    description: str
-    unit: str = ""
-    low: float | None = None
-    high: float | None = None
-    choices: tuple[str, ...] = ()
     applies: str = "reset"
 
+    def __post_init__(self):
+        object.__setattr__(self, "read_only", self.applies == "fixed")
+
     def rule(self) -> checks.Rule:
-        """The values this parameter allows: its default's type, range and choices."""
-        default = self.default
-        if isinstance(default, bool):
-            return checks.BOOLEAN
-        if isinstance(default, str):
-            return checks.one_of(self.choices) if self.choices else ANY_STRING
-        if isinstance(default, list):
-            return RECTANGLE
-        if isinstance(default, int):
-            return checks.integer(self.low, self.high)
-        return checks.number(self.low, self.high, unit=self.unit)
+        """The values this parameter allows; the one list, the terrain's rectangle, is 4
+        numbers."""
+        return RECTANGLE if isinstance(self.default, list) else super().rule()
 
 
-ANY_STRING = checks.Rule("a string", lambda value: isinstance(value, str))
 # any sequence of numbers: rclpy hands a live double-array change as array('d')
 RECTANGLE = checks.Rule("a list of 4 numbers [x_min, x_max, y_min, y_max]", lambda value: (
     isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 4

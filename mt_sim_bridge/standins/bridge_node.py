@@ -11,6 +11,8 @@ callback group no executor runs. docs/sim.md lists every topic, parameter and se
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
@@ -24,7 +26,7 @@ from std_srvs.srv import Trigger
 from mt_robot.contract.description import load_robot
 from mt_robot.contract.paramfile import ConfigError
 from mt_robot.ros.direct_take import MessageWaiter, TakenByOwner, no_callback, take_serialized
-from mt_robot.ros.node_support import (ParamSpec, StartupError, declare_parameters,
+from mt_robot.ros.node_support import (StartupError, declare_parameters,
                                        refuse_unknown_parameters, robot_parameters, run_node)
 from mt_robot.ros.qos import LATCHED
 from mt_sim_bridge.sim.bridge_loop import SETTING_NAMES, BridgeLoop
@@ -36,10 +38,8 @@ FLUSH_TIMEOUT = 2.0
 
 PARAMETERS = (
     *robot_parameters(),
-    *(ParamSpec(s.name, s.default, s.description + ("" if s.applies != "reset" else
-                                                    " (applied at the next ~/reset)"),
-                s.unit, s.low, s.high, read_only=s.applies == "fixed", choices=s.choices)
-      for s in SETTINGS),
+    *(replace(s, description=f"{s.description} (applied at the next ~/reset)")
+      if s.applies == "reset" else s for s in SETTINGS),
 )
 
 

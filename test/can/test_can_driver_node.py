@@ -192,7 +192,7 @@ def test_configure_fails_naming_the_missing_actuator(composed, capfd):
     (["-p", "limp_timeout:=0.05"],
      "parameter limp_timeout 0.05 must be greater than command_timeout 0.1"),
     (["-p", "buses.can0.interface:=vcan"],
-     "buses.can0.interface: 'vcan' is not allowed; python-can interfaces: ["),
+     "buses.can0.interface = 'vcan' is not allowed; expected one of ["),
     (["-p", "buses.can0.options:=fast"],
      "buses.can0.options: 'fast' is not allowed; expected a YAML mapping"),
 ])

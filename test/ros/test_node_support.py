@@ -9,7 +9,8 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from mt_robot.ros.node_support import ParamSpec, StartupError, declare_parameters
+from mt_robot.contract.parameters import ParamSpec
+from mt_robot.ros.node_support import StartupError, declare_parameters
 from mt_robot.contract.paramfile import parse_ros_arguments
 from test_support.processes import NodeProcess
 
@@ -49,22 +50,22 @@ def test_descriptors_say_what_a_list_holds_and_which_choices(tiny_node):
     node = tiny_node()
     constraints = {name: node.describe_parameter(name).additional_constraints
                    for name in ("pacing", "extent", "names", "period")}
-    assert constraints == {"pacing": "allowed: one of fast, realtime, lockstep",
+    assert constraints == {"pacing": "allowed: one of ['fast', 'realtime', 'lockstep']",
                            "extent": "allowed: a list of numbers",
                            "names": "allowed: a list of strings",
                            "period": "allowed: a number from 0.2 to 20.0 s"}
 
 
 def test_a_choice_outside_the_list_is_refused_at_start_up_and_live(tiny_node):
-    with pytest.raises(StartupError, match="parameter pacing = 'fastest' is not allowed; "
-                                           "expected one of fast, realtime, lockstep"):
+    with pytest.raises(StartupError, match=r"parameter pacing = 'fastest' is not allowed; "
+                                           r"expected one of \['fast', 'realtime', 'lockstep'\]"):
         tiny_node(pacing="fastest")
     node = tiny_node(pacing="fast")
     assert node.get_parameter("pacing").value == "fast"
     result = node.set_parameters([Parameter("pacing", value="slow")])[0]
     assert not result.successful
     assert result.reason == "parameter pacing = 'slow' is not allowed; expected one of " \
-                            "fast, realtime, lockstep"
+                            "['fast', 'realtime', 'lockstep']"
     assert node.get_parameter("pacing").value == "fast"
     assert node.set_parameters([Parameter("pacing", value="realtime")])[0].successful
 
@@ -189,7 +190,7 @@ def test_ros2_param_set_with_an_integer_over_the_parameter_service():
         period, pacing = future.result().results
         assert period.successful, period.reason
         assert node.get_parameter("period").value == 3.0
-        assert not pacing.successful and "expected one of fast, realtime, lockstep" in \
+        assert not pacing.successful and "expected one of ['fast', 'realtime', 'lockstep']" in \
             pacing.reason
     finally:
         executor.shutdown(timeout_sec=1.0)
