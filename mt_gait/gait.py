@@ -40,6 +40,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from mt_robot.common import checks
 from mt_robot.contract.description import RobotDescription
 
 TWO_PI = 2.0 * math.pi
@@ -300,5 +301,4 @@ def check_gait_params(params: GaitParams, robot: RobotDescription) -> None:
     if params.lift_amplitude > robot.leg.lift_upper:
         raise ValueError(f"lift_amplitude: {params.lift_amplitude} rad exceeds the lift "
                          f"joint limit {robot.leg.lift_upper} rad")
-    if params.direction not in (-1, 1):
-        raise ValueError(f"direction: {params.direction} is not allowed; expected 1 or -1")
+    checks.one_of((1, -1)).check("direction", params.direction)
