@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import contextlib
 import threading
 from collections import deque
 
@@ -177,28 +178,29 @@ def test_live_changes_apply_at_once_or_at_the_next_reset(loops):
     assert loop.session.config.terrain.rugosity == 0.0        # until the next reset
 
 
-def run_in_thread(loop: BridgeLoop, ports: Ports):
+@contextlib.contextmanager
+def paused_in_its_thread(loops):
+    """A fast, real-clock loop without a commander, paused, running in a thread of its own
+    until the block ends: (loop, ports)."""
+    ports = Ports(commanders=0)
+    loop = bridge(ports, fake_clock=False, pacing="fast", wait_for_commander=False)
+    loops.append(loop)
+    loop.pause()
     thread = threading.Thread(target=loop.run, daemon=True)
     thread.start()
-    return thread
-
-
-def stop(loop: BridgeLoop, ports: Ports, thread: threading.Thread) -> None:
-    ports.alive = False
-    loop.resume()                          # wakes a paused loop
-    thread.join(timeout=10)
-    assert not thread.is_alive()
+    try:
+        yield loop, ports
+    finally:
+        ports.alive = False
+        loop.resume()                          # wakes a paused loop
+        thread.join(timeout=10)
+        assert not thread.is_alive()
 
 
 def test_a_reset_rebuilds_the_world_in_the_loop_or_refuses_a_bad_terrain(loops):
     """The loop thread handles the request, paused too (the one-module robot would soon
     roll over and end the trial if it ran)."""
-    ports = Ports(commanders=0)
-    loop = bridge(ports, fake_clock=False, pacing="fast", wait_for_commander=False)
-    loops.append(loop)
-    loop.pause()
-    thread = run_in_thread(loop, ports)
-    try:
+    with paused_in_its_thread(loops) as (loop, ports):
         loop.apply({"rugosity": 0.32, "terrain_seed": 5})
         ok, message = loop.reset()
         assert ok and message.startswith("world reset at t = ") and "R_g = 0.32" in message
@@ -207,20 +209,11 @@ def test_a_reset_rebuilds_the_world_in_the_loop_or_refuses_a_bad_terrain(loops):
         loop.apply({"terrain_file": "/nonexistent/terrain.json"})
         ok, message = loop.reset()
         assert not ok and message.startswith("reset refused, world unchanged: terrain_file")
-    finally:
-        stop(loop, ports, thread)
 
 
 def test_a_paused_loop_stands_still_and_repeats_the_clock(loops):
-    ports = Ports(commanders=0)
-    loop = bridge(ports, fake_clock=False, pacing="fast", wait_for_commander=False)
-    loops.append(loop)
-    loop.pause()
-    thread = run_in_thread(loop, ports)
-    try:
+    with paused_in_its_thread(loops) as (loop, ports):
         wait_until(lambda: len(ports.clocks) > 3, 10, "repeated /clock messages")
         assert set(ports.clocks) == {0} and loop.session.control_steps == 0
         loop.resume()
         wait_until(lambda: loop.session.control_steps > 0, 10, "steps after resume")
-    finally:
-        stop(loop, ports, thread)
