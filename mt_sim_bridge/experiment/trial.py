@@ -82,8 +82,9 @@ from mt_sim_bridge.sim.config import SimConfig, read_params_file
 from mt_sim_bridge.experiment.run_data import RunCollector
 from mt_sim_bridge.sim.outcome import STALLED
 from mt_sim_bridge.sim.session import COMPLETED, SimSession
-from mt_sim_bridge.sim.state_frames import StateFrames, StateSample, settings_document
+from mt_sim_bridge.sim.state_frames import StateFrames, settings_document
 from mt_sim_bridge.sim.trial import TrialSummary
+from mt_sim_bridge.sim.world import StateReading
 
 GAIT_NODE, BRIDGE = "gait_node", "sim_bridge_node"
 #: topic -> (type, publishing nodes, offered QoS): what the recorder sees of the stack.
@@ -457,7 +458,7 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
 
         def publish_state() -> None:
             if gait.feedback is None:
-                states.add(session.time_ns, frames.sample(session.world))
+                states.add(session.time_ns, session.world.state_reading())
                 return
             for name, data in zip(STATE_TOPICS,   # gait_node's feedback takes one of them
                                   frames.state_messages(session.world, session.time_ns)):
@@ -509,10 +510,10 @@ class _States:
     def __init__(self, bag: TrialBag, frames: StateFrames):
         self.bag, self.frames = bag, frames
         self._stamps: list[int] = []
-        self._samples: list[StateSample] = []
+        self._samples: list[StateReading] = []
         bag.lay_out(self)
 
-    def add(self, stamp_ns: int, sample: StateSample) -> None:
+    def add(self, stamp_ns: int, sample: StateReading) -> None:
         """The state messages of ``sample`` published at ``stamp_ns``."""
         self._stamps.append(stamp_ns)
         self._samples.append(sample)

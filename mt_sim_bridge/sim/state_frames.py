@@ -10,7 +10,7 @@ physics step.
 from __future__ import annotations
 
 import json
-from typing import NamedTuple, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -18,7 +18,7 @@ from mt_robot.contract.description import RobotDescription
 from mt_robot.ros.wire import ClockFrame, JointStateFrames, OdometryFrame
 from mt_sim_bridge.sim.config import SimConfig
 from mt_sim_bridge.sim.terrain import Terrain
-from mt_sim_bridge.sim.world import BaseState, ContactSample, JointSample, World
+from mt_sim_bridge.sim.world import StateReading, World
 
 
 class StateFrames:
@@ -40,55 +40,33 @@ class StateFrames:
     def state_messages(self, world: World, stamp_ns: int) -> tuple[bytes, bytes, bytes]:
         """``joint_states``, ``contacts/measured`` and ``odom`` of ``world`` now, stamped
         ``stamp_ns``: measured joints (actuated, then the passive knees), foot contacts
-        and forces, and the pose of
-        ``base_link`` in ``odom`` (the world frame, where the robot starts) with its twist
-        in ``base_link``."""
-        joints, knees, contacts, base = self.sample(world)
-        joint_states = self.joints.pack(
-            stamp_ns, np.concatenate((joints.position, knees.position)),
-            np.concatenate((joints.velocity, knees.velocity)),
-            np.concatenate((joints.effort, knees.effort)))
-        measured = self.contacts.pack(stamp_ns, contacts.in_contact, contacts.normal_force)
-        orientation = base.orientation.tolist()
-        odom = self.odom.pack(stamp_ns, base.position.tolist(), orientation,
-                              in_body_frame(orientation, base.linear_velocity.tolist()),
-                              in_body_frame(orientation, base.angular_velocity.tolist()))
+        and forces, and the pose of ``base_link`` in ``odom`` (the world frame, where the
+        robot starts) with its twist in ``base_link``."""
+        reading = world.state_reading()
+        joint_states = self.joints.pack(stamp_ns, reading.position, reading.velocity,
+                                        reading.effort)
+        measured = self.contacts.pack(stamp_ns, reading.in_contact, reading.normal_force)
+        orientation = reading.base_orientation
+        odom = self.odom.pack(stamp_ns, reading.base_position, orientation,
+                              in_body_frame(orientation, reading.base_linear),
+                              in_body_frame(orientation, reading.base_angular))
         return joint_states, measured, odom
 
-    @staticmethod
-    def sample(world: World) -> StateSample:
-        """What the state messages of ``world`` now hold."""
-        return StateSample(world.joint_sample(), world.knee_sample(), world.contact_sample(),
-                           world.base_state())
-
-    def pack_samples(self, stamps_ns: Sequence[int], samples: Sequence[StateSample]
+    def pack_samples(self, stamps_ns: Sequence[int], readings: Sequence[StateReading]
                      ) -> tuple[list[bytes], list[bytes], list[bytes]]:
-        """The :meth:`state_messages` of each of ``samples`` stamped with ``stamps_ns``
-        (the same bytes), laid out at once: ``joint_states``, ``contacts/measured`` and
-        ``odom`` messages."""
-        def table(part: int, field: str) -> np.ndarray:
-            return np.array([getattr(sample[part], field) for sample in samples])
-
-        joint_states = self.joints.pack_rows(stamps_ns, *(
-            np.hstack((table(0, field), table(1, field)))
-            for field in ("position", "velocity", "effort")))
-        measured = self.contacts.pack_rows(stamps_ns, table(2, "in_contact"),
-                                           table(2, "normal_force"))
-        orientation = table(3, "orientation").T
-        odom = self.odom.pack_rows(
-            stamps_ns, table(3, "position"), orientation.T,
-            np.transpose(in_body_frame(orientation, table(3, "linear_velocity").T)),
-            np.transpose(in_body_frame(orientation, table(3, "angular_velocity").T)))
+        """The :meth:`state_messages` of each of ``readings`` (``World.state_reading``)
+        stamped with ``stamps_ns`` (the same bytes), laid out at once: ``joint_states``,
+        ``contacts/measured`` and ``odom`` messages."""
+        columns = [np.array(column) for column in zip(*readings)]
+        position, velocity, effort, in_contact, normal_force = columns[:5]
+        joint_states = self.joints.pack_rows(stamps_ns, position, velocity, effort)
+        measured = self.contacts.pack_rows(stamps_ns, in_contact, normal_force)
+        base_position, orientation, linear, angular = columns[5:]
+        orientation = orientation.T
+        odom = self.odom.pack_rows(stamps_ns, base_position, orientation.T,
+                                   np.transpose(in_body_frame(orientation, linear.T)),
+                                   np.transpose(in_body_frame(orientation, angular.T)))
         return joint_states, measured, odom
-
-
-class StateSample(NamedTuple):
-    """The world's measurements the state messages hold."""
-
-    joints: JointSample
-    knees: JointSample
-    contacts: ContactSample
-    base: BaseState
 
 
 def settings_document(config: SimConfig, terrain: Terrain, robot: RobotDescription) -> str:

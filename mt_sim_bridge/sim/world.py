@@ -40,6 +40,7 @@ import math
 import os
 import tempfile
 from dataclasses import asdict, dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -143,6 +144,26 @@ class ContactSample:
     normal_force: np.ndarray
 
 
+class StateReading(NamedTuple):
+    """What the bridge's state messages hold at one moment, as pybullet returns it (tuples
+    and lists of floats): tables of many readings are made at once
+    (:meth:`~mt_sim_bridge.sim.state_frames.StateFrames.pack_samples`).
+
+    The joints are the actuated ones in description order, then the passive knees in leg
+    order, with the values of :meth:`World.joint_sample` and :meth:`World.knee_sample`;
+    contacts as :meth:`World.contact_sample`; ``base_link`` as :meth:`World.base_state`."""
+
+    position: tuple          # rad
+    velocity: tuple          # rad/s
+    effort: tuple            # N*m
+    in_contact: list
+    normal_force: list       # N
+    base_position: tuple     # m, world frame
+    base_orientation: tuple  # quaternion (x, y, z, w)
+    base_linear: tuple       # m/s, world frame
+    base_angular: tuple      # rad/s, world frame
+
+
 @dataclass(frozen=True)
 class BaseState:
     """``base_link`` in the world frame: position m, orientation quaternion (x, y, z, w),
@@ -241,7 +262,8 @@ class World:
         self._position_gains = [self.settings.position_gain] * len(self._actuated)
         self._velocity_gains = [1.0] * len(self._actuated)   # velocity fed forward
         self._no_velocity = np.zeros(len(self._actuated))
-        self._movable = sorted([*self._actuated, *self._knees])  # mass matrix joint order
+        self._measured = [*self._actuated, *self._knees]   # the order of the state messages
+        self._movable = sorted(self._measured)  # mass matrix joint order
         self._servo: ServoLaw | None = None
         self._stable_servo: StableServo | None = None
         self._servo_torque = np.zeros(len(robot.joints))
@@ -377,6 +399,27 @@ class World:
         velocities = np.array([s[1] for s in states])
         torque = -self._stiffness * positions - self.settings.knee_damping * velocities
         return JointSample(positions, velocities, torque)
+
+    def state_reading(self) -> StateReading:
+        """Everything the state messages hold now, in three pybullet calls and no numpy
+        (:meth:`joint_sample`, :meth:`knee_sample`, :meth:`contact_sample` and
+        :meth:`base_state` together make five calls and ten small arrays: 18 against 9.6 us
+        for N = 3 with warm caches; an N = 3 trial's 540 state publications, right after
+        physics steps, took 17.5 ms that way and 10.5 this way)."""
+        p, body, client = self._p, self._body, self._client
+        position, velocity, _, torque = zip(*p.getJointStates(body, self._measured,
+                                                               physicsClientId=client))
+        n = len(self._actuated)
+        stiffness, damping = -self._stiffness, self.settings.knee_damping
+        # knee_sample's spring torque -k q - c dq/dt, the same float operations per knee
+        knees = tuple(stiffness * q - damping * dq for q, dq in zip(position[n:], velocity[n:]))
+        effort = (torque[:n] if self._servo is None else tuple(self._servo_torque.tolist())) \
+            + knees
+        base_position, base_orientation = p.getBasePositionAndOrientation(
+            body, physicsClientId=client)
+        linear, angular = p.getBaseVelocity(body, physicsClientId=client)
+        return StateReading(position, velocity, effort, self._in_contact, self._normal_force,
+                            base_position, base_orientation, linear, angular)
 
     def foot_forces_x(self) -> list[float]:
         """World x component of the force the terrain exerts on each leg's foot link (lower

@@ -86,7 +86,7 @@ def test_state_messages_laid_out_at_once_are_the_published_ones():
         sample = gait.sample(sim.time)
         if sim.advance(JointTargets(sample.positions, sample.velocities, sim.time_ns)):
             stamps.append(sim.time_ns)
-            samples.append(frames.sample(sim.world))
+            samples.append(sim.world.state_reading())
             published.append(frames.state_messages(sim.world, sim.time_ns))
     assert stamps == [round(k * 4 / 240 * 1e9) for k in range(1, 13)]   # 60 Hz of 240 Hz
     assert frames.pack_samples(stamps, samples) == tuple(map(list, zip(*published)))

@@ -220,3 +220,37 @@ def test_a_robot_off_the_blocks_lands_on_the_floor():
         base = world.base_state()
     assert base.position[2] > world.floor_height
     assert np.linalg.norm(base.linear_velocity) < 0.01
+
+
+def test_a_state_reading_holds_the_separate_samples_values_bit_for_bit():
+    """``World.state_reading`` (the state messages' one read) against joint_sample,
+    knee_sample, contact_sample and base_state, in position and in servo mode."""
+    from mt_sim_bridge.sim.servo import ServoLaw
+    robot = load_robot(3)
+    n = len(robot.joints)
+    with World(robot, Terrain.generate(SMALL_RUGOSE)) as world:
+        for mode in ("position", "servo"):
+            for _ in range(30):
+                positions, velocities = wave(robot, world.time)
+                if mode == "position":
+                    world.command(positions, velocities)
+                else:
+                    world.servo(ServoLaw(np.full(n, 8.0), np.full(n, 0.2),
+                                         np.array(positions), np.array(velocities),
+                                         np.zeros(n)))
+                world.step(4)
+                reading = world.state_reading()
+                joints, knees = world.joint_sample(), world.knee_sample()
+                contacts, base = world.contact_sample(), world.base_state()
+                for field in ("position", "velocity", "effort"):
+                    expected = np.concatenate((getattr(joints, field), getattr(knees, field)))
+                    assert np.array(getattr(reading, field)).tobytes() == expected.tobytes()
+                assert np.array_equal(reading.in_contact, contacts.in_contact)
+                assert np.array(reading.normal_force).tobytes() == \
+                    contacts.normal_force.tobytes()
+                for field, value in (("base_position", base.position),
+                                     ("base_orientation", base.orientation),
+                                     ("base_linear", base.linear_velocity),
+                                     ("base_angular", base.angular_velocity)):
+                    assert np.array(getattr(reading, field)).tobytes() == value.tobytes()
+            assert np.any(np.array(reading.effort[:n]) != 0.0)   # torques, not a default
