@@ -61,7 +61,7 @@ import struct
 from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -262,9 +262,11 @@ class TrialBag:
     Messages wait in a list and go to the writer and the collector about :data:`BATCH` at
     a time (:meth:`write_batch`, and at :meth:`close`): one by one, each cost the trial a
     few calls with their code cold after a physics step (the writer alone 7 us a message,
-    a tenth of an N = 3 trial's cost beyond physics, with mcap's Writer). A message
-    written :meth:`later` gets its bytes then, laid out with the others of its topic in
-    the batch at once (:class:`Rows`).
+    a tenth of an N = 3 trial's cost beyond physics, with mcap's Writer). Messages
+    written :meth:`later` get their bytes then, laid out with the others of their topics
+    in the batch at once by the source that holds their values (:meth:`lay_out`); their
+    sequence numbers are counted then too (queueing a tick's or a state publication's
+    messages one by one, each with its number, cost an N = 3 trial 4 ms).
     """
 
     BATCH = 512
@@ -280,24 +282,20 @@ class TrialBag:
             self._channels[name] = self.writer.add_topic(topic)
         self._sequence = {(name, node): 0 for name, spec in topics.items() for node in spec[1]}
         self._first_publisher = {name: spec[1][0] for name, spec in topics.items()}
-        self._pending: list[tuple[str, bytes | None, int, int]] = []
+        # (topic names, data or None: laid out, sim time, publisher or None: the first)
+        self._pending: list[tuple[tuple[str, ...], bytes | None, int, str | None]] = []
         self._sources: list = []
 
     def write(self, name: str, data: bytes, time_ns: int, publisher: str | None = None) -> None:
         """Message ``data`` on topic ``name`` published at sim time ``time_ns`` by
         ``publisher`` (default: the topic's first publisher)."""
-        self._queue(name, data, time_ns, publisher)
+        self._pending.append(((name,), data, time_ns, publisher))
 
-    def later(self, name: str, time_ns: int) -> None:
-        """A message on topic ``name`` published at sim time ``time_ns`` whose values went
-        to a source of :meth:`lay_out`: it gives the bytes when the bag writes them."""
-        self._queue(name, None, time_ns, None)
-
-    def _queue(self, name: str, data: bytes | None, time_ns: int,
-               publisher: str | None) -> None:
-        key = (name, publisher or self._first_publisher[name])
-        self._sequence[key] = sequence = self._sequence[key] + 1
-        self._pending.append((name, data, time_ns, sequence))
+    def later(self, names: tuple[str, ...], time_ns: int) -> None:
+        """A message on each topic of ``names``, in that order, published at sim time
+        ``time_ns`` by the topic's first publisher, whose values went to a source of
+        :meth:`lay_out`: it gives the bytes when the bag writes them."""
+        self._pending.append((names, None, time_ns, None))
 
     def write_batch(self) -> None:
         """Write the waiting messages if they are :data:`BATCH` or more (call it where every
@@ -315,41 +313,20 @@ class TrialBag:
         laid_out = {name: iter(messages) for source in self._sources
                     for name, messages in source.take().items()}
         messages, channels, add = [], self._channels, self.collector.add
-        for name, data, time_ns, sequence in self._pending:
-            if data is None:
-                data = next(laid_out[name])
-            messages.append((channels[name], data, time_ns, time_ns, sequence))
-            add(name, data, time_ns)
+        sequences, first_publisher = self._sequence, self._first_publisher
+        for names, data, time_ns, publisher in self._pending:
+            for name in names:
+                key = (name, publisher or first_publisher[name])
+                sequences[key] = sequence = sequences[key] + 1
+                message = next(laid_out[name]) if data is None else data
+                messages.append((channels[name], message, time_ns, time_ns, sequence))
+                add(name, message, time_ns)
         self.writer.write_messages(messages)
         self._pending = []
 
     def close(self) -> None:
         self._write_pending()
         self.writer.close()
-
-
-class Rows:
-    """The values of ``topic``'s messages until the bag writes them: ``pack_rows(stamps,
-    *tables)`` lays them out (a table per value argument of :meth:`add`, a row per
-    message)."""
-
-    def __init__(self, topic: str, pack_rows: Callable[..., list[bytes]]):
-        self.topic, self._pack_rows = topic, pack_rows
-        self._stamps: list[int] = []
-        self._values: list[tuple] = []
-
-    def add(self, stamp_ns: int, *values) -> None:
-        self._stamps.append(stamp_ns)
-        self._values.append(values)
-
-    def take(self) -> dict[str, list[bytes]]:
-        """The messages of the values added since the last call, in order."""
-        if not self._stamps:
-            return {}
-        messages = self._pack_rows(self._stamps, *(list(column)
-                                                   for column in zip(*self._values)))
-        self._stamps, self._values = [], []
-        return {self.topic: messages}
 
 
 @dataclass(frozen=True)
@@ -399,16 +376,19 @@ class _Feedback:
 
 class _Gait:
     """gait_node's ticks: the runner, its autostart, the contact feedback and the per-tick
-    messages."""
+    messages (their values kept until the bag writes them: packing a tick's two messages
+    cost 4 to 9 us)."""
+
+    TOPICS = ("/joint_commands", "/contacts/intended")
 
     def __init__(self, stack: Stack, bag: TrialBag):
         self.robot, self.bag = stack.robot, bag
         self.runner = GaitRunner(stack.robot, stack.gait)
-        # laid out when the bag writes them: packing a tick's two messages cost 4 to 9 us
-        self.commands = bag.lay_out(Rows("/joint_commands", JointStateFrames(
-            stack.robot.joint_names, ("position", "velocity")).pack_rows))
-        self.contacts = bag.lay_out(Rows("/contacts/intended", JointStateFrames(
-            stack.robot.leg_names, ("position",)).pack_rows))
+        self.commands = JointStateFrames(stack.robot.joint_names, ("position", "velocity"))
+        self.contacts = JointStateFrames(stack.robot.leg_names, ("position",))
+        self._stamps: list[int] = []
+        self._samples: list[GaitSample] = []
+        bag.lay_out(self)
         self.feedback = _Feedback(stack, bag) if stack.feedback else None
         self.start_ns: int | None = None
 
@@ -431,11 +411,21 @@ class _Gait:
                 self.publish_parameters(now_ns)
             if result.updated:
                 self.feedback.publish_state(now_ns)
-        self.commands.add(now_ns, sample.positions, sample.velocities)
-        self.bag.later(self.commands.topic, now_ns)
-        self.contacts.add(now_ns, sample.contacts)
-        self.bag.later(self.contacts.topic, now_ns)
+        self._stamps.append(now_ns)
+        self._samples.append(sample)
+        self.bag.later(self.TOPICS, now_ns)
         return sample
+
+    def take(self) -> dict[str, list[bytes]]:
+        """The messages of the ticks since the last call, by topic."""
+        if not self._stamps:
+            return {}
+        stamps, samples = self._stamps, self._samples
+        self._stamps, self._samples = [], []
+        commands = self.commands.pack_rows(stamps, [s.positions for s in samples],
+                                           [s.velocities for s in samples])
+        contacts = self.contacts.pack_rows(stamps, [s.contacts for s in samples])
+        return dict(zip(self.TOPICS, (commands, contacts)))
 
 
 def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
@@ -517,8 +507,7 @@ class _States:
         """The state messages of ``sample`` published at ``stamp_ns``."""
         self._stamps.append(stamp_ns)
         self._samples.append(sample)
-        for name in STATE_TOPICS:
-            self.bag.later(name, stamp_ns)
+        self.bag.later(STATE_TOPICS, stamp_ns)
 
     def take(self) -> dict[str, list[bytes]]:
         """The messages of the samples added since the last call, by topic."""

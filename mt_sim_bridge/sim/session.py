@@ -29,10 +29,10 @@ class SimSession:
         self.robot = robot
         self.steps = 0          # physics steps since the session began
         self.control_steps = 0  # control steps since the session began
-        # sim time now and one control step ago, ns, set as the session advances: each
-        # control step asks for them several times (computing them each time cost 3 us a
-        # step, 7 ms of a 9 s trial)
-        self._time_ns = self._previous_ns = 0
+        # sim time now, ns, and whether a command fell due with the last control step, set
+        # as the session advances: each control step asks for them several times
+        # (computing them each time cost 3 us a step, 7 ms of a 9 s trial)
+        self._time_ns, self._command_due = 0, False
         self._schedule = LockstepSchedule(config.command_rate)
         self._steps_per_control = config.steps_per_control
         self._controls_per_publish = config.controls_per_publish
@@ -40,6 +40,17 @@ class SimSession:
         self.world: World | None = None
         self.config = config
         self.reset(config, terrain)
+
+    @property
+    def config(self) -> SimConfig:
+        """The settings in force (the bridge replaces them when a parameter changes)."""
+        return self._config
+
+    @config.setter
+    def config(self, config: SimConfig) -> None:
+        self._config = config
+        # sim time of max_sim_time in ns (None: no limit), asked at every control step
+        self._end_ns = round(config.max_sim_time * 1e9) if config.max_sim_time > 0 else None
 
     @property
     def time_ns(self) -> int:
@@ -71,7 +82,7 @@ class SimSession:
     def command_due(self) -> bool:
         """True if a command falls due at the current time: the commanding timer fires when
         the clock reached this time, so lock-step must wait for its message."""
-        return self.control_steps > 0 and self._schedule.due(self._previous_ns, self._time_ns)
+        return self._command_due
 
     def must_wait(self, command: JointTargets) -> bool:
         """True if the step must wait for a newer command than ``command``: lock-step at
@@ -94,12 +105,17 @@ class SimSession:
         self.world.step(self._steps_per_control)
         self.steps += self._steps_per_control
         self.control_steps += 1
-        self._previous_ns, self._time_ns = self._time_ns, self._ns(self.steps)
-        if self.trial.needs_sample(self.time):
-            self.trial.sample(self.time, *self.world.base_xy())
+        previous_ns, self._time_ns = self._time_ns, self._ns(self.steps)
+        self._command_due = self._schedule.due(previous_ns, self._time_ns)
+        now = self._time_ns * 1e-9
+        if self.trial.needs_sample(now):
+            self.trial.sample(now, *self.world.base_xy())
         publish = self.control_steps % self._controls_per_publish == 0
         if publish:  # often enough to catch a roll-over, rarely enough to cost nothing
-            self.outcome.update(self.time, *self.world.base_xy(), self.world.module_up_z())
+            # the base position of the reading the state messages publish next (one
+            # pybullet read fewer than base_xy, 1 ms of an N = 3 trial)
+            x, y, _ = self.world.state_reading().base_position
+            self.outcome.update(now, x, y, self.world.module_up_z())
         return publish
 
     def watch_arrival(self, distance: float, x0: float) -> None:
@@ -126,8 +142,7 @@ class SimSession:
         return self.outcome.outcome is not None or self._time_is_up()
 
     def _time_is_up(self) -> bool:
-        limit = self.config.max_sim_time
-        return limit > 0 and self.time_ns >= round(limit * 1e9)
+        return self._end_ns is not None and self._time_ns >= self._end_ns
 
     def close(self) -> None:
         if self.world is not None:

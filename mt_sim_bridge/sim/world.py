@@ -275,6 +275,7 @@ class World:
         self._normal_force = [0.0] * len(robot.leg_names)
         self._base_force: tuple[float, float, float] | None = None
         self._pin: int | None = None
+        self._reading: StateReading | None = None   # of the state since the last change
         self.command(np.zeros(len(robot.joints)))
 
     # -- control --------------------------------------------------------------------------
@@ -295,7 +296,7 @@ class World:
         if positions.shape != (n,) or velocities.shape != (n,) \
                 or not all_finite(positions, velocities):
             raise ValueError(f"expected {n} finite positions and velocities")
-        self._servo = None
+        self._servo = self._reading = None   # position control's torques from now on
         # to the joint limits; np.clip costs twice as much per call for a few dozen values
         clamped = np.minimum(np.maximum(positions, self._lower), self._upper)
         self._p.setJointMotorControlArray(
@@ -320,7 +321,7 @@ class World:
                        self._p.VELOCITY_CONTROL, forces=[0.0] * n)
             self._stable_servo = StableServo(np.array(self._efforts), self.settings.time_step)
             self._mass_matrix_age = math.inf
-        self._servo = ServoLaw(*arrays)
+        self._servo, self._reading = ServoLaw(*arrays), None
 
     def set_base_force(self, force: tuple[float, float, float] | None) -> None:
         """Apply a constant world-frame force (N) at ``base_link``'s origin every step, or
@@ -345,6 +346,7 @@ class World:
                                      physicsClientId=client)
             p.stepSimulation(physicsClientId=client)
         self.step_count += n
+        self._reading = None
         self._sample_contacts()
 
     def _apply_servo(self) -> None:
@@ -405,7 +407,14 @@ class World:
         (:meth:`joint_sample`, :meth:`knee_sample`, :meth:`contact_sample` and
         :meth:`base_state` together make five calls and ten small arrays: 18 against 9.6 us
         for N = 3 with warm caches; an N = 3 trial's 540 state publications, right after
-        physics steps, took 17.5 ms that way and 10.5 this way)."""
+        physics steps, took 17.5 ms that way and 10.5 this way). Read once until the
+        next step or command: the session's outcome monitor takes the base position from
+        it, and the state messages the rest (each pybullet read costs 1.4 us at least)."""
+        if self._reading is None:
+            self._reading = self._read_state()
+        return self._reading
+
+    def _read_state(self) -> StateReading:
         p, body, client = self._p, self._body, self._client
         position, velocity, _, torque = zip(*p.getJointStates(body, self._measured,
                                                                physicsClientId=client))

@@ -224,7 +224,8 @@ def test_a_robot_off_the_blocks_lands_on_the_floor():
 
 def test_a_state_reading_holds_the_separate_samples_values_bit_for_bit():
     """``World.state_reading`` (the state messages' one read) against joint_sample,
-    knee_sample, contact_sample and base_state, in position and in servo mode."""
+    knee_sample, contact_sample and base_state, in position and in servo mode, read anew
+    after each step and change of mode."""
     from mt_sim_bridge.sim.servo import ServoLaw
     robot = load_robot(3)
     n = len(robot.joints)
@@ -254,3 +255,8 @@ def test_a_state_reading_holds_the_separate_samples_values_bit_for_bit():
                                      ("base_angular", base.angular_velocity)):
                     assert np.array(getattr(reading, field)).tobytes() == value.tobytes()
             assert np.any(np.array(reading.effort[:n]) != 0.0)   # torques, not a default
+        # read once per state: a step or a change of control mode reads anew
+        assert world.state_reading() is reading
+        world.command(*wave(robot, world.time))   # position control's torques from now on
+        assert np.array(world.state_reading().effort[:n]).tobytes() == \
+            world.joint_sample().effort.tobytes() != np.array(reading.effort[:n]).tobytes()
