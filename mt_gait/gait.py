@@ -44,6 +44,8 @@ from mt_robot.common import checks
 from mt_robot.contract.description import RobotDescription
 
 TWO_PI = 2.0 * math.pi
+#: The gait's directions d: backward, forward.
+DIRECTIONS = (-1, 1)
 
 
 @dataclass(frozen=True)
@@ -286,10 +288,10 @@ class GaitRunner:
 
 
 def check_gait_params(params: GaitParams, robot: RobotDescription) -> None:
-    """Reject parameters the robot cannot follow; ValueError names parameter, value, limit.
-
-    Single-parameter ranges are enforced by the node's parameter descriptors; these checks
-    need the robot description.
+    """Reject parameters the robot cannot follow, and a direction other than +-1 (the node's
+    descriptors hold the other single-parameter ranges; an in-process trial, which has no
+    descriptors, gets its values from a spec checked against them); ValueError names
+    parameter, value and limit.
     """
     for name, kind, value in (("body_amplitude", "yaw", params.body_amplitude),
                               ("vertical_amplitude", "pitch", params.vertical_amplitude)):
@@ -301,4 +303,4 @@ def check_gait_params(params: GaitParams, robot: RobotDescription) -> None:
     if params.lift_amplitude > robot.leg.lift_upper:
         raise ValueError(f"lift_amplitude: {params.lift_amplitude} rad exceeds the lift "
                          f"joint limit {robot.leg.lift_upper} rad")
-    checks.one_of((1, -1)).check("direction", params.direction)
+    checks.one_of(DIRECTIONS).check("direction", params.direction)

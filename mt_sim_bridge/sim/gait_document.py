@@ -10,8 +10,9 @@ unknown.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
+
+from mt_robot.common import checks
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,4 @@ class GaitDocument:
 
 def _number(value) -> float | None:
     """``value`` as a finite float, or None for anything else (booleans included)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return None
-    return float(value) if math.isfinite(value) else None
+    return float(value) if checks.is_number(value) else None

@@ -196,7 +196,7 @@ def test_phase_comes_from_the_clock_not_from_ticks():
     (dict(body_amplitude=1.0), "body_amplitude: 1.0 rad exceeds"),
     (dict(lift_amplitude=1.3), "lift_amplitude: 1.3 rad exceeds"),
     (dict(vertical_amplitude=0.7), "vertical_amplitude: 0.7 rad exceeds the body pitch joint"),
-    (dict(direction=0), r"direction = 0 is not allowed; expected one of \[1, -1\]"),
+    (dict(direction=0), r"direction = 0 is not allowed; expected one of \[-1, 1\]"),
 ])
 def test_parameters_beyond_the_robot_are_rejected(change, message):
     with pytest.raises(ValueError, match=message):
