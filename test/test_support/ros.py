@@ -8,7 +8,9 @@ from typing import Callable
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile, DurabilityPolicy, ReliabilityPolicy
+from rclpy.qos import QoSProfile
+
+from mt_robot.ros.qos import LATCHED  # noqa: F401 (re-exported: the tests subscribe with it)
 
 
 def wait_until(predicate: Callable[[], bool], timeout: float, what: str,
@@ -19,10 +21,6 @@ def wait_until(predicate: Callable[[], bool], timeout: float, what: str,
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout} s waiting for {what}")
         time.sleep(poll)
-
-
-LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                     reliability=ReliabilityPolicy.RELIABLE)
 
 
 class SpinningNode:
