@@ -265,8 +265,10 @@ class TrialBag:
     a tenth of an N = 3 trial's cost beyond physics, with mcap's Writer). Messages
     written :meth:`later` get their bytes then, laid out with the others of their topics
     in the batch at once by the source that holds their values (:meth:`lay_out`); their
-    sequence numbers are counted then too (queueing a tick's or a state publication's
-    messages one by one, each with its number, cost an N = 3 trial 4 ms).
+    sequence numbers are counted then too: queueing a tick's or a state publication's
+    messages one by one, each with its number, took an N = 3 trial's loop 1.1 to 1.7 ms
+    with warm caches, one entry for them 0.3 ms (counting at write time adds 0.3 ms
+    there, out of the loop).
     """
 
     BATCH = 512

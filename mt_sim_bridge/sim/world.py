@@ -405,7 +405,7 @@ class World:
     def state_reading(self) -> StateReading:
         """Everything the state messages hold now, in three pybullet calls and no numpy
         (:meth:`joint_sample`, :meth:`knee_sample`, :meth:`contact_sample` and
-        :meth:`base_state` together make five calls and ten small arrays: 18 against 9.6 us
+        :meth:`base_state` together make four calls and twelve small arrays: 18 against 9.6 us
         for N = 3 with warm caches; an N = 3 trial's 540 state publications, right after
         physics steps, took 17.5 ms that way and 10.5 this way). Read once until the
         next step or command: the session's outcome monitor takes the base position from

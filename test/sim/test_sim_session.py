@@ -10,7 +10,6 @@ from mt_sim_bridge.sim.commands import JointTargets
 from mt_sim_bridge.sim.config import config_from_values, defaults
 from mt_sim_bridge.sim.session import SimSession
 from mt_sim_bridge.sim.state_frames import StateFrames
-from mt_sim_bridge.sim.terrain import Terrain, TerrainSpec
 
 
 def session(n_modules=3, extent=(-1.3, 4.8, -0.8, 0.8), max_sim_time=0.0):
