@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from mt_robot.common.argtypes import number_list, positive_number
+from mt_robot.common.checks import not_allowed
 
 #: Files smaller than this are read without a progress bar.
 PROGRESS_MIN_BYTES = 8 * 1024 * 1024
@@ -84,8 +85,8 @@ def make_out_dir(out: Path) -> None:
     except OSError as err:
         reason = "a file of that name exists" if isinstance(err, FileExistsError) \
             else err.strerror
-        raise ValueError(f"--out {out} is not allowed: {reason}; expected a folder that "
-                         "can be created") from None
+        raise ValueError(not_allowed("--out", str(out),
+                                     f"a folder that can be created ({reason})")) from None
 
 
 class _progress:

@@ -32,6 +32,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from mt_robot.bag import msgdefs
+from mt_robot.common.checks import not_allowed
 from mt_robot.bag.qos import QosProfile, QosTime
 from mt_robot.bag.selection import TopicSelection
 from mt_robot.bag.topic import installed_topic
@@ -143,15 +144,16 @@ class RecorderNode(Node):
             raise StartupError(str(err)) from None
         output = Path(values["output"]) if values["output"] else default_output()
         if output.exists():
-            raise StartupError(f"parameter output = '{output}' is not allowed; expected a bag "
-                               "folder that does not exist yet")
+            raise StartupError("parameter " + not_allowed(
+                "output", str(output), "a bag folder that does not exist yet"))
         self._depth = values["queue_depth"]
         self._sim_time = self.get_parameter("use_sim_time").value
         try:
             self.writer = BagWriter(output, chunk_size=values["chunk_size"])
         except OSError as err:
-            raise StartupError(f"parameter output = '{output}' is not allowed: cannot create "
-                               f"the bag there ({err.strerror})") from None
+            raise StartupError("parameter " + not_allowed(
+                "output", str(output), f"a folder where the bag can be created ({err.strerror})")
+            ) from None
         self._channels: dict[str, _Channel] = {}
         self._passed_over: set[str] = set()
         steady = Clock(clock_type=ClockType.STEADY_TIME)

@@ -94,8 +94,8 @@ def parse_options(text: str, where: str) -> dict[str, Any]:
     """Parse pass-through options written as a YAML mapping, e.g.
     ``{receive_own_messages: false, fd: true}``; an empty string means none."""
     if not isinstance(text, str):
-        raise ConfigError(f"{where}: {text!r} is not allowed; expected a YAML mapping "
-                          "written as a string, e.g. '{fd: true}'")
+        raise ConfigError(checks.not_allowed(where, text, "a YAML mapping written as a "
+                                             "string, e.g. '{fd: true}'"))
     if not text.strip():
         return {}
     try:
@@ -103,8 +103,8 @@ def parse_options(text: str, where: str) -> dict[str, Any]:
     except yaml.YAMLError as err:
         raise ConfigError(f"{where}: {text!r} is not a YAML mapping: {err}") from None
     if not isinstance(options, dict):
-        raise ConfigError(f"{where}: {text!r} is not allowed; expected a YAML mapping of "
-                          "python-can keyword arguments such as '{fd: true}'")
+        raise ConfigError(checks.not_allowed(where, text, "a YAML mapping of python-can "
+                                             "keyword arguments such as '{fd: true}'"))
     return options
 
 

@@ -53,6 +53,7 @@ from typing import ClassVar, NamedTuple
 
 import can
 
+from mt_robot.common import checks
 from mt_robot.contract.motors import MotorModel
 from mt_robot.contract.paramfile import ConfigError
 
@@ -302,8 +303,8 @@ def codec_for(motor: MotorModel, reply_id: int = 0) -> ActuatorCodec:
     """The codec of ``motor``'s protocol family; ConfigError names an unknown family."""
     family = PROTOCOLS.get(motor.protocol)
     if family is None:
-        raise ConfigError(f"motor {motor.name}: protocol {motor.protocol!r} is not allowed; "
-                          f"known protocols: {sorted(PROTOCOLS)}")
+        raise ConfigError(f"motor {motor.name}: " + checks.not_allowed(
+            "protocol", motor.protocol, checks.one_of(sorted(PROTOCOLS)).allowed))
     return family(motor, reply_id)
 
 

@@ -61,8 +61,8 @@ def run(args: argparse.Namespace) -> int:
         return _fail(str(error))
     if args.distance not in results.distances:
         shown = ", ".join(f"{d:g}" for d in results.distances) or "none"
-        return _fail(f"--distance {args.distance:g} is not allowed; the sweep measured "
-                     f"T_[D] for D = {shown} m")
+        return _fail(checks.not_allowed("--distance", args.distance,
+                                        f"a distance the sweep measured T_[D] for: {shown} m"))
     out = args.out if args.out is not None else args.folder / "report"
     from mt_robot.contract.paramfile import ConfigError
     try:

@@ -30,6 +30,7 @@ from typing import Callable, Iterable, Mapping
 import can
 
 from mt_robot.can.bus import ERR_BUS_OFF, ERR_RESTARTED, error_frame
+from mt_robot.common import checks
 from mt_sim_bridge.standins.plant import Plant, ServoPlant
 from mt_robot.can.protocol import Command, Feedback, MalformedFrame, MitCodec, special_frame
 from mt_robot.contract.description import Joint
@@ -81,8 +82,7 @@ class ActuatorEmulator:
                  plant: Plant | None = None, reply_id: int = 0, reply_length: int = 8,
                  can_timeout: float = CAN_TIMEOUT, clock: Callable[[], float] = time.monotonic,
                  seed: int = 0):
-        if reply_length not in (6, 8):
-            raise ValueError(f"reply_length {reply_length} is not allowed; expected 6 or 8")
+        checks.one_of((6, 8)).check("reply_length", reply_length)
         self.bus = bus
         self.actuators = {actuator.motor_id: actuator for actuator in actuators}
         self.plant = plant if plant is not None else ServoPlant(

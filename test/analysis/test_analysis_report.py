@@ -225,8 +225,8 @@ def test_an_out_folder_that_cannot_be_made_gives_one_line(placed_bag, tmp_path, 
     for out, reason in ((a_file, "a file of that name exists"),
                         ("/proc/x", "No such file or directory")):
         assert cli.main(["analyze", str(placed_bag), "--out", str(out)]) == 2
-        assert capsys.readouterr().err == f"analyze: --out {out} is not allowed: {reason}; " \
-                                          "expected a folder that can be created\n"
+        assert capsys.readouterr().err == f"analyze: --out = '{out}' is not allowed; " \
+                                          f"expected a folder that can be created ({reason})\n"
 
 
 @pytest.mark.ros

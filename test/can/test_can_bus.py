@@ -41,7 +41,7 @@ def test_parse_options():
     assert parse_options("", "x") == {}
     assert parse_options("{fd: true, data_bitrate: 2000000}", "x") == {
         "fd": True, "data_bitrate": 2_000_000}
-    with pytest.raises(ConfigError, match="x: '\\[1, 2\\]' is not allowed; expected a YAML"):
+    with pytest.raises(ConfigError, match="x = '\\[1, 2\\]' is not allowed; expected a YAML"):
         parse_options("[1, 2]", "x")
     with pytest.raises(ConfigError, match="is not a YAML mapping"):
         parse_options("{a: [}", "x")

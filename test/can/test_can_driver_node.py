@@ -194,7 +194,7 @@ def test_configure_fails_naming_the_missing_actuator(composed, capfd):
     (["-p", "buses.can0.interface:=vcan"],
      "buses.can0.interface = 'vcan' is not allowed; expected one of ["),
     (["-p", "buses.can0.options:=fast"],
-     "buses.can0.options: 'fast' is not allowed; expected a YAML mapping"),
+     "buses.can0.options = 'fast' is not allowed; expected a YAML mapping"),
 ])
 def test_bad_start_up_values_give_one_line_and_exit_2(args, message, capfd):
     assert main(["--ros-args", *args]) == 2

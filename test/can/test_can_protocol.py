@@ -120,7 +120,8 @@ def test_codec_registry_and_motor_table_protocol_column(tmp_path):
                      "kp_max: 1.0, kd_max: 1.0, t_max: 1.0, protocol: odrive}\n")
     odrive = load_motor_table(table)["X1"]
     assert odrive.protocol == "odrive"
-    with pytest.raises(ConfigError, match="protocol 'odrive' is not allowed; known protocols"):
+    with pytest.raises(ConfigError, match=r"motor X1: protocol = 'odrive' is not allowed; "
+                                          r"expected one of \['mit'"):
         codec_for(odrive)
 
 

@@ -284,8 +284,8 @@ def test_figure_csvs_hold_the_plotted_data(results_dir):
 def test_a_distance_the_sweep_did_not_measure_exits_2(results_dir, capsys):
     assert report_cli.run(parse([str(results_dir), "--no-model", "--distance", "0.5"])) == 2
     assert capsys.readouterr().err.strip() == (
-        "matter-transport experiment report: --distance 0.5 is not allowed; the sweep "
-        "measured T_[D] for D = 0.2, 0.6 m")
+        "matter-transport experiment report: --distance = 0.5 is not allowed; expected a "
+        "distance the sweep measured T_[D] for: 0.2, 0.6 m")
 
 
 @pytest.mark.parametrize("argv, message", [

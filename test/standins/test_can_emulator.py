@@ -124,7 +124,7 @@ def test_short_replies():
         assert CODEC.decode(replies[0]).error is None
     finally:
         rig.close()
-    with pytest.raises(ValueError, match="reply_length 7"):
+    with pytest.raises(ValueError, match=r"reply_length = 7 is not allowed; expected one of \[6, 8\]"):
         ActuatorEmulator(None, [], reply_length=7)
 
 

@@ -227,8 +227,8 @@ def test_an_unwritable_bag_folder_stops_the_recorder_with_its_line(tmp_path):
                           "--log-dir", str(tmp_path))
     assert bringup.wait(timeout=60) == 2
     output = bringup.output()
-    assert "recorder_node: parameter output = '/proc/x/bag' is not allowed: cannot create " \
-           "the bag there" in output and "Traceback" not in output
+    assert "recorder_node: parameter output = '/proc/x/bag' is not allowed; expected a " \
+           "folder where the bag can be created" in output and "Traceback" not in output
     bringup.stop()
 
 
