@@ -27,8 +27,8 @@ COMMANDS = {
     "bench": {
         "gait": ("mt_gait.bench", "gait node timing beside a bare sleep loop"),
         "model": ("mt_robot.model.bench", "Monte Carlo model throughput beside a Python loop"),
-        "sim": ("mt_sim_bridge.sim.bench", "bridge stepping rate beside raw pybullet"),
-        "can": ("mt_sim_bridge.standins.bench", "CAN codec and driver cycle beside raw python-can"),
+        "sim": ("mt_sim_bridge.standins.bench_sim", "bridge stepping rate beside raw pybullet"),
+        "can": ("mt_sim_bridge.standins.bench_can", "CAN codec and driver cycle beside raw python-can"),
         "record": ("mt_robot.bag.bench", "recorder throughput beside a bare writer"),
         "analyze": ("mt_robot.analysis.bench", "analysis throughput beside raw decoding"),
         "experiment": ("mt_sim_bridge.experiment.bench",

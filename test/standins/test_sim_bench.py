@@ -1,8 +1,8 @@
 """``bench sim``'s verdict lines: the medians over the sizes, each size's ratio and N = 8's
 real-time factor beside their targets (pure: the rows are given)."""
-from mt_sim_bridge.sim.bench import print_verdict
+from mt_sim_bridge.standins.bench_sim import print_verdict
 
-ROWS = [(3, (4800.0, 4800.0), (3000.0, 3100.0), None),     # 0.63
+ROWS = [(3, (4800.0, 4800.0), (3000.0, 3100.0), None),     # 0.625
         (6, (2300.0, 2300.0), (1800.0, 1790.0), None),     # 0.78
         (8, (1500.0, 1500.0), (1300.0, 1290.0), None)]     # 0.87, 5.4x real time
 
