@@ -13,13 +13,20 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 PACKAGES = ("mt_robot", "mt_gait", "mt_sim_bridge")
-#: The folders bottom-up, as README.md's layout table lists them: one may import only from
-#: itself and the folders before it.
-FOLDERS = (
-    "mt_robot.common", "mt_robot.contract", "mt_robot.ros", "mt_robot.can", "mt_robot.bag",
-    "mt_robot.model", "mt_robot.analysis", "mt_robot.tools", "mt_gait",
-    "mt_sim_bridge.sim", "mt_sim_bridge.standins", "mt_sim_bridge.experiment",
-)
+
+
+def layout_folders() -> tuple[str, ...]:
+    """The package folders of README.md's layout table, in its order (bottom layer first):
+    one may import only from itself and the folders before it."""
+    readme = (REPO / "README.md").read_text()
+    table = readme[readme.index("### Layout"):]
+    table = table[:table.index("\n\n", table.index("| folder |"))]
+    cells = (line.split("|")[1].strip().strip("`").rstrip("/") for line in table.splitlines()
+             if line.startswith("| `"))
+    return tuple(cell.replace("/", ".") for cell in cells if cell.split("/")[0] in PACKAGES)
+
+
+FOLDERS = layout_folders()
 
 
 def folder_of(module: str) -> str | None:
@@ -53,6 +60,12 @@ def source_modules():
             yield module_name(path), ast.parse(path.read_text(), str(path))
 
 
+def test_the_readme_table_lists_every_package_folder_once():
+    assert len(set(FOLDERS)) == len(FOLDERS) and len(FOLDERS) >= 12, FOLDERS
+    for folder in FOLDERS:
+        assert (REPO / folder.replace(".", "/") / "__init__.py").is_file(), folder
+
+
 def test_every_module_lives_in_a_folder_of_the_layout():
     homeless = [name for name, _ in source_modules()
                 if folder_of(name) is None and name not in PACKAGES]
@@ -66,7 +79,8 @@ def test_imports_run_down_the_layout(name, tree):
     upward = sorted(
         target for target in imported_modules(tree)
         if folder_of(target) is not None and FOLDERS.index(folder_of(target)) > here)
-    assert upward == [], f"{name} ({folder_of(name)}) imports from a folder above it"
+    assert upward == [], (f"{name} ({folder_of(name)}) imports from a folder listed after "
+                          "its own in README's layout table (a higher layer)")
 
 
 def test_the_check_sees_an_upward_import():
