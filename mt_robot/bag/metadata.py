@@ -21,8 +21,10 @@ from mt_robot.bag.topic import Topic
 VERSION = 9
 STORAGE_ID = "mcap"
 FILE_NAME = "metadata.yaml"
-#: libyaml's safe dumper where PyYAML was built with it: the same text as the pure-Python
-#: one, 4.5x faster (5.5 -> 1.2 ms for an experiment trial's metadata, written twice per bag).
+#: libyaml's safe dumper where PyYAML was built with it, 4.5x faster than the pure-Python
+#: one (5.5 -> 1.2 ms for an experiment trial's metadata, written twice per bag). Both give
+#: the same data; the text is the same for metadata like the stack's (ASCII names), though
+#: the two fold long non-ASCII strings differently (test/bag/test_bag_metadata.py).
 _DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 ROOT_KEY = "rosbag2_bagfile_information"
 #: Name and key of the MCAP Metadata record that carries the same mapping.
