@@ -28,6 +28,17 @@ def test_unmarked_body():
     subprocess.run(["true"], check=True)
 
 
+def test_unmarked_worker():
+    import multiprocessing
+    multiprocessing.get_context("spawn").Process(target=print).start()
+
+
+def test_unmarked_rclpy():
+    import rclpy
+    from rclpy.context import Context
+    rclpy.init(context=Context())
+
+
 def test_unmarked_module_fixture(started):
     pass
 
@@ -51,9 +62,11 @@ def test_unmarked_tests_that_start_processes_fail_and_marked_ones_run(pytester):
     # in a subprocess: the guard patches subprocess.Popen, and the inner run must not see
     # the outer session's patches or rclpy state
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider")
-    result.assert_outcomes(passed=2, failed=1, errors=1)  # errors: the fixture's setup
+    result.assert_outcomes(passed=2, failed=3, errors=1)  # errors: the fixture's setup
     # pytest reports the errors (the fixture) before the failures (the body)
     result.stdout.fnmatch_lines([
         "*test_unmarked_module_fixture starts a process but is not marked ros*",
         "*test_unmarked_body starts a process but is not marked ros*",
+        "*test_unmarked_worker starts a worker process but is not marked ros*",
+        "*test_unmarked_rclpy initialises rclpy but is not marked ros*",
     ])
