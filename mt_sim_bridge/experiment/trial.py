@@ -84,7 +84,6 @@ from mt_sim_bridge.sim.outcome import STALLED
 from mt_sim_bridge.sim.session import COMPLETED, SimSession
 from mt_sim_bridge.sim.state_frames import StateFrames, settings_document
 from mt_sim_bridge.sim.trial import TrialSummary
-from mt_sim_bridge.sim.world import StateReading
 
 GAIT_NODE, BRIDGE = "gait_node", "sim_bridge_node"
 #: topic -> (type, publishing nodes, offered QoS): what the recorder sees of the stack.
@@ -378,8 +377,7 @@ class _Feedback:
 
 class _Gait:
     """gait_node's ticks: the runner, its autostart, the contact feedback and the per-tick
-    messages (their values kept until the bag writes them: packing a tick's two messages
-    cost 4 to 9 us)."""
+    messages (laid out when the bag writes them, :class:`_LaidOut`)."""
 
     TOPICS = ("/joint_commands", "/contacts/intended")
 
@@ -388,9 +386,7 @@ class _Gait:
         self.runner = GaitRunner(stack.robot, stack.gait)
         self.commands = JointStateFrames(stack.robot.joint_names, ("position", "velocity"))
         self.contacts = JointStateFrames(stack.robot.leg_names, ("position",))
-        self._stamps: list[int] = []
-        self._samples: list[GaitSample] = []
-        bag.lay_out(self)
+        self._ticks = _LaidOut(bag, self.TOPICS, self._pack)
         self.feedback = _Feedback(stack, bag) if stack.feedback else None
         self.start_ns: int | None = None
 
@@ -413,21 +409,14 @@ class _Gait:
                 self.publish_parameters(now_ns)
             if result.updated:
                 self.feedback.publish_state(now_ns)
-        self._stamps.append(now_ns)
-        self._samples.append(sample)
-        self.bag.later(self.TOPICS, now_ns)
+        self._ticks.add(now_ns, sample)
         return sample
 
-    def take(self) -> dict[str, list[bytes]]:
-        """The messages of the ticks since the last call, by topic."""
-        if not self._stamps:
-            return {}
-        stamps, samples = self._stamps, self._samples
-        self._stamps, self._samples = [], []
-        commands = self.commands.pack_rows(stamps, [s.positions for s in samples],
-                                           [s.velocities for s in samples])
-        contacts = self.contacts.pack_rows(stamps, [s.contacts for s in samples])
-        return dict(zip(self.TOPICS, (commands, contacts)))
+    def _pack(self, stamps: list[int], samples: list[GaitSample]) -> tuple[list, list]:
+        """The joint commands and intended contacts of the ticks at ``stamps``."""
+        return (self.commands.pack_rows(stamps, [s.positions for s in samples],
+                                        [s.velocities for s in samples]),
+                self.contacts.pack_rows(stamps, [s.contacts for s in samples]))
 
 
 def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
@@ -446,7 +435,8 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
         gait.publish_parameters(0)
         bag.write("/sim_settings", string_message(
             settings_document(config, session.terrain, robot)), 0)
-        watch, states = _Watch(trial, session), _States(bag, frames)
+        watch = _Watch(trial, session)
+        states = _LaidOut(bag, STATE_TOPICS, frames.pack_samples)
 
         def publish_state() -> None:
             if gait.feedback is None:
@@ -494,30 +484,31 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
                      bag.collector.run_data(bag_dir))
 
 
-class _States:
-    """The bridge's state messages (:data:`STATE_TOPICS`), laid out when the bag writes
-    them: packing them at each publication cost 10 us (6 ms of an N = 3 trial, more with
-    the code cold after physics steps)."""
+class _LaidOut:
+    """Messages of ``topics`` whose values are kept until the bag writes them, then laid out
+    together by ``pack(stamps, values)`` (one list of messages per topic): packing a tick's
+    two messages at once cost 4 to 9 us, a state publication's 10 us (6 ms of an N = 3
+    trial, more with the code cold after physics steps)."""
 
-    def __init__(self, bag: TrialBag, frames: StateFrames):
-        self.bag, self.frames = bag, frames
+    def __init__(self, bag: TrialBag, topics: tuple[str, ...], pack):
+        self.bag, self.topics, self.pack = bag, topics, pack
         self._stamps: list[int] = []
-        self._samples: list[StateReading] = []
+        self._values: list = []
         bag.lay_out(self)
 
-    def add(self, stamp_ns: int, sample: StateReading) -> None:
-        """The state messages of ``sample`` published at ``stamp_ns``."""
+    def add(self, stamp_ns: int, value) -> None:
+        """The messages of ``value``, published at ``stamp_ns``."""
         self._stamps.append(stamp_ns)
-        self._samples.append(sample)
-        self.bag.later(STATE_TOPICS, stamp_ns)
+        self._values.append(value)
+        self.bag.later(self.topics, stamp_ns)
 
     def take(self) -> dict[str, list[bytes]]:
-        """The messages of the samples added since the last call, by topic."""
+        """The messages added since the last call, by topic."""
         if not self._stamps:
             return {}
-        messages = self.frames.pack_samples(self._stamps, self._samples)
-        self._stamps, self._samples = [], []
-        return dict(zip(STATE_TOPICS, messages))
+        messages = self.pack(self._stamps, self._values)
+        self._stamps, self._values = [], []
+        return dict(zip(self.topics, messages))
 
 
 def summary_document(summary: TrialSummary) -> str:
