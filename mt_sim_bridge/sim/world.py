@@ -399,8 +399,12 @@ class World:
         states = self._call("getJointStates", self._body, self._knees)
         positions = np.array([s[0] for s in states])
         velocities = np.array([s[1] for s in states])
-        torque = -self._stiffness * positions - self.settings.knee_damping * velocities
-        return JointSample(positions, velocities, torque)
+        return JointSample(positions, velocities, self._spring_torque(positions, velocities))
+
+    def _spring_torque(self, fold, rate):
+        """The knee spring's torque ``-k q - c dq/dt``, N*m: elementwise on arrays, or of
+        one knee's floats (the same float operations either way)."""
+        return -self._stiffness * fold - self.settings.knee_damping * rate
 
     def state_reading(self) -> StateReading:
         """Everything the state messages hold now, in three pybullet calls and no numpy
@@ -419,9 +423,7 @@ class World:
         position, velocity, _, torque = zip(*p.getJointStates(body, self._measured,
                                                                physicsClientId=client))
         n = len(self._actuated)
-        stiffness, damping = -self._stiffness, self.settings.knee_damping
-        # knee_sample's spring torque -k q - c dq/dt, the same float operations per knee
-        knees = tuple(stiffness * q - damping * dq for q, dq in zip(position[n:], velocity[n:]))
+        knees = tuple(self._spring_torque(q, dq) for q, dq in zip(position[n:], velocity[n:]))
         effort = (torque[:n] if self._servo is None else tuple(self._servo_torque.tolist())) \
             + knees
         base_position, base_orientation = p.getBasePositionAndOrientation(
