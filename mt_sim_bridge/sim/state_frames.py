@@ -62,10 +62,10 @@ class StateFrames:
         joint_states = self.joints.pack_rows(stamps_ns, position, velocity, effort)
         measured = self.contacts.pack_rows(stamps_ns, in_contact, normal_force)
         base_position, orientation, linear, angular = columns[5:]
-        orientation = orientation.T
-        odom = self.odom.pack_rows(stamps_ns, base_position, orientation.T,
-                                   np.transpose(in_body_frame(orientation, linear.T)),
-                                   np.transpose(in_body_frame(orientation, angular.T)))
+        quaternion = orientation.T   # in_body_frame takes components, each over the rows
+        odom = self.odom.pack_rows(stamps_ns, base_position, orientation,
+                                   np.transpose(in_body_frame(quaternion, linear.T)),
+                                   np.transpose(in_body_frame(quaternion, angular.T)))
         return joint_states, measured, odom
 
 

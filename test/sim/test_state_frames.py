@@ -1,10 +1,11 @@
 """The bridge's state frames (mt_sim_bridge.sim.state_frames): the odometry twist in base_link."""
 import numpy as np
 
+from mt_sim_bridge.sim.state_frames import in_body_frame
+
 
 def test_odometry_twist_is_rotated_into_base_link():
     """``in_body_frame`` against the rotation of an axis and angle (Rodrigues' formula)."""
-    from mt_sim_bridge.sim.state_frames import in_body_frame
     rng = np.random.default_rng(7)
     for _ in range(20):
         axis = rng.normal(size=3)
