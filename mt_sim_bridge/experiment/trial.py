@@ -425,9 +425,8 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
     bag = TrialBag(bag_dir, stack.topics)
     session = SimSession(robot, config, config.load_terrain())
     try:
-        frames, n_joints = StateFrames(robot), len(robot.joint_names)
-        # the bridge's command before any message: every joint at 0
-        command = JointTargets(np.zeros(n_joints), np.zeros(n_joints), -1)
+        frames = StateFrames(robot)
+        command = JointTargets.before_any_message(len(robot.joint_names))
         gait = _Gait(stack, bag)
         urdf = _description_message(robot)
         for node in (GAIT_NODE, BRIDGE):

@@ -33,6 +33,11 @@ class JointTargets:
     velocities: np.ndarray
     stamp_ns: int
 
+    @classmethod
+    def before_any_message(cls, n_joints: int) -> "JointTargets":
+        """The bridge's command before any message: every joint at 0."""
+        return cls(np.zeros(n_joints), np.zeros(n_joints), -1)
+
 
 class CommandFilter:
     """Validates joint commands for the actuated joints ``joint_names``.
@@ -46,8 +51,7 @@ class CommandFilter:
     def __init__(self, joint_names: Sequence[str]):
         self.joint_names = list(joint_names)
         self._index = {name: k for k, name in enumerate(self.joint_names)}
-        n = len(self.joint_names)
-        self.command = JointTargets(np.zeros(n), np.zeros(n), -1)
+        self.command = JointTargets.before_any_message(len(self.joint_names))
         self.rejected = 0
         self._reader = JointStateReader()
         # The last name list that passed its checks and its indices: a commander sends the
