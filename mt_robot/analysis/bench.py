@@ -23,7 +23,6 @@ inside a chunk (the product reader's other job); otherwise the bench exits with 
 from __future__ import annotations
 
 import argparse
-import importlib
 import shutil
 import tempfile
 from functools import partial
@@ -31,6 +30,7 @@ from pathlib import Path
 
 from mt_robot.analysis import run as run_module
 from mt_robot.analysis.bench_mcap_reader import McapLayerReader
+from mt_robot.bag.msgdefs import message_class
 from mt_robot.bag.reader import BagReader
 from mt_robot.common.argtypes import integer
 from mt_robot.common.benchmark import (Timing, add_runs, against_target, keep_ros_local,
@@ -62,9 +62,7 @@ def baseline(bag: Path) -> int:
         for schema, _, message in make_reader(stream).iter_messages(log_time_order=False):
             cls = classes.get(schema.name)
             if cls is None:
-                package, namespace, name = schema.name.split("/")
-                cls = classes[schema.name] = getattr(
-                    importlib.import_module(f"{package}.{namespace}"), name)
+                cls = classes[schema.name] = message_class(schema.name)
             deserialize_message(message.data, cls)
             count += 1
     return count
@@ -91,6 +89,8 @@ def measure(bag: Path, runs: int) -> tuple[dict[str, list[Timing]], int]:
     message count (which every measurement must have seen)."""
     timings: dict[str, list[Timing]] = {name: [] for name, _ in MEASUREMENTS}
     counts = set()
+    for _, function in MEASUREMENTS:   # untimed: the first analysis imports and warms up
+        function(bag)                  # (1.0 s against 0.44 s for the next, in one run)
     for _ in range(runs):
         for name, function in MEASUREMENTS:
             timing, count = timed(function, bag)

@@ -23,6 +23,7 @@ wheels install them into the virtual environment).
 """
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import re
@@ -58,6 +59,13 @@ def split_type_name(type_name: str) -> tuple[str, str, str]:
     if len(parts) == 3:
         return parts[0], parts[1], parts[2]
     raise DefinitionNotFound(f"type name {type_name!r} is not of the form package/msg/Type")
+
+
+def message_class(type_name: str):
+    """The Python class of ``pkg/msg/Type`` (rclpy needs it for the type support; the
+    interface package is imported, rclpy itself is not)."""
+    package, namespace, name = split_type_name(type_name)
+    return getattr(importlib.import_module(f"{package}.{namespace}"), name)
 
 
 @lru_cache(maxsize=None)

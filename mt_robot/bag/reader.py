@@ -21,8 +21,8 @@ it) 24 % slower on the complete bag (513 against 415 ms) and 17 % on the cut one
 against 250 ms), over the 10 % the project allows for it. mcap's stream reader alone, with
 no layer, already took 84 ms. Most of it is mcap parsing every record field by field in
 Python, message indexes included. ``matter-transport bench analyze`` repeats the analysis
-comparison in every run (median of per-run CPU-time ratios): 1.05 to 1.20 in six runs on
-the loaded VM, median about 1.15. docs/bags.md, "Benchmarks".
+comparison in every run (median of per-run CPU-time ratios, after a warm-up): 1.16 and
+1.17 with ``--runs 15`` on the idle VM. docs/bags.md, "Benchmarks".
 
 Formats: MCAP specification (records, little-endian, strings and maps length-prefixed with
 uint32, byte arrays with uint32 or uint64 as the record defines).

@@ -24,7 +24,6 @@ Parameters and topics: docs/bags.md.
 from __future__ import annotations
 
 import datetime
-import importlib
 from pathlib import Path
 
 from rclpy.clock import Clock, ClockType
@@ -95,12 +94,6 @@ def subscription_qos(publishers, depth: int) -> QoSProfile:
         depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-
-
-def message_class(type_name: str):
-    """The Python class of ``pkg/msg/Type`` (rclpy needs it for the type support)."""
-    package, namespace, name = msgdefs.split_type_name(type_name)
-    return getattr(importlib.import_module(f"{package}.{namespace}"), name)
 
 
 class _Channel:
@@ -179,7 +172,7 @@ class RecorderNode(Node):
         hashes = [str(p.topic_type_hash) for p in publishers]
         type_hash = next((h for h in hashes if h.startswith("RIHS")), "")
         try:
-            msg_type = message_class(type_name)
+            msg_type = msgdefs.message_class(type_name)
             topic = installed_topic(name, type_name,
                                     tuple(offered_profile(p.qos_profile) for p in publishers),
                                     type_hash)
