@@ -79,10 +79,15 @@ def against_target(figure: str, value: float, target: float, *, at_most: bool = 
     target is printed as few digits as it has (``,g``); ``note`` adds a figure that goes
     with the value (the same ratio per CPU second, say).
     """
-    met = value <= target if at_most else value >= target
+    def meets(number: float) -> bool:
+        return number <= target if at_most else number >= target
+
+    met, shown = meets(value), f"{value:{spec}}"
+    if meets(float(shown.replace(",", ""))) != met:
+        shown = f"{value:.6g}"   # 0.7499 printed as 0.75 would read as meeting 0.75
     unit = f" {unit}" if unit else ""
     note = f"{note}; " if note else ""
-    return (f"{figure}: {value:{spec}}{unit} ({note}target {'<=' if at_most else '>='} "
+    return (f"{figure}: {shown}{unit} ({note}target {'<=' if at_most else '>='} "
             f"{target:,g}{unit}): {'met' if met else 'missed'}")
 
 

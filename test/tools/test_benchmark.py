@@ -61,17 +61,21 @@ def test_median_rate_is_the_median_of_the_runs_rates():
     assert benchmark.median_rate(100, timings) == 75.0
 
 
-@pytest.mark.parametrize("value, verdict", [(0.75, "met"), (0.9, "met"), (0.7499, "missed")])
-def test_a_lower_bound_is_met_at_or_above_it(value, verdict):
+@pytest.mark.parametrize("value, shown, verdict", [
+    (0.75, "0.75", "met"), (0.9, "0.90", "met"), (0.7, "0.70", "missed"),
+    (0.7499, "0.7499", "missed")])   # not "0.75 (target >= 0.75): missed"
+def test_a_lower_bound_is_met_at_or_above_it(value, shown, verdict):
     assert benchmark.against_target("bridge/raw", value, 0.75) == \
-        f"bridge/raw: {value:.2f} (target >= 0.75): {verdict}"
+        f"bridge/raw: {shown} (target >= 0.75): {verdict}"
 
 
-@pytest.mark.parametrize("value, verdict", [(150.0, "met"), (90.0, "met"), (150.1, "missed")])
-def test_an_upper_bound_is_met_at_or_below_it(value, verdict):
+@pytest.mark.parametrize("value, shown, verdict", [
+    (150.0, "150.0", "met"), (90.0, "90.0", "met"), (150.1, "150.1", "missed"),
+    (150.04, "150.04", "missed")])
+def test_an_upper_bound_is_met_at_or_below_it(value, shown, verdict):
     line = benchmark.against_target("CPU per tick", value, 150, at_most=True, unit="us",
                                     spec=".1f")
-    assert line == f"CPU per tick: {value:.1f} us (target <= 150 us): {verdict}"
+    assert line == f"CPU per tick: {shown} us (target <= 150 us): {verdict}"
 
 
 def test_the_target_line_carries_its_note_and_a_large_target_with_separators():
