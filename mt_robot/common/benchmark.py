@@ -83,8 +83,10 @@ def against_target(figure: str, value: float, target: float, *, at_most: bool = 
         return number <= target if at_most else number >= target
 
     met, shown = meets(value), f"{value:{spec}}"
-    if meets(float(shown.replace(",", ""))) != met:
-        shown = f"{value:.6g}"   # 0.7499 printed as 0.75 would read as meeting 0.75
+    digits = 3
+    while meets(float(shown.replace(",", ""))) != met and digits <= 12:
+        # 0.7499 printed as 0.75 would read as meeting 0.75: the fewest digits that do not
+        shown, digits = f"{value:.{digits}g}", digits + 1
     unit = f" {unit}" if unit else ""
     note = f"{note}; " if note else ""
     return (f"{figure}: {shown}{unit} ({note}target {'<=' if at_most else '>='} "
