@@ -187,26 +187,29 @@ class _McapFile:
         self._chunk_indexes: list[ChunkIndex] = []
         self._metadata_indexes: list[MetadataIndex] = []
         self.channel_counts: dict[int, int] = {}   # in the order of their first message
-        self._written = (0, 0, 0)   # messages in finished chunks, first and last log time
+        self._finished_messages = 0
+        self._finished_span: list[tuple[int, int]] = []   # (first, last) log time, if any
         self._chunk_count = 0
 
     @property
     def message_count(self) -> int:
-        return self._written[0] + self._chunk_messages
+        return self._finished_messages + self._chunk_messages
 
     @property
     def start_time(self) -> int:
         """The earliest log time (0 before the first message)."""
-        if not self._written[0] or not self._chunk_messages:
-            return self._written[1] if self._written[0] else self._chunk_start
-        return min(self._written[1], self._chunk_start)
+        return min((first for first, _ in self._spans()), default=0)
 
     @property
     def end_time(self) -> int:
         """The latest log time (0 before the first message)."""
-        if not self._written[0] or not self._chunk_messages:
-            return self._written[2] if self._written[0] else self._chunk_end
-        return max(self._written[2], self._chunk_end)
+        return max((last for _, last in self._spans()), default=0)
+
+    def _spans(self) -> list[tuple[int, int]]:
+        """(first, last) log times of the finished chunks together and of the chunk in
+        progress, for those that hold messages."""
+        current = [(self._chunk_start, self._chunk_end)] if self._chunk_messages else []
+        return self._finished_span + current
 
     def start(self, profile: str, library: str) -> None:
         self._stream.write(MCAP0_MAGIC)
@@ -232,7 +235,8 @@ class _McapFile:
         builder = RecordBuilder()
         record.write(builder)
         self._chunk += builder.end()
-        self._maybe_finish_chunk()
+        if len(self._chunk) > self._chunk_size:
+            self._finish_chunk()
 
     def add_messages(self, messages: Iterable[tuple[int, bytes, int, int, int]]) -> None:
         """Append ``(channel id, data, log time, publish time, sequence)`` messages."""
@@ -254,15 +258,12 @@ class _McapFile:
             if len(chunk) > size:
                 self._finish_chunk()
 
-    def _maybe_finish_chunk(self) -> None:
-        if len(self._chunk) > self._chunk_size:
-            self._finish_chunk()
-
     def _finish_chunk(self) -> None:
         """Write the chunk in progress (if it holds a message) and its message indexes."""
         if self._chunk_messages == 0:
             return
-        self._written = (self.message_count, self.start_time, self.end_time)
+        self._finished_span = [(self.start_time, self.end_time)]
+        self._finished_messages = self.message_count
         self._chunk_count += 1
         data = bytes(self._chunk)
         compressed = zstandard.compress(data)
