@@ -4,9 +4,10 @@ A thin shell around :class:`mt_gait.gait.GaitRunner`: declares the parameters, e
 gait at the node clock's time on every tick (so sim time and late ticks are honoured) and
 publishes the setpoints and the intended bac schedule. Ticks come from a
 :class:`~mt_robot.ros.clock_ticker.ClockTicker` thread on the grid of ``1 / rate_hz`` of the node
-clock; the executor serves the services and parameters. With ``feedback`` on, the executor
-also takes the measured contacts into a :class:`~mt_gait.feedback.LatestContacts` buffer and
-each tick feeds them with the intended ones to :class:`~mt_gait.feedback.FeedbackController`,
+clock; the executor serves the services and parameters. With ``feedback`` on, each tick takes
+the measured contacts waiting on its subscription into a
+:class:`~mt_gait.feedback.LatestContacts` buffer and feeds the newest with the intended ones
+to :class:`~mt_gait.feedback.FeedbackController`,
 which sets the vertical wave's amplitude once per period. See README.md for every topic,
 service and parameter.
 """
@@ -20,6 +21,7 @@ import rclpy
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -30,6 +32,7 @@ from mt_gait.feedback import (HOLDING, STATE_NAMES, TIMED_OUT, ContactSource,
 from mt_gait.gait import TWO_PI, GaitParams, GaitRunner, check_gait_params
 from mt_robot.ros.wire import JointStateFrames
 from mt_robot.ros.clock_ticker import ClockTicker
+from mt_robot.ros.direct_take import TakenByOwner, no_callback, take_serialized
 from mt_robot.ros.qos import LATCHED
 from mt_robot.contract.description import load_robot
 from mt_robot.contract.parameters import ParamSpec
@@ -230,7 +233,13 @@ class _Feedback:
         self.source = ContactSource(source, legs, values["feedback_effort_threshold"],
                                     node.robot.to_urdf() if source == "effort" else "")
         self._topic = self.source.topic
-        node.create_subscription(JointState, self._topic, self._on_message, 10)
+        # Taken by the tick, not the executor: a sample the simulator published before the
+        # tick's /clock is then nearly always there at that tick, as in an in-process trial.
+        # Through the executor it came a tick late often enough that the nodes' mean contact
+        # ratio strayed from the in-process one by a median 0.010 and up to 0.049 (7 runs);
+        # taken here, a median 0.007 and at most 0.018 (8 runs).
+        self._subscription = node.create_subscription(
+            JointState, self._topic, no_callback, 10, callback_group=TakenByOwner(), raw=True)
         node.get_logger().info(f"contact feedback on, from {self._topic}")
 
     def restart(self, params: GaitParams) -> None:
@@ -251,6 +260,7 @@ class _Feedback:
         cross-fade to the new A_v (:class:`~mt_gait.feedback.GaitFeedback`) and publish the
         state."""
         now = now_ns * 1e-9
+        self._take_waiting()
         measured = self.contacts.get(now)
         result = self.loop.tick(self.node.runner, now, intended, measured)
         if not result.updated:
@@ -268,6 +278,11 @@ class _Feedback:
         self._state.header.stamp.sec, self._state.header.stamp.nanosec = divmod(now_ns, 10**9)
         self._state.position = self.loop.state_values()
         self._state_pub.publish(self._state)
+
+    def _take_waiting(self) -> None:
+        """Store every message waiting on the subscription, in order."""
+        while (data := take_serialized(self._subscription)) is not None:
+            self._on_message(deserialize_message(data, JointState))
 
     def _on_message(self, msg: JointState) -> None:
         """Store the message's contacts; a message without every wanted name is ignored,

@@ -152,8 +152,9 @@ def test_the_feedback_bag_is_what_load_run_reads(rough):
 def test_the_in_process_controller_follows_the_nodes(tmp_path):
     """The same feedback trial through ``bringup --sim --record``: the control updates at
     the same sim times, with A_v and the mean contact ratio within the nodes' own spread
-    (two such runs differed by up to 0.012 in the ratio and 0.009 rad in A_v: over DDS a
-    contact sample reaches the node's executor a tick early or late against its clock)."""
+    (eight such runs differed from the in-process trial by up to 0.018 in the ratio and
+    0.010 rad in A_v: over DDS a contact sample may still be on its way when the node's
+    tick takes the waiting ones)."""
     params = yaml.safe_load(config_file("matter_transport.yaml").read_text())
     params["sim_bridge_node"]["ros__parameters"].update(rugosity=0.32, terrain_seed=SEED)
     params["gait_node"]["ros__parameters"].update(feedback=True)
