@@ -37,6 +37,11 @@ os.environ["ROS_DOMAIN_ID"] = str(_claim_domain_id())
 
 import pytest  # noqa: E402
 
+# matplotlib lists the system's fonts with fc-list, a process, the first time it is imported
+# on a machine (then caches them): done here, before the guard below, so a plotting test
+# that happens to run first on a fresh machine is not refused for it.
+import matplotlib.font_manager  # noqa: E402,F401
+
 
 @pytest.fixture
 def ros_node():
