@@ -17,6 +17,7 @@ sim calibrate`` measured) to compare against the open-loop velocity proper.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -65,7 +66,6 @@ class Report:
     transport: tuple[np.ndarray, np.ndarray] | None = None
     transport_times: list[tuple[float, float | None]] = field(default_factory=list)
     loss: stats.LossRate | None = None
-    fit: stats.FitTest | None = None
     velocity_ratio: stats.Distribution | None = None
     missing: list[str] = field(default_factory=list)
 
@@ -77,6 +77,13 @@ class Report:
     def ratios(self) -> np.ndarray:
         """``tau_u / tau`` of the observed bacs."""
         return np.array([b.ratio for b in self.observed], dtype=float)
+
+    @cached_property
+    def fit(self) -> stats.FitTest | None:
+        """The fit of the observed ``tau_u / tau`` to G (:func:`stats.duration_fit`), when
+        first asked for: a sweep's rows never ask, and the test's scipy.stats import would
+        be most of a worker's start-up."""
+        return stats.duration_fit(self.ratios)
 
     @property
     def velocity_ratios(self) -> np.ndarray:
@@ -230,5 +237,4 @@ def _statistics(report: Report) -> None:
         return  # why is already in missing (no contact source)
     lost = sum(1 for b in observed if b.lost)
     report.loss = stats.loss_rate(lost, len(observed), report.options.confidence)
-    report.fit = stats.duration_fit(report.ratios)
     report.velocity_ratio = stats.describe(report.velocity_ratios)

@@ -187,6 +187,34 @@ def test_loss_rate_interval_is_clopper_pearson():
     assert stats.loss_rate(0, 0) is None
 
 
+@pytest.mark.parametrize("n", [1, 2, 5, 50, 237, 1031, 15000])
+@pytest.mark.parametrize("confidence", [0.5, 0.95, 0.999999])
+def test_clopper_pearson_matches_scipys_binomtest(n, confidence):
+    """The hand-made interval against scipy's exact one (which solves to 2e-12), at the
+    edges (none and all lost, n = 1, past float overflow of C(n, i) at 1030) and inside."""
+    for k in sorted({0, 1, 2, n // 7, n // 2, n - 1, n} & set(range(n + 1))):
+        expected = scipy_stats.binomtest(k, n).proportion_ci(confidence, method="exact")
+        low, high = stats.clopper_pearson(k, n, confidence)
+        assert (low, high) == pytest.approx((expected.low, expected.high), abs=2e-12), (k, n)
+        assert (low == 0.0) == (k == 0) and (high == 1.0) == (k == n)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 400).flatmap(lambda n: st.tuples(st.integers(0, n), st.just(n))),
+       st.floats(0.5, 0.9999))
+def test_clopper_pearson_bounds_are_the_tail_roots(kn, confidence):
+    """Each bound is where its binomial tail is (1 - confidence) / 2, and b-hat lies
+    between them."""
+    k, n = kn
+    low, high = stats.clopper_pearson(k, n, confidence)
+    tail = (1 - confidence) / 2
+    assert 0.0 <= low <= k / n <= high <= 1.0
+    if k > 0:
+        assert scipy_stats.binom.sf(k - 1, n, low) == pytest.approx(tail, rel=1e-8)
+    if k < n:
+        assert scipy_stats.binom.cdf(k, n, high) == pytest.approx(tail, rel=1e-8)
+
+
 def test_model_cdf_and_duration_fit():
     assert duration_cdf(np.array([-1, 0, 0.5, 1, 2]), 0.2).tolist() == \
         pytest.approx([0, 0.2, 0.6, 1, 1])

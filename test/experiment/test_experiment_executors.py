@@ -1,5 +1,9 @@
 """Executor equivalence: the same sweep on worker processes and on a local Ray instance
 gives the same rows apart from wall and CPU time (mt_sim_bridge.experiment.executors)."""
+import subprocess
+import sys
+import textwrap
+
 import pytest
 import yaml
 
@@ -30,6 +34,26 @@ def test_local_and_ray_give_identical_rows(tmp_path):
     assert len(runs["local"]) == 4 and runs["local"] == runs["ray"]
     assert runs["local csv"] == runs["ray csv"]
     assert runs["local v_open"] == runs["ray v_open"]
+
+
+def test_a_workers_trial_leaves_scipy_stats_unimported(tmp_path):
+    """A sweep worker's whole job (simulation, bag, analysis, row with b-hat's interval)
+    runs without scipy.stats, whose import took 1.4 to 2.3 s of each worker's start on this
+    VM: the KS fit, the only user, is computed when a report asks for it."""
+    job = textwrap.dedent(f"""
+        import sys
+        from mt_sim_bridge.experiment.executors import _run_job
+        from mt_sim_bridge.experiment.trial import TrialSpec
+        trial = TrialSpec("default", (), 2, 0.17, 4, "uniform", (0.25,), 2)
+        _, fields, error = _run_job((trial, {str(tmp_path)!r}, 0.1))
+        assert error is None, error
+        assert fields["b_hat_low"] is not None, fields
+        print(sorted(m for m in sys.modules if m.startswith("scipy")))
+        """)
+    done = subprocess.run([sys.executable, "-c", job], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().splitlines()[-1] == "[]"
 
 
 def _csv_without_times(path) -> list[str]:
