@@ -14,7 +14,12 @@ arrival) it measures, with medians over ``--runs``:
   process. Target: raw / trial >= 0.9.
 * **jobs**: the sweep's trials on the local executor with 1 and with 2 worker processes;
   trials per minute with the machine's cores, and the speed-up of 2 jobs over 1.
-  Target: >= 1.7.
+  Target: >= 1.7. Beside it, what this machine gives two processes at that moment: the
+  same number of tasks of a fixed pure-Python loop (:func:`busy_loop`) on spawned pools of
+  1 and 2 workers, timed once the workers are up, and the trials' share of that ceiling.
+  Two vCPUs of a shared VM are not two cores (a busy loop sped up 1.5 on one VM here,
+  2.0 on another), so the ceiling says whether a missed target is the sweep's or the
+  machine's.
 
 Figures are printed beside their targets; nothing is asserted.
 """
@@ -31,6 +36,9 @@ BENCH_TRIALS = 8
 SIZES = (3, 8)   # the single trial against raw stepping: fig4's lightest and heaviest robot
 PERIODS = 4
 V_OPEN = 0.1    # m per cycle: any reference will do, the figures are timings
+#: Iterations of one ceiling task: 0.15 to 0.4 s on the VMs here, a bench trial's order
+#: (at 5 million, 0.07 s, 1 worker's 8 tasks took too little time to time steadily).
+BUSY_LOOP_ITERATIONS = 10_000_000
 TARGET_RAW_RATIO, TARGET_SPEEDUP = 0.9, 1.7
 
 
@@ -53,8 +61,11 @@ def run(args: argparse.Namespace) -> int:
                 for k in range(args.runs))
             print(f"{jobs} job(s): {len(trials)} trials in {walls[jobs]:.2f} s = "
                   f"{60 * len(trials) / walls[jobs]:.1f} trials per minute", flush=True)
-        print(against_target("speed-up of 2 jobs over 1", walls[1] / walls[2],
-                             TARGET_SPEEDUP), flush=True)
+        speedup = walls[1] / walls[2]
+        print(against_target("speed-up of 2 jobs over 1", speedup, TARGET_SPEEDUP), flush=True)
+    ceiling = median(parallel_wall(1) / parallel_wall(2) for _ in range(args.runs))
+    print(f"this machine's ceiling, a busy loop on 2 workers over 1: {ceiling:.2f} (the "
+          f"trials reach {100 * speedup / ceiling:.0f} % of it)", flush=True)
     return 0
 
 
@@ -130,3 +141,21 @@ def sweep_wall(trials, jobs: int, out: str) -> float:
         finally:
             executor.close()
     return timed(sweep)[0].wall
+
+
+def parallel_wall(jobs: int) -> float:
+    """Wall seconds for :data:`BENCH_TRIALS` :func:`busy_loop` tasks on a spawned pool of
+    ``jobs`` workers, timed from when every worker has answered once."""
+    import multiprocessing
+    with multiprocessing.get_context("spawn").Pool(jobs) as pool:
+        pool.map(busy_loop, [0] * jobs, chunksize=1)
+        return timed(pool.map, busy_loop, [BUSY_LOOP_ITERATIONS] * BENCH_TRIALS,
+                     chunksize=1)[0].wall
+
+
+def busy_loop(iterations: int) -> int:
+    """Pure-Python work that shares nothing: ``iterations`` additions."""
+    total = 0
+    for i in range(iterations):
+        total += i
+    return total

@@ -87,6 +87,8 @@ BENCHES = {
         rf"^1 job\(s\): 8 trials in {NUMBER} s = {NUMBER} trials per minute$",
         rf"^2 job\(s\): 8 trials in {NUMBER} s = {NUMBER} trials per minute$",
         rf"^speed-up of 2 jobs over 1: {NUMBER} \(target >= 1\.7\): {VERDICT}$",
+        rf"^this machine's ceiling, a busy loop on 2 workers over 1: {NUMBER} \(the trials "
+        r"reach \d+ % of it\)$",
     ]),
 }
 
