@@ -59,10 +59,11 @@ BENCHES = {
         r"^\d+ messages, median of 3:$",
         r"^  raw read \+ rclpy deserialize +\d+ msg/s$",
         r"^  analysis \(load \+ analyze\) +\d+ msg/s   ratio \d+\.\d\d$",
-        rf"^analysis / raw read: \d+\.\d\d \(target >= 0\.7\): {VERDICT}$",
+        rf"^analysis / raw read: \d+\.\d{{2,}} \(target >= 0\.7\): {VERDICT}$",
         r"^same messages from mcap's reader and the hand-made reader: yes \(bag: \d+ messages, "
         r"\d+ chunks, intact; cut at 60 %: \d+ messages, \d+ chunks, damage at byte \d+\)$",
-        r"^mcap reader / hand-made reader analysis CPU time: \d+\.\d\d "
+        # (more digits where two would round across the target: 1.1004 is not "1.10")
+        r"^mcap reader / hand-made reader analysis CPU time: \d+\.\d{2,} "
         r"\(median \d+ against \d+ ms; "
         r"target <= 1\.1\): (met, so mcap's reader should replace the hand-made one|missed, "
         r"so the hand-made reader is justified \(mcap's costs over 10 % more\))$",
@@ -73,7 +74,7 @@ BENCHES = {
         r"^  BagWriter +\d+ msg/s   ratio \d+\.\d\d$",
         r"^ +200 +\d\.\d{4} +\d+/s +\d\.\d{4} +\d+/s$",
         r"^sustained without drops: recorder_node \d+ msg/s, bare \d+ msg/s$",
-        rf"^recorder_node / bare, sustained without drops: (\d+\.\d\d \(target >= 0\.8\): "
+        rf"^recorder_node / bare, sustained without drops: (\d+\.\d{{2,}} \(target >= 0\.8\): "
         rf"{VERDICT}|not measured \(the bare receiver dropped at every rate\))$",
         r"^capacity \(best median receive rate\): recorder_node \d+ msg/s, bare \d+ msg/s, "
         r"ratio \d+\.\d\d$",
