@@ -23,12 +23,17 @@ stance) would get only ``I / (I + dt kd + dt^2 kp)`` of its torque, about 4 % he
 the held torque converges to the motor's law in a few steps, and a free joint, whose load
 is zero, is unaffected. With one free degree of freedom this is exactly the semi-implicit
 integration of :class:`mt_sim_bridge.standins.plant.ServoPlant`.
+
+The products and inverses are :mod:`mt_sim_bridge.sim.linalg`'s, not BLAS's, so a
+servo-mode world takes the same steps on every CPU.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+
+from mt_sim_bridge.sim.linalg import inverse, matmul, matvec
 
 
 @dataclass(frozen=True)
@@ -56,10 +61,7 @@ class StableServo:
     Call :meth:`set_mass_matrix` whenever the configuration has changed enough, then
     :meth:`torques` once per physics step with the joints' state at its start.
 
-    Matrix inverses are few and batched (two ``numpy.linalg`` calls per new mass matrix,
-    one per change of gains): each call releases the GIL, and in a process with other busy
-    Python threads (nodes composed with the emulator) getting it back can take a switch
-    interval or more, 5 ms by default.
+    Matrix inverses are few: two per new mass matrix, one per change of gains.
     """
 
     def __init__(self, t_max: np.ndarray, dt: float):
@@ -77,7 +79,7 @@ class StableServo:
         """The joint-space mass matrix of the whole robot and the rows of the actuated
         joints in it (description order)."""
         rows = np.asarray(actuated)
-        self._free = self.dt * np.linalg.inv(mass_matrix)[np.ix_(rows, rows)]
+        self._free = self.dt * inverse(mass_matrix)[np.ix_(rows, rows)]
         self._gains = None
 
     def torques(self, law: ServoLaw, position: np.ndarray,
@@ -92,23 +94,20 @@ class StableServo:
             self._update_gain(law.kp, law.kd, new_matrix=self._gains is None)
         if self._last is not None:
             last_velocity, last_torque = self._last
-            self.load = self._free_inverse @ (velocity - last_velocity) - last_torque
+            self.load = matvec(self._free_inverse, velocity - last_velocity) - last_torque
         explicit = (law.kp * (law.position - position - dt * velocity)
                     + law.kd * (law.velocity - velocity) + law.torque)
-        dv = self._gain @ (explicit + self.load)
+        dv = matvec(self._gain, explicit + self.load)
         torque = np.clip(explicit - (dt * law.kp + law.kd) * dv, -self.t_max, self.t_max)
         self._last = (np.array(velocity, dtype=float), torque)
         return torque
 
     def _update_gain(self, kp: np.ndarray, kd: np.ndarray, new_matrix: bool) -> None:
         """``G = G0 (I + K G0 / dt)^-1`` with ``K = dt^2 Kp + dt Kd`` (the actuated block of
-        ``dt (M + K)^-1``, by the Woodbury identity); with a new ``G0``, ``G0^-1`` too, in
-        the same batched inverse."""
+        ``dt (M + K)^-1``, by the Woodbury identity); with a new ``G0``, ``G0^-1`` too."""
         free = self._free
         system = np.eye(len(free)) + ((self.dt * kp + kd)[:, None] * free)
         if new_matrix:
-            self._free_inverse, inverse = np.linalg.inv(np.stack([free, system]))
-        else:
-            inverse = np.linalg.inv(system)
-        self._gain = free @ inverse
+            self._free_inverse = inverse(free)
+        self._gain = matmul(free, inverse(system))
         self._gains = (kp.copy(), kd.copy())

@@ -61,7 +61,7 @@ ROOT_MASS = 1e-3
 BLOCK_BASE_DEPTH = 0.05
 # In servo mode, the mass matrix behind the stable motor law is refreshed this often, s:
 # the robot's configuration changes little in 0.2 s, and each refresh costs a fifth of a
-# physics step plus two GIL-releasing matrix inverses (see mt_sim_bridge.sim.servo).
+# physics step plus three small matrix inverses (see mt_sim_bridge.sim.servo).
 SERVO_MATRIX_PERIOD = 0.2
 
 # Frozen pybullet solver settings (fixedTimeStep is added from WorldSettings). The values

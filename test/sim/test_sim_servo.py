@@ -1,4 +1,9 @@
 """The MIT-mode motor law in the simulator: the stable step law and the world's servo mode."""
+import os
+import platform
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -114,30 +119,53 @@ def gait_laws(robot, seconds, kp=20.0, kd=0.5):
                                  setpoint.velocities, np.zeros(n))
 
 
-@pytest.mark.parametrize("n_modules", [3, 8])
-def test_the_world_walks_on_the_motor_law(n_modules):
+def walk_on_the_motor_law(n_modules, rugosity, seconds=6.0):
+    """A robot walking ``seconds`` on the motor law: its final world, the joints' errors
+    from their setpoints and torques after the first second (rows: steps), their speeds,
+    the largest commanded speed and the head's x displacement."""
     robot = load_robot(n_modules)
-    with World(robot, Terrain.generate(TerrainSpec(rugosity=0.17))) as world:
+    with World(robot, Terrain.generate(TerrainSpec(rugosity=rugosity))) as world:
         x0 = world.base_xy()[0]
-        errors, speeds, commanded = [], [], []
-        for setpoint, law in gait_laws(robot, 6.0):
+        errors, torques, speeds, commanded = [], [], [], []
+        for setpoint, law in gait_laws(robot, seconds):
             world.servo(law)
             world.step()
             sample = world.joint_sample()
-            errors.append(np.abs(sample.position - setpoint.positions))
-            speeds.extend(np.abs(sample.velocity))
+            errors.append(sample.position - setpoint.positions)
+            torques.append(sample.effort)
+            speeds.append(np.abs(sample.velocity))
             commanded.append(np.max(np.abs(setpoint.velocities)))
-        errors = np.array(errors[240:])
-        assert np.median(errors) < 0.01 and np.percentile(errors, 95) < 0.06
-        # nothing blew up: a light leg whose foot slips off a block edge kicks to tens of
-        # rad/s for a step (its load estimate lags a step), rarely, and nothing more
-        speeds = np.array(speeds)
-        assert np.mean(speeds > 3 * max(commanded)) < 0.01 and max(speeds) < 60.0
-        # it walks forward, as fast as in position control (a reversed wave creeps 0.07 m)
-        assert world.base_xy()[0] - x0 > 0.25
-        efforts = np.array([j.effort for j in robot.joints])
-        assert np.all(np.abs(sample.effort) <= efforts + 1e-9)
-        assert np.any(np.abs(sample.effort) > 0.01)
+        return (robot, np.array(errors[240:]), np.array(torques[240:]), np.array(speeds),
+                max(commanded), world.base_xy()[0] - x0)
+
+
+@pytest.mark.parametrize("n_modules", [3, 8])
+def test_the_motor_law_tracks_the_gait_on_flat_ground(n_modules):
+    *_, errors, _, _, _, advance = walk_on_the_motor_law(n_modules, 0.0)
+    errors = np.abs(errors)
+    assert np.median(errors) < 0.01 and np.percentile(errors, 95) < 0.06
+    assert advance > 0.25
+
+
+@pytest.mark.parametrize("n_modules", [3, 8])
+def test_the_world_walks_on_the_motor_law_over_blocks(n_modules):
+    robot, errors, torques, speeds, commanded, advance = walk_on_the_motor_law(n_modules,
+                                                                               0.17)
+    assert np.median(np.abs(errors)) < 0.01
+    # over blocks a leg can carry much of the robot's weight: with kp = 20 N*m/rad its lift
+    # joint sags by load / kp (N = 3 holds two lifts 0.2 rad low under 4.4 N*m for 0.8 s,
+    # so 5 % of its errors exceed 0.06 rad). A joint that lags that far is held against a
+    # load by its motor, not let go: the torque pushes back towards the setpoint.
+    lagging = np.abs(errors) > 0.06
+    assert np.mean(np.sign(torques[lagging]) == -np.sign(errors[lagging])) > 0.95
+    # nothing blew up: a light leg whose foot slips off a block edge kicks to tens of
+    # rad/s for a step (its load estimate lags a step), rarely, and nothing more
+    assert np.mean(speeds > 3 * commanded) < 0.01 and speeds.max() < 60.0
+    # it walks forward, as fast as in position control (a reversed wave creeps 0.07 m)
+    assert advance > 0.25
+    efforts = np.array([j.effort for j in robot.joints])
+    assert np.all(np.abs(torques) <= efforts + 1e-9)
+    assert np.any(np.abs(torques[-1]) > 0.01)
 
 
 def test_limp_motors_let_the_legs_splay_and_position_control_takes_over_again():
@@ -176,3 +204,49 @@ def test_bad_servo_laws_are_refused_and_the_old_one_stays(field, value):
             world.servo(ServoLaw(*(np.zeros(n + 1) for _ in range(5))))
         world.step(240)
         assert np.allclose(world.joint_sample().position, 0.2, atol=0.02)
+
+
+# Prints, as hex, numpy's own inverse of a fixed matrix (BLAS's bits) and a servo-mode
+# world's joint positions and base pose after 2 s of walking over blocks (the world's).
+SERVO_WORLD_BITS = """
+import numpy as np
+from mt_gait.gait import GaitParams, GaitRunner
+from mt_robot.contract.description import load_robot
+from mt_sim_bridge.sim.servo import ServoLaw
+from mt_sim_bridge.sim.terrain import Terrain, TerrainSpec
+from mt_sim_bridge.sim.world import World
+matrix = np.random.default_rng(1).standard_normal((40, 40)) + 40 * np.eye(40)
+print("blas", np.linalg.inv(matrix).tobytes().hex())
+robot = load_robot(3)
+n = len(robot.joints)
+runner = GaitRunner(robot, GaitParams())
+runner.start(0.0)
+with World(robot, Terrain.generate(TerrainSpec(rugosity=0.17))) as world:
+    for k in range(480):
+        setpoint = runner.sample(k / 240.0)
+        world.servo(ServoLaw(np.full(n, 20.0), np.full(n, 0.5), setpoint.positions,
+                             setpoint.velocities, np.zeros(n)))
+        world.step()
+    state = world.base_state()
+    print("world", np.concatenate([world.joint_sample().position, state.position,
+                                   state.orientation]).tobytes().hex())
+"""
+
+
+@pytest.mark.ros   # starts processes
+@pytest.mark.skipif(platform.machine() != "x86_64",
+                    reason="the check chooses among OpenBLAS's x86-64 kernels")
+def test_a_servo_world_takes_the_same_steps_whichever_blas_kernel_runs():
+    """OpenBLAS picks its kernels for the CPU (OPENBLAS_CORETYPE overrides it); the servo
+    law's algebra is numpy's own, so the world's steps must not depend on the choice."""
+    bits = {}
+    for kernel in ("Haswell", "Sandybridge"):
+        done = subprocess.run([sys.executable, "-c", SERVO_WORLD_BITS], capture_output=True,
+                              text=True, timeout=120,
+                              env={**os.environ, "OPENBLAS_CORETYPE": kernel})
+        assert done.returncode == 0, done.stderr
+        bits[kernel] = dict(line.split() for line in done.stdout.splitlines()
+                            if line.startswith(("blas ", "world ")))
+    # the check has teeth: numpy's BLAS itself gives other bits with the two kernels
+    assert bits["Haswell"]["blas"] != bits["Sandybridge"]["blas"]
+    assert bits["Haswell"]["world"] == bits["Sandybridge"]["world"]
