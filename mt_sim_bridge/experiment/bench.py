@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import os
 import tempfile
+import time
 from dataclasses import replace
 
 from mt_robot.common.benchmark import add_runs, against_target, median, median_timing, timed
@@ -145,12 +146,21 @@ def sweep_wall(trials, jobs: int, out: str) -> float:
 
 def parallel_wall(jobs: int) -> float:
     """Wall seconds for :data:`BENCH_TRIALS` :func:`busy_loop` tasks on a spawned pool of
-    ``jobs`` workers, timed from when every worker has answered once."""
+    ``jobs`` workers, timed from when every worker has answered once (a worker starts in
+    about a second, and the first one up would take all the warm-up tasks)."""
     import multiprocessing
     with multiprocessing.get_context("spawn").Pool(jobs) as pool:
-        pool.map(busy_loop, [0] * jobs, chunksize=1)
+        while len(set(pool.map(pid_after_a_pause, range(jobs), chunksize=1))) < jobs:
+            pass
         return timed(pool.map, busy_loop, [BUSY_LOOP_ITERATIONS] * BENCH_TRIALS,
                      chunksize=1)[0].wall
+
+
+def pid_after_a_pause(_) -> int:
+    """The worker's process id, after a pause long enough for another worker that is up
+    to take the next task."""
+    time.sleep(0.05)
+    return os.getpid()
 
 
 def busy_loop(iterations: int) -> int:
