@@ -5,7 +5,8 @@ and yield ``(trial, fields, error)`` as each job ends, in the order they end. Ea
 is deterministic from its :class:`~mt_sim_bridge.experiment.trial.TrialSpec`, so the
 results do not depend on the executor, the number of jobs or the order.
 
-* :class:`LocalExecutor`: a pool of ``jobs`` worker processes (one trial at a time each).
+* :class:`LocalExecutor`: ``jobs`` worker processes (one trial at a time each); a worker
+  that dies fails only its own trial and is replaced.
 * :class:`RayExecutor`: one Ray task per trial (1 CPU each) on the cluster at ``address``,
   or on a local Ray instance of ``jobs`` CPUs without one (bound to 127.0.0.1). Workers
   write bags straight to ``out``, which must therefore be the same path on every node (a
@@ -14,7 +15,10 @@ results do not depend on the executor, the number of jobs or the order.
 from __future__ import annotations
 
 import multiprocessing
+import pickle
 import signal
+from dataclasses import dataclass
+from multiprocessing.connection import Connection, wait as connection_wait
 from typing import Iterable, Iterator
 
 from mt_sim_bridge.experiment.measure import run_job
@@ -27,39 +31,117 @@ Result = tuple[TrialSpec, "dict | None", "BaseException | None"]
 
 
 class LocalExecutor:
-    """``jobs`` worker processes on this machine. The workers ignore Ctrl-C: the driver
-    terminates them at once (a worker that handled it would start its next queued trial)."""
+    """``jobs`` worker processes on this machine, one trial at a time each.
 
-    def __init__(self, jobs: int):
+    A worker that dies (a crash in pybullet, the OOM killer, ``kill -9``) costs only the
+    trial it ran: that trial is reported failed with :class:`WorkerDied`, and a new worker
+    takes the dead one's place (a ``multiprocessing.Pool`` would wait forever for the lost
+    task). The workers ignore Ctrl-C: the driver terminates them at once (a worker that
+    handled it would start its next trial). ``task`` is what a worker calls with each job
+    (default :func:`~mt_sim_bridge.experiment.measure.run_job`).
+    """
+
+    def __init__(self, jobs: int, task=run_job):
         # spawn, not fork: a worker forked from a process that runs other threads (rclpy's,
-        # DDS's: the test suite, or any caller that has ROS up) can crash in the child
-        # (a worker segfaulted in CI, and a pool whose worker dies waits forever). A fresh
-        # interpreter costs about a second per worker, once per sweep.
-        self._pool = multiprocessing.get_context("spawn").Pool(jobs,
-                                                               initializer=_ignore_sigint)
+        # DDS's: the test suite, or any caller that has ROS up) can crash in the child (a
+        # worker segfaulted in CI). A fresh interpreter costs about a second, once per worker.
+        self._context = multiprocessing.get_context("spawn")
+        self._task = task
+        self._workers = [self._start() for _ in range(jobs)]
+
+    def _start(self) -> _Worker:
+        driver_end, worker_end = self._context.Pipe()
+        process = self._context.Process(target=_serve, args=(worker_end, self._task),
+                                        daemon=True)
+        process.start()
+        worker_end.close()   # so the driver's end reads EOF once the worker is gone
+        return _Worker(process, driver_end)
 
     def run(self, jobs: Iterable[Job]) -> Iterator[Result]:
-        yield from self._pool.imap_unordered(_run_job, jobs, chunksize=1)
+        waiting = iter(jobs)
+        running: dict[_Worker, Job] = {}
+        while True:
+            for k, worker in enumerate(self._workers):
+                if worker not in running and (job := next(waiting, None)) is not None:
+                    try:
+                        worker.connection.send(job)
+                    except OSError:   # it died idle: a new worker takes the job
+                        self._replace(worker)
+                        worker = self._workers[k]
+                        worker.connection.send(job)
+                    running[worker] = job
+            if not running:
+                return
+            ready = connection_wait([w.connection for w in running]
+                                    + [w.process.sentinel for w in running])
+            ended = [w for w in running if {w.connection, w.process.sentinel} & set(ready)]
+            for worker in ended:
+                job = running.pop(worker)
+                try:
+                    yield worker.connection.recv()
+                except (EOFError, OSError):
+                    yield job[0], None, self._replace(worker)
+
+    def _replace(self, worker: _Worker) -> WorkerDied:
+        """Start a worker in the place of ``worker``, which died; the error saying how."""
+        worker.process.join()
+        worker.connection.close()
+        self._workers[self._workers.index(worker)] = self._start()
+        return WorkerDied(worker.process.exitcode)
 
     def close(self, abandon: bool = False) -> None:
         """Stop the workers: after their trials, or at once if ``abandon`` (their bags stay
         partial)."""
-        if abandon:
-            self._pool.terminate()
+        for worker in self._workers:
+            if abandon:
+                worker.process.terminate()
+            else:
+                try:
+                    worker.connection.send(None)
+                except OSError:   # it died meanwhile
+                    pass
+        for worker in self._workers:
+            worker.process.join()
+            worker.connection.close()
+        self._workers = []
+
+
+@dataclass(frozen=True, eq=False)
+class _Worker:
+    """A worker process and the driver's end of its pipe (hashed by identity)."""
+
+    process: multiprocessing.process.BaseProcess
+    connection: Connection
+
+
+class WorkerDied(RuntimeError):
+    """The worker process running a trial ended without a result."""
+
+    def __init__(self, exitcode: int | None):
+        if exitcode is not None and exitcode < 0:
+            how = f"killed by signal {-exitcode} ({signal.Signals(-exitcode).name})"
         else:
-            self._pool.close()
-        self._pool.join()
+            how = f"exit code {exitcode}"
+        super().__init__(f"its worker process died ({how}); a new worker took its place")
+        self.exitcode = exitcode
 
 
-def _ignore_sigint() -> None:
+def _serve(connection: Connection, task) -> None:
+    """A worker: run each job received with ``task`` until told to stop (None)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    while (job := connection.recv()) is not None:
+        connection.send(_run_job(job, task))
 
 
-def _run_job(job: Job) -> Result:
-    """A job in a worker, its error returned rather than raised (the pool goes on)."""
+def _run_job(job: Job, task=run_job) -> Result:
+    """A job in a worker, its error returned rather than raised (the sweep goes on)."""
     try:
-        return job[0], run_job(*job), None
+        return job[0], task(*job), None
     except Exception as err:  # noqa: BLE001 - reported by the sweep, which goes on
+        try:
+            pickle.dumps(err)
+        except Exception:  # noqa: BLE001 - an error that cannot cross to the driver
+            err = RuntimeError(f"{type(err).__name__}: {err}")
         return job[0], None, err
 
 
@@ -67,7 +149,7 @@ class RayExecutor:
     """Ray tasks on the cluster at ``address`` (None: a local instance of ``jobs`` CPUs,
     on this machine only, without the dashboard)."""
 
-    def __init__(self, address: str | None, jobs: int):
+    def __init__(self, address: str | None, jobs: int, task=run_job):
         import ray
         self._ray = ray
         if address is None:   # on the loopback interface only, with a small object store
@@ -76,7 +158,7 @@ class RayExecutor:
                      object_store_memory=LOCAL_OBJECT_STORE)
         else:
             ray.init(address=address, log_to_driver=False, configure_logging=False)
-        self._task = ray.remote(num_cpus=1, max_retries=0)(run_job)
+        self._task = ray.remote(num_cpus=1, max_retries=0)(task)
         self._pending: dict = {}
 
     def run(self, jobs: Iterable[Job]) -> Iterator[Result]:
@@ -89,6 +171,8 @@ class RayExecutor:
                 yield trial, ray.get(ref), None
             except ray.exceptions.RayTaskError as err:
                 yield trial, None, err.cause if err.cause is not None else err
+            except ray.exceptions.RayError as err:   # its worker died, or its node
+                yield trial, None, err
 
     def close(self, abandon: bool = False) -> None:
         """Disconnect from Ray (a local instance stops); ``abandon`` cancels the tasks not

@@ -1,5 +1,8 @@
 """Executor equivalence: the same sweep on worker processes and on a local Ray instance
-gives the same rows apart from wall and CPU time (mt_sim_bridge.experiment.executors)."""
+gives the same rows apart from wall and CPU time; a worker that dies fails only its own
+trial (mt_sim_bridge.experiment.executors)."""
+import os
+import signal
 import subprocess
 import sys
 import textwrap
@@ -8,6 +11,7 @@ import pytest
 import yaml
 
 from mt_robot.tools.cli import main
+from mt_sim_bridge.experiment.executors import LocalExecutor, RayExecutor, WorkerDied
 from mt_sim_bridge.experiment.results import read_rows
 
 pytestmark = pytest.mark.ros  # starts processes or DDS participants
@@ -54,6 +58,50 @@ def test_a_workers_trial_leaves_scipy_stats_unimported(tmp_path):
                           timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip().splitlines()[-1] == "[]"
+
+
+def square_or_die(value, how=None):
+    """A stand-in for run_job: ``value`` squared, or the worker's death (``how``: kill,
+    exit) or an error (raise)."""
+    if how == "kill":
+        os.kill(os.getpid(), signal.SIGKILL)
+    if how == "exit":
+        os._exit(3)
+    if how == "raise":
+        raise ValueError(f"bad value {value}")
+    return value * value
+
+
+def test_a_local_worker_that_dies_fails_only_its_trial_and_is_replaced():
+    executor = LocalExecutor(2, task=square_or_die)
+    try:
+        jobs = [(1,), (2, "kill"), (3,), (4, "exit"), (5, "raise"), (6,), (7,), (8,)]
+        results = {value: (fields, error) for value, fields, error in executor.run(jobs)}
+        assert {v: f for v, (f, e) in results.items() if e is None} == {1: 1, 3: 9, 6: 36,
+                                                                        7: 49, 8: 64}
+        assert isinstance(results[2][1], WorkerDied) and results[2][1].exitcode == -9
+        assert "killed by signal 9 (SIGKILL)" in str(results[2][1])
+        assert isinstance(results[4][1], WorkerDied) and "exit code 3" in str(results[4][1])
+        assert isinstance(results[5][1], ValueError) and str(results[5][1]) == "bad value 5"
+        # the replacements run the next sweep as the first workers did
+        assert sorted(f for _, f, _ in executor.run([(9,), (10,), (11,)])) == [81, 100, 121]
+    finally:
+        executor.close()
+
+
+def test_a_ray_worker_that_dies_fails_only_its_trial():
+    import ray.cloudpickle
+    # Ray's workers cannot import this test module: the stand-in travels by value
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    executor = RayExecutor(None, 2, task=square_or_die)
+    try:
+        jobs = [(1,), (2, "kill"), (3,), (5, "raise")]
+        results = {value: (fields, error) for value, fields, error in executor.run(jobs)}
+        assert results[1] == (1, None) and results[3] == (9, None)
+        assert results[2][0] is None and "died" in str(results[2][1]).lower()
+        assert isinstance(results[5][1], ValueError)
+    finally:
+        executor.close()
 
 
 def _csv_without_times(path) -> list[str]:
