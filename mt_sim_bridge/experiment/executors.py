@@ -119,7 +119,10 @@ class WorkerDied(RuntimeError):
 
     def __init__(self, exitcode: int | None):
         if exitcode is not None and exitcode < 0:
-            how = f"killed by signal {-exitcode} ({signal.Signals(-exitcode).name})"
+            try:
+                how = f"killed by {signal.Signals(-exitcode).name}, signal {-exitcode}"
+            except ValueError:   # a real-time signal has no name
+                how = f"killed by signal {-exitcode}"
         else:
             how = f"exit code {exitcode}"
         super().__init__(f"its worker process died ({how}); a new worker took its place")

@@ -80,7 +80,7 @@ def test_a_local_worker_that_dies_fails_only_its_trial_and_is_replaced():
         assert {v: f for v, (f, e) in results.items() if e is None} == {1: 1, 3: 9, 6: 36,
                                                                         7: 49, 8: 64}
         assert isinstance(results[2][1], WorkerDied) and results[2][1].exitcode == -9
-        assert "killed by signal 9 (SIGKILL)" in str(results[2][1])
+        assert "killed by SIGKILL, signal 9" in str(results[2][1])
         assert isinstance(results[4][1], WorkerDied) and "exit code 3" in str(results[4][1])
         assert isinstance(results[5][1], ValueError) and str(results[5][1]) == "bad value 5"
         # the replacements run the next sweep as the first workers did
