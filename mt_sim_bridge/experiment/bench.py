@@ -15,8 +15,8 @@ arrival) it measures, with medians over ``--runs``:
 * **jobs**: the sweep's trials on the local executor with 1 and with 2 worker processes;
   trials per minute with the machine's cores, and the speed-up of 2 jobs over 1.
   Target: >= 1.7. Beside it, what this machine gives two processes at that moment: the
-  same number of tasks of a fixed pure-Python loop (:func:`busy_loop`) on spawned pools of
-  1 and 2 workers, timed once the workers are up, and the trials' share of that ceiling.
+  same number of tasks of a fixed pure-Python loop (:func:`busy_loop`) on the local
+  executor with 1 and 2 workers, timed once the workers are up, and the trials' share of that ceiling.
   Two vCPUs of a shared VM are not two cores (a busy loop sped up 1.5 on one VM here,
   2.0 on another), so the ceiling says whether a missed target is the sweep's or the
   machine's.
@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import os
 import tempfile
-import time
 from dataclasses import replace
 
 from mt_robot.common.benchmark import add_runs, against_target, median, median_timing, timed
@@ -145,22 +144,16 @@ def sweep_wall(trials, jobs: int, out: str) -> float:
 
 
 def parallel_wall(jobs: int) -> float:
-    """Wall seconds for :data:`BENCH_TRIALS` :func:`busy_loop` tasks on a spawned pool of
-    ``jobs`` workers, timed from when every worker has answered once (a worker starts in
-    about a second, and the first one up would take all the warm-up tasks)."""
-    import multiprocessing
-    with multiprocessing.get_context("spawn").Pool(jobs) as pool:
-        while len(set(pool.map(pid_after_a_pause, range(jobs), chunksize=1))) < jobs:
-            pass
-        return timed(pool.map, busy_loop, [BUSY_LOOP_ITERATIONS] * BENCH_TRIALS,
-                     chunksize=1)[0].wall
-
-
-def pid_after_a_pause(_) -> int:
-    """The worker's process id, after a pause long enough for another worker that is up
-    to take the next task."""
-    time.sleep(0.05)
-    return os.getpid()
+    """Wall seconds for :data:`BENCH_TRIALS` :func:`busy_loop` tasks on the local executor
+    with ``jobs`` workers, the sweep's own, timed once every worker has answered (it hands
+    each worker one of the warm-up tasks, and a worker starts in about a second)."""
+    from mt_sim_bridge.experiment.executors import LocalExecutor
+    executor = LocalExecutor(jobs, task=busy_loop)
+    try:
+        list(executor.run([(0,)] * jobs))
+        return timed(list, executor.run([(BUSY_LOOP_ITERATIONS,)] * BENCH_TRIALS))[0].wall
+    finally:
+        executor.close()
 
 
 def busy_loop(iterations: int) -> int:
