@@ -235,8 +235,11 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None = 
     finally:
         if node is not None:
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        # Ctrl-C also makes rclpy's signal handler shut the context down, in its own
+        # thread: checking ok() and then shutting down raced it ("rcl_shutdown already
+        # called", a traceback and exit code 1 in a CI run); try_shutdown does both under
+        # the context's lock.
+        rclpy.try_shutdown()
         if spinner is not None:
             spinner.join(timeout=SPINNER_JOIN_TIMEOUT)
     return getattr(node, "exit_code", 0)
