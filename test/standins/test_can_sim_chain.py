@@ -58,6 +58,16 @@ class Chain:
         with self.plant.locked() as world:
             return world.time
 
+    def contact_samples(self, count: int, spacing: float) -> list:
+        """The feet's contacts at ``count`` world times ``spacing`` s apart, from now."""
+        start, samples = self.world_time(), []
+        for k in range(count):
+            wait_until(lambda k=k: self.world_time() >= start + k * spacing, 30,
+                       f"{start + k * spacing:.2f} s of world time")
+            with self.plant.locked() as world:
+                samples.append(world.contact_sample())
+        return samples
+
     def close(self):
         self.ros.close()
         self.emulator.stop()
@@ -126,7 +136,11 @@ def test_joint_states_follow_the_gait_through_can_and_the_simulator(chain, ros_n
     with chain.plant.locked() as world:
         walked = world.base_xy()[0] - chain.start_x
         assert walked > FORWARD_DISTANCE, f"the head walked {walked:.3f} m in {world.time:.2f} s"
-        contacts = world.contact_sample()
-    assert contacts.in_contact.sum() >= 2 and contacts.normal_force.sum() > 5.0
+    # on its feet: the median over a gait period of the feet in contact and of their load
+    # (at a single instant the feet carried under 5 N in 2.3 % of the steps of a servo
+    # walk of this robot, mid-step: a CI run caught one, 3.7 N on two feet)
+    contacts = chain.contact_samples(10, GAIT.period / 10)
+    assert np.median([c.in_contact.sum() for c in contacts]) >= 2
+    assert np.median([c.normal_force.sum() for c in contacts]) > 5.0
     efforts = np.array([s.effort for _, s in states[-100:]])
     assert np.max(np.abs(efforts)) > 0.05
