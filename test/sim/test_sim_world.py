@@ -260,3 +260,35 @@ def test_a_state_reading_holds_the_separate_samples_values_bit_for_bit():
         world.command(*wave(robot, world.time))   # position control's torques from now on
         assert np.array(world.state_reading().effort[:n]).tobytes() == \
             world.joint_sample().effort.tobytes() != np.array(reading.effort[:n]).tobytes()
+
+
+@pytest.mark.parametrize("mode", ["position", "servo"])
+def test_reading_the_state_between_steps_leaves_the_trajectory_bit_for_bit(mode):
+    """A state reading hands its knee spring torques to the next step, which then does not
+    read the knees itself: the same torques, so the same trajectory as a world never read
+    between its steps (several steps per call, and a command between reading and step)."""
+    from mt_sim_bridge.sim.servo import ServoLaw
+    robot = load_robot(3)
+    n = len(robot.joints)
+    terrain = Terrain.generate(SMALL_RUGOSE)
+    finals = []
+    for read in (False, True):
+        with World(robot, terrain) as world:
+            for k in range(120):
+                if read and k % 2:
+                    world.state_reading()   # then a command
+                positions, velocities = wave(robot, world.time)
+                if mode == "position":
+                    world.command(positions, velocities)
+                else:
+                    world.servo(ServoLaw(np.full(n, 8.0), np.full(n, 0.2),
+                                         np.array(positions), np.array(velocities),
+                                         np.zeros(n)))
+                if read and not k % 2:
+                    world.state_reading()
+                world.step(1 + k % 3)
+            base = world.base_state()
+            finals.append(np.concatenate([base.position, base.orientation,
+                                          world.knee_sample().position]))
+    assert finals[0].tobytes() == finals[1].tobytes()
+    assert np.any(finals[0][-6:] != 0.0)   # the knees moved: their torques mattered
