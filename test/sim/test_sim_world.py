@@ -222,23 +222,29 @@ def test_a_robot_off_the_blocks_lands_on_the_floor():
     assert np.linalg.norm(base.linear_velocity) < 0.01
 
 
+def command_wave(world, mode):
+    """Command ``wave`` now, in position control (``mode`` "position") or as the servo law
+    of every joint ("servo")."""
+    from mt_sim_bridge.sim.servo import ServoLaw
+    positions, velocities = wave(world.robot, world.time)
+    if mode == "position":
+        world.command(positions, velocities)
+        return
+    n = len(positions)
+    world.servo(ServoLaw(np.full(n, 8.0), np.full(n, 0.2), np.array(positions),
+                         np.array(velocities), np.zeros(n)))
+
+
 def test_a_state_reading_holds_the_separate_samples_values_bit_for_bit():
     """``World.state_reading`` (the state messages' one read) against joint_sample,
     knee_sample, contact_sample and base_state, in position and in servo mode, read anew
     after each step and change of mode."""
-    from mt_sim_bridge.sim.servo import ServoLaw
     robot = load_robot(3)
     n = len(robot.joints)
     with World(robot, Terrain.generate(SMALL_RUGOSE)) as world:
         for mode in ("position", "servo"):
             for _ in range(30):
-                positions, velocities = wave(robot, world.time)
-                if mode == "position":
-                    world.command(positions, velocities)
-                else:
-                    world.servo(ServoLaw(np.full(n, 8.0), np.full(n, 0.2),
-                                         np.array(positions), np.array(velocities),
-                                         np.zeros(n)))
+                command_wave(world, mode)
                 world.step(4)
                 reading = world.state_reading()
                 joints, knees = world.joint_sample(), world.knee_sample()
@@ -267,9 +273,7 @@ def test_reading_the_state_between_steps_leaves_the_trajectory_bit_for_bit(mode)
     """A state reading hands its knee spring torques to the next step, which then does not
     read the knees itself: the same torques, so the same trajectory as a world never read
     between its steps (several steps per call, and a command between reading and step)."""
-    from mt_sim_bridge.sim.servo import ServoLaw
     robot = load_robot(3)
-    n = len(robot.joints)
     terrain = Terrain.generate(SMALL_RUGOSE)
     finals = []
     for read in (False, True):
@@ -277,13 +281,7 @@ def test_reading_the_state_between_steps_leaves_the_trajectory_bit_for_bit(mode)
             for k in range(120):
                 if read and k % 2:
                     world.state_reading()   # then a command
-                positions, velocities = wave(robot, world.time)
-                if mode == "position":
-                    world.command(positions, velocities)
-                else:
-                    world.servo(ServoLaw(np.full(n, 8.0), np.full(n, 0.2),
-                                         np.array(positions), np.array(velocities),
-                                         np.zeros(n)))
+                command_wave(world, mode)
                 if read and not k % 2:
                     world.state_reading()
                 world.step(1 + k % 3)
