@@ -278,7 +278,7 @@ class World:
         self._reading: StateReading | None = None   # of the state since the last change
         # the knee springs' torques of the state now, when a state reading had them: the
         # next step applies them without reading the knees again (see :meth:`step`)
-        self._knee_torques: list[float] | None = None
+        self._knee_torques: tuple[float, ...] | None = None
         self.command(np.zeros(len(robot.joints)))
 
     # -- control --------------------------------------------------------------------------
@@ -433,7 +433,7 @@ class World:
         # the torques the next step applies (the same float operations as it does): a state
         # publication then costs one pybullet read fewer, a fifth of its reads' time (2 to
         # 3 ms of an N = 3 experiment trial's 540, right after physics steps)
-        self._knee_torques = list(knees)
+        self._knee_torques = knees
         effort = (torque[:n] if self._servo is None else tuple(self._servo_torque.tolist())) \
             + knees
         base_position, base_orientation = p.getBasePositionAndOrientation(
