@@ -16,7 +16,8 @@ arrival) it measures, with medians over ``--runs``:
   trials per minute with the machine's cores, and the speed-up of 2 jobs over 1.
   Target: >= 1.7. Beside it, what this machine gives two processes at that moment: the
   same number of tasks of a fixed pure-Python loop (:func:`busy_loop`) on the local
-  executor with 1 and 2 workers, timed once the workers are up, and the trials' share of that ceiling.
+  executor with 1 and 2 workers, timed once the workers are up, and the trials' share of
+  that ceiling.
   Two vCPUs of a shared VM are not two cores (a busy loop sped up 1.5 on one VM here,
   2.0 on another), so the ceiling says whether a missed target is the sweep's or the
   machine's.
