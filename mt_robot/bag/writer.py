@@ -22,6 +22,13 @@ spends about 5 us of Python on each message (a record object, a seek back per re
 its length), a fifth of what an in-process experiment trial costs beyond its physics. The
 file is the one mcap's ``Writer`` writes (zstd chunks of ``chunk_size``, every index,
 statistics, summary offsets, summary CRC), byte for byte: ``test_bag_writer`` checks it.
+
+Messages come one at a time (:meth:`BagWriter.write`: the recorder, as they arrive) or as a
+batch of tables (:meth:`BagWriter.write_batch`: an experiment trial, whose frequent
+messages are laid out a few hundred at a time as the rows of a table per topic,
+:mod:`mt_robot.ros.wire`): the batch's records, indexes and counts are made a table at a
+time, and no bytes object is made per message before its record (0.52 against 0.61 us a
+message with warm caches, writing 4096 messages of 140 to 724 bytes in batches of 1024).
 """
 from __future__ import annotations
 
@@ -29,8 +36,10 @@ import struct
 import zlib
 from functools import lru_cache
 from pathlib import Path
-from typing import BinaryIO, Iterable
+from dataclasses import dataclass
+from typing import BinaryIO, Iterable, Sequence
 
+import numpy as np
 import zstandard
 from mcap.opcode import Opcode
 from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Metadata,
@@ -48,7 +57,33 @@ LIBRARY = "matter_transport mt_robot.bag"
 CHUNK_SIZE = 1024 * 1024
 # a Message record's opcode, length, channel id, sequence, log and publish time
 _MESSAGE_HEADER = struct.Struct("<BQHIQQ")
+_MESSAGE_HEADER_ROW = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel_id", "<u2"),
+                                ("sequence", "<u4"), ("log_time", "<u8"),
+                                ("publish_time", "<u8")])   # packed: the same 31 bytes
 _MESSAGE_FIELDS = 2 + 4 + 8 + 8
+
+
+@dataclass(frozen=True)
+class MessageRows:
+    """Messages of one channel whose serialized bytes are the rows of a table, all of one
+    length (a pre-laid-out frame, :mod:`mt_robot.ros.wire`; a single message is a table
+    of one row), each with its log and publish time (ns), sequence number and place in
+    the order of the batch it is written with (:meth:`BagWriter.write_batch`)."""
+
+    channel_id: int
+    rows: np.ndarray            # k x message size, uint8
+    log_times: np.ndarray       # k, int64
+    publish_times: np.ndarray   # k, int64
+    sequences: np.ndarray       # k, uint32
+    places: np.ndarray          # k, int: the batch's messages are 0, 1, ... in all
+
+    @classmethod
+    def single(cls, channel_id: int, data: bytes, log_time: int, publish_time: int,
+               sequence: int, place: int) -> "MessageRows":
+        """One message ``data``."""
+        return cls(channel_id, np.frombuffer(data, np.uint8).reshape(1, -1),
+                   np.array([log_time]), np.array([publish_time]), np.array([sequence]),
+                   np.array([place]))
 
 
 # A bag's channels offer a handful of distinct profiles, and a process writes many bags (an
@@ -116,6 +151,11 @@ class BagWriter:
         """Append ``(channel id, data, log time, publish time, sequence)`` messages in
         order, as :meth:`write` would one by one."""
         self._mcap.add_messages(messages)
+
+    def write_batch(self, tables: Sequence[MessageRows]) -> None:
+        """Append the messages of ``tables`` in the order of their ``places``, as
+        :meth:`write` would one by one."""
+        self._mcap.add_batch(tables)
 
     @property
     def counts(self) -> dict[int, int]:
@@ -258,6 +298,53 @@ class _McapFile:
             if len(chunk) > size:
                 self._finish_chunk()
 
+    def add_batch(self, tables: Sequence[MessageRows]) -> None:
+        """Append the messages of ``tables`` in the order of their places, which must
+        number them 0, 1, ... without gap or repeat; the chunks end where
+        :meth:`add_messages` ends them."""
+        places = np.concatenate([table.places for table in tables] or [np.zeros(0, int)])
+        count = len(places)
+        if count and (places.min() < 0 or (np.bincount(places, minlength=count) != 1).any()):
+            raise ValueError(f"the places of a batch of {count} messages must be 0 to "
+                             f"{count - 1}, each once")
+        records = np.empty(count, dtype=object)
+        sizes, channels, log_times = (np.empty(count, np.int64) for _ in range(3))
+        for table in tables:
+            records[table.places] = _records(table)
+            sizes[table.places] = _MESSAGE_HEADER.size + table.rows.shape[1]
+            channels[table.places] = table.channel_id
+            log_times[table.places] = table.log_times
+        start = 0
+        while start < count:
+            # up to the message after which the chunk exceeds its size, as add_messages
+            ends = len(self._chunk) + np.cumsum(sizes[start:])
+            stop = start + min(int(np.searchsorted(ends, self._chunk_size, "right")) + 1,
+                               count - start)
+            self._add_records(records[start:stop], channels[start:stop],
+                              log_times[start:stop], ends[:stop - start] - sizes[start:stop])
+            if len(self._chunk) > self._chunk_size:
+                self._finish_chunk()
+            start = stop
+
+    def _add_records(self, records: np.ndarray, channels: np.ndarray,
+                     log_times: np.ndarray, offsets: np.ndarray) -> None:
+        """Message records at their ``offsets`` in the chunk in progress, which they end."""
+        first, last = int(log_times.min()), int(log_times.max())
+        if self._chunk_messages == 0:
+            self._chunk_start, self._chunk_end = first, last
+        else:
+            self._chunk_start = min(self._chunk_start, first)
+            self._chunk_end = max(self._chunk_end, last)
+        self._chunk_messages += len(records)
+        ids, first_of = np.unique(channels, return_index=True)
+        for channel_id in ids[np.argsort(first_of)].tolist():   # in order of appearance
+            mine = channels == channel_id
+            self.channel_counts[channel_id] = self.channel_counts.get(channel_id, 0) \
+                + int(np.count_nonzero(mine))
+            self._index.setdefault(channel_id, []).extend(
+                np.column_stack((log_times[mine], offsets[mine])).ravel().tolist())
+        self._chunk += b"".join(records)
+
     def _finish_chunk(self) -> None:
         """Write the chunk in progress (if it holds a message) and its message indexes."""
         if self._chunk_messages == 0:
@@ -347,3 +434,18 @@ class _McapFile:
 
     def _flush_records(self) -> None:
         self._stream.write(self._records.end())
+
+
+def _records(table: MessageRows) -> list[bytes]:
+    """The Message records of ``table``, one bytes object each."""
+    header = np.empty(len(table.rows), _MESSAGE_HEADER_ROW)
+    header["opcode"] = Opcode.MESSAGE
+    header["length"] = _MESSAGE_FIELDS + table.rows.shape[1]
+    header["channel_id"] = table.channel_id
+    header["sequence"] = table.sequences
+    header["log_time"] = table.log_times
+    header["publish_time"] = table.publish_times
+    records = np.concatenate((header.view(np.uint8).reshape(len(header), -1), table.rows),
+                             axis=1)
+    data, size = records.tobytes(), records.shape[1]
+    return [data[k:k + size] for k in range(0, len(data), size)]

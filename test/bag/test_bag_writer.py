@@ -23,7 +23,7 @@ from mt_robot.bag import msgdefs
 from mt_robot.bag.qos import INFINITE, QosProfile, dump_profiles, load_profiles
 from mt_robot.bag.reader import BagError, BagReader
 from mt_robot.bag.topic import installed_topic
-from mt_robot.bag.writer import BagWriter
+from mt_robot.bag.writer import BagWriter, MessageRows
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 T = STORE.types
@@ -60,8 +60,9 @@ def header(sec: int, nanosec: int = 0, frame: str = ""):
 
 
 def joint_state(k: int):
+    """A JointState; every third one has a longer frame_id."""
     return T["sensor_msgs/msg/JointState"](
-        header=header(k, 5 * k, "base"), name=["leg_0_left", "leg_0_right"],
+        header=header(k, 5 * k, "base_link" if k % 3 == 0 else "base"), name=["leg_0_left", "leg_0_right"],
         position=np.array([1.0, k / 7]), velocity=np.array([]), effort=np.array([0.5, -k]))
 
 
@@ -81,29 +82,59 @@ def odometry(k: int):
             covariance=cov[::-1].copy()))
 
 
+class Batches:
+    """Writes messages one by one (:meth:`BagWriter.write`) or, ``batched``, keeps them
+    until :meth:`flush` and writes them as tables of rows (:meth:`BagWriter.write_batch`:
+    a table per channel and message size, so rows of different tables interleave)."""
+
+    def __init__(self, writer: BagWriter, batched: bool):
+        self.writer, self.batched, self.pending = writer, batched, []
+
+    def write(self, channel: int, data: bytes, log_time: int, publish_time: int | None = None,
+              sequence: int = 0) -> None:
+        if not self.batched:
+            self.writer.write(channel, data, log_time, publish_time, sequence)
+            return
+        self.pending.append((channel, data, log_time,
+                             log_time if publish_time is None else publish_time, sequence))
+
+    def flush(self) -> None:
+        groups = {}
+        for place, (channel, data, *numbers) in enumerate(self.pending):
+            groups.setdefault((channel, len(data)), []).append((data, *numbers, place))
+        self.writer.write_batch([
+            MessageRows(channel, np.array([list(row[0]) for row in rows], np.uint8),
+                        *(np.array([row[k] for row in rows]) for k in range(1, 5)))
+            for (channel, _), rows in groups.items()])
+        self.pending = []
+
+
 def write_sample_bag(directory, count: int = 20, flush_every: int | None = None,
-                     chunk_size: int = 1024 * 1024):
-    """A bag with JointState, Odometry and a latched String; returns the published
-    messages by topic (rosbags objects)."""
+                     chunk_size: int = 1024 * 1024, batched: bool = False):
+    """A bag with JointState, Odometry and a latched String, the JointStates of two sizes;
+    returns the published messages by topic (rosbags objects)."""
     published = {"/contacts/intended": [], "/odom": [], "/gait_parameters": []}
     with BagWriter(directory, chunk_size=chunk_size) as writer:
+        out = Batches(writer, batched)
         js = writer.add_topic(installed_topic("/contacts/intended",
                                               "sensor_msgs/msg/JointState"))
         od = writer.add_topic(installed_topic("/odom", "nav_msgs/msg/Odometry"))
         gp = writer.add_topic(installed_topic("/gait_parameters", "std_msgs/msg/String",
                                               LATCHED))
         text = T["std_msgs/msg/String"](data='{"period": 2.0}')
-        writer.write(gp, bytes(STORE.serialize_cdr(text, "std_msgs/msg/String")), 1)
+        out.write(gp, bytes(STORE.serialize_cdr(text, "std_msgs/msg/String")), 1)
         published["/gait_parameters"].append(text)
         for k in range(count):
             for channel, topic, msg, type_name in (
                     (js, "/contacts/intended", joint_state(k), "sensor_msgs/msg/JointState"),
                     (od, "/odom", odometry(k), "nav_msgs/msg/Odometry")):
-                writer.write(channel, bytes(STORE.serialize_cdr(msg, type_name)),
-                             10**9 + k * 10**7, 10**9 + k * 10**7 - 5, sequence=k)
+                out.write(channel, bytes(STORE.serialize_cdr(msg, type_name)),
+                          10**9 + k * 10**7, 10**9 + k * 10**7 - 5, sequence=k)
                 published[topic].append(msg)
             if flush_every and (k + 1) % flush_every == 0:
+                out.flush()
                 writer.flush()
+        out.flush()
     return published
 
 
@@ -328,14 +359,16 @@ def test_topic_selection():
         TopicSelection.from_parameters("", "[", False)
 
 
+@pytest.mark.parametrize("batched", [False, True], ids=["one by one", "batched"])
 @pytest.mark.parametrize("chunk_size, flush_every", [(1024 * 1024, None), (600, None),
                                                      (1, None), (4096, 7)])
-def test_the_file_is_the_one_mcaps_writer_writes(tmp_path, chunk_size, flush_every):
+def test_the_file_is_the_one_mcaps_writer_writes(tmp_path, chunk_size, flush_every, batched):
     """BagWriter lays out the data section itself: the same calls into mcap's Writer (with
     rosbag2's metadata record, as BagWriter.close adds it) give the same bytes, whatever
-    the chunk boundaries (inside the schemas and channels too, with chunk_size 1)."""
+    the chunk boundaries (inside the schemas and channels too, with chunk_size 1, and
+    inside a batch of tables) and whether the messages came one by one or in tables."""
     write_sample_bag(tmp_path / "ours", count=30, flush_every=flush_every,
-                     chunk_size=chunk_size)
+                     chunk_size=chunk_size, batched=batched)
     with BagReader(tmp_path / "ours") as reader:
         messages = list(reader.messages())
         topics = [reader.topics[channel_id] for channel_id in sorted(reader.topics)]
@@ -364,3 +397,17 @@ def test_the_file_is_the_one_mcaps_writer_writes(tmp_path, chunk_size, flush_eve
             bag_metadata.MCAP_KEY: bag_metadata.dump(meta), "ROS_DISTRO": meta["ros_distro"]})
         writer.finish()
     assert (tmp_path / "ours" / "ours_0.mcap").read_bytes() == theirs.read_bytes()
+
+
+@pytest.mark.parametrize("places", [[0, 2], [0, 0], [-1, 0], [1, 1]])
+def test_a_batch_whose_places_are_not_an_order_is_refused(tmp_path, places):
+    """The places of a batch's messages number them 0, 1, ...: a gap, a repeat or a
+    negative place is refused before anything is written."""
+    with BagWriter(tmp_path / "bag") as writer:
+        channel = writer.add_topic(installed_topic("/odom", "nav_msgs/msg/Odometry"))
+        rows = np.zeros((2, 8), np.uint8)
+        times = np.array([1, 2])
+        with pytest.raises(ValueError, match="places of a batch of 2 messages must be 0 to 1"):
+            writer.write_batch([MessageRows(channel, rows, times, times, times,
+                                            np.array(places))])
+        assert writer.message_count == 0
