@@ -147,11 +147,6 @@ class BagWriter:
                                   log_time if publish_time is None else publish_time,
                                   sequence),))
 
-    def write_messages(self, messages: Iterable[tuple[int, bytes, int, int, int]]) -> None:
-        """Append ``(channel id, data, log time, publish time, sequence)`` messages in
-        order, as :meth:`write` would one by one."""
-        self._mcap.add_messages(messages)
-
     def write_batch(self, tables: Sequence[MessageRows]) -> None:
         """Append the messages of ``tables`` in the order of their ``places``, as
         :meth:`write` would one by one."""

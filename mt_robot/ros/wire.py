@@ -72,10 +72,11 @@ class JointStateFrames:
             buffer[self._slices[field]] = data.tobytes()
         return bytes(buffer)
 
-    def pack_rows(self, stamps_ns: Sequence[int], *tables) -> list[bytes]:
+    def pack_rows(self, stamps_ns: Sequence[int], *tables) -> np.ndarray:
         """The messages :meth:`pack` gives for each stamp of ``stamps_ns`` and the row of
         each table (one per field of ``fields``, a row of values per stamp), byte for
-        byte, laid out at once (0.3 against 2 to 5 us a message)."""
+        byte, laid out at once (0.3 against 2 to 5 us a message) as the rows of a uint8
+        table (:func:`messages` splits it)."""
         if len(tables) != len(self.fields):
             raise ValueError(f"expected {len(self.fields)} tables ({', '.join(self.fields)}), "
                              f"got {len(tables)}")
@@ -86,7 +87,7 @@ class JointStateFrames:
                 raise ValueError(f"{field}: expected {len(rows)} rows of {len(self.names)} "
                                  f"values, got shape {data.shape}")
             _put_doubles(rows, self._slices[field].start, data)
-        return _messages(rows)
+        return rows
 
 
 class ClockFrame:
@@ -129,10 +130,10 @@ class OdometryFrame:
         return bytes(buffer)
 
     def pack_rows(self, stamps_ns: Sequence[int], positions, orientations, linear,
-                  angular) -> list[bytes]:
+                  angular) -> np.ndarray:
         """The messages :meth:`pack` gives for each stamp of ``stamps_ns`` and the row of
         each table (``positions`` k x 3, ``orientations`` k x 4, ``linear`` and ``angular``
-        k x 3), byte for byte, laid out at once."""
+        k x 3), byte for byte, laid out at once as the rows of a uint8 table."""
         rows = _stamped_rows(self._buffer, stamps_ns)
         tables = [np.asarray(table, dtype="<f8")
                   for table in (positions, orientations, linear, angular)]
@@ -141,7 +142,7 @@ class OdometryFrame:
                              f"got shapes {[table.shape for table in tables]}")
         _put_doubles(rows, self._pose, np.hstack(tables[:2]))
         _put_doubles(rows, self._twist, np.hstack(tables[2:]))
-        return _messages(rows)
+        return rows
 
 
 class JointStateView(NamedTuple):
@@ -268,8 +269,8 @@ def _put_doubles(rows: np.ndarray, offset: int, values: np.ndarray) -> None:
     rows[:, offset:offset + width] = data.view(np.uint8).reshape(len(rows), width)
 
 
-def _messages(rows: np.ndarray) -> list[bytes]:
-    """The rows of a table as one bytes object each."""
+def messages(rows: np.ndarray) -> list[bytes]:
+    """The rows of a table (``pack_rows``) as one bytes object each."""
     data, size = rows.tobytes(), rows.shape[1]
     return [data[k:k + size] for k in range(0, len(data), size)]
 

@@ -33,7 +33,7 @@ ROBOT_DESCRIPTION = f"/{analysis_run.ROBOT_DESCRIPTION}"
 
 class RunCollector:
     """Collects a trial's messages (topic name, serialized bytes, log time) as they are
-    written; :meth:`run_data` is the analysis's view of the bag.
+    written, a table of them at a time; :meth:`run_data` is the analysis's view of the bag.
 
     Messages are only kept while the trial runs and decoded at the end: collecting them as
     they came (the odometry and documents decoded one by one, with the code cold after
@@ -42,38 +42,44 @@ class RunCollector:
 
     def __init__(self, topics: dict[str, str]):
         self.topics = dict(topics)           # name -> type
-        self._messages: dict[str, list[tuple[bytes, int]]] = {name: [] for name in topics}
+        # name -> (rows: serialized messages of one length, their log times), in order
+        self._tables: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {
+            name: [] for name in topics}
 
     @property
     def count(self) -> int:
         """Messages collected."""
-        return sum(len(messages) for messages in self._messages.values())
+        return sum(len(rows) for tables in self._tables.values() for rows, _ in tables)
 
-    def add(self, name: str, data: bytes, log_time: int) -> None:
-        """Message ``data`` on topic ``name`` (one of :attr:`topics`) logged at
-        ``log_time``."""
-        self._messages[name].append((data, log_time))
+    def add(self, name: str, rows: np.ndarray, log_times: np.ndarray) -> None:
+        """Messages on topic ``name`` (one of :attr:`topics`): the rows of the uint8 table
+        ``rows``, logged at ``log_times`` (ns), after those added before."""
+        self._tables[name].append((rows, log_times))
+
+    def _messages(self, name: str) -> list[tuple[bytes, int]]:
+        """``(serialized bytes, log time)`` of each message of topic ``name``."""
+        return [(row.tobytes(), int(log_time)) for rows, log_times in self._tables.get(name, [])
+                for row, log_time in zip(rows, log_times)]
 
     def run_data(self, path: Path) -> RunData:
         """The RunData of the complete bag at ``path``, as ``load_run`` builds it."""
         run = RunData(Path(path), "/", True, None, self.count, topics=dict(self.topics))
         for name, kind in JOINT_TOPICS.items():
-            setattr(run, kind, _joint_series(self._messages.get(name, [])))
-        rows = sorted((odometry_pose(data) for data, _ in self._messages.get(ODOM, [])),
+            setattr(run, kind, _joint_series(self._tables.get(name, [])))
+        rows = sorted((odometry_pose(data) for data, _ in self._messages(ODOM)),
                       key=lambda row: row[0])
         if rows:
             data = np.array([row[1:] for row in rows], dtype=float)
             run.odom = OdomSeries(np.array([row[0] for row in rows], dtype=np.int64),
                                   data[:, 0], data[:, 1], data[:, 2])
         documents = {kind: [(log_time, json.loads(_text(data)))
-                            for data, log_time in self._messages.get(name, [])]
+                            for data, log_time in self._messages(name)]
                      for name, kind in DOCUMENT_TOPICS.items()}
         run.gait_parameters = sorted(documents["gait_parameters"], key=lambda r: r[0])
         for kind in ("sim_settings", "trial_summary"):   # the last one
             if documents[kind]:
                 setattr(run, kind, max(documents[kind], key=lambda row: row[0])[1])
-        urdf = [(log_time, _text(data))
-                for data, log_time in self._messages.get(ROBOT_DESCRIPTION, [])]
+        urdf = [(log_time, _text(data)) for data, log_time in self._messages(ROBOT_DESCRIPTION)]
         if urdf:
             run.robot_description = max(urdf, key=lambda row: row[0])[1]
         return run
@@ -94,26 +100,26 @@ def odometry_pose(data: bytes) -> tuple[int, float, float, float]:
     return sec * 1_000_000_000 + nanosec, x, y, yaw
 
 
-def _joint_series(messages: list[tuple[bytes, int]]) -> JointSeries | None:
-    """load_run's JointSeries of ``(serialized JointState, log time)`` messages of one frame
-    (same layout and length), NaN where a field is empty, sorted by stamp."""
-    if not messages:
+def _joint_series(tables: list[tuple[np.ndarray, np.ndarray]]) -> JointSeries | None:
+    """load_run's JointSeries of tables of serialized JointStates of one frame (same layout
+    and length) with their log times, NaN where a field is empty, sorted by stamp."""
+    if not tables:
         return None
-    first = JointStateReader().read(messages[0][0])
-    table = np.frombuffer(b"".join(data for data, _ in messages), np.uint8).reshape(
-        len(messages), -1)
-    base = np.frombuffer(messages[0][0], np.uint8).__array_interface__["data"][0]
+    table = np.concatenate([rows for rows, _ in tables])
+    log_times = np.concatenate([times for _, times in tables]).astype(np.int64)
+    message = table[0].tobytes()
+    first = JointStateReader().read(message)
+    base = np.frombuffer(message, np.uint8).__array_interface__["data"][0]
     stamps = _field(table, 4, "<i4", 1)[:, 0].astype(np.int64) * 1_000_000_000 \
         + _field(table, 8, "<u4", 1)[:, 0]
     width = len(first.names)
 
     def column(values: np.ndarray) -> np.ndarray:
         if not len(values):
-            return np.full((len(messages), width), np.nan)
+            return np.full((len(table), width), np.nan)
         return _field(table, values.__array_interface__["data"][0] - base, "<f8", width)
 
     order = np.argsort(stamps, kind="stable")
-    log_times = np.array([log_time for _, log_time in messages], dtype=np.int64)
     return JointSeries(stamps[order], first.names, column(first.position)[order],
                        column(first.effort)[order], log_times[order])
 

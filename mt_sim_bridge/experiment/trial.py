@@ -72,7 +72,7 @@ from mt_gait.gait import GaitParams, GaitRunner, GaitSample, check_gait_params
 from mt_robot.analysis.run import RunData
 from mt_robot.bag.qos import LATCHED, VOLATILE
 from mt_robot.bag.topic import installed_topic
-from mt_robot.bag.writer import BagWriter
+from mt_robot.bag.writer import BagWriter, MessageRows
 from mt_robot.contract.description import RobotDescription, load_robot
 from mt_robot.contract.paramfile import ConfigError, node_parameters
 from mt_robot.contract.paths import config_file
@@ -258,19 +258,19 @@ class TrialBag:
     """The bag of one trial: a channel per topic of :data:`TOPICS` and a sequence number per
     publisher, as the recorder writes them; every message also goes to :attr:`collector`.
 
-    Messages wait in a list and go to the writer and the collector about :data:`BATCH` at
-    a time (:meth:`write_batch`, and at :meth:`close`): one by one, each cost the trial a
-    few calls with their code cold after a physics step (the writer alone 7 us a message,
-    a tenth of an N = 3 trial's cost beyond physics, with mcap's Writer). Messages
-    written :meth:`later` get their bytes then, laid out with the others of their topics
-    in the batch at once by the source that holds their values (:meth:`lay_out`); their
-    sequence numbers are counted then too: queueing a tick's or a state publication's
-    messages one by one, each with its number, took an N = 3 trial's loop 1.1 to 1.7 ms
-    with warm caches, one entry for them 0.3 ms (counting at write time adds 0.3 ms
-    there, out of the loop).
+    Messages wait and go to the writer and the collector about :data:`BATCH` at a time
+    (:meth:`write_batch`, and at :meth:`close`) as tables of rows
+    (:class:`~mt_robot.bag.writer.MessageRows`), each message keeping its place in the
+    order of publication. The frequent ones are laid out together by the source that holds
+    their values (:meth:`lay_out`), so a topic's messages come either all from a source or
+    all by :meth:`write`. One at a time, each message cost the trial a few calls with their
+    code cold after a physics step (the writer alone 7 us a message with mcap's Writer);
+    handing the writer, the sequence numbers and the collector a table at a time instead
+    of a message at a time took 3 ms off an N = 3 trial of 3433 messages (its cost beyond
+    raw stepping 34.3 -> 31.4 ms, medians of three A/B runs of 15 pairs).
     """
 
-    BATCH = 512
+    BATCH = 1024   # messages
 
     def __init__(self, directory: Path, topics: dict = TOPICS):
         self.directory = Path(directory)
@@ -283,47 +283,58 @@ class TrialBag:
             self._channels[name] = self.writer.add_topic(topic)
         self._sequence = {(name, node): 0 for name, spec in topics.items() for node in spec[1]}
         self._first_publisher = {name: spec[1][0] for name, spec in topics.items()}
-        # (topic names, data or None: laid out, sim time, publisher or None: the first)
-        self._pending: list[tuple[tuple[str, ...], bytes | None, int, str | None]] = []
+        self._count = 0   # messages waiting
+        self._written: list[tuple[int, str, bytes, int, str | None]] = []   # by write()
         self._sources: list = []
+        self._laid_out: set[str] = set()
 
     def write(self, name: str, data: bytes, time_ns: int, publisher: str | None = None) -> None:
         """Message ``data`` on topic ``name`` published at sim time ``time_ns`` by
         ``publisher`` (default: the topic's first publisher)."""
-        self._pending.append(((name,), data, time_ns, publisher))
+        if name in self._laid_out:
+            raise ValueError(f"{name}: its messages come from a source of lay_out")
+        self._written.append((self._count, name, data, time_ns, publisher))
+        self._count += 1
 
-    def later(self, names: tuple[str, ...], time_ns: int) -> None:
-        """A message on each topic of ``names``, in that order, published at sim time
-        ``time_ns`` by the topic's first publisher, whose values went to a source of
-        :meth:`lay_out`: it gives the bytes when the bag writes them."""
-        self._pending.append((names, None, time_ns, None))
+    def reserve(self, count: int) -> int:
+        """Places for ``count`` messages published now by a source of :meth:`lay_out`, in
+        its topics' order; returns the first."""
+        self._count += count
+        return self._count - count
 
     def write_batch(self) -> None:
         """Write the waiting messages if they are :data:`BATCH` or more (call it where every
-        message written :meth:`later` has its values with its source)."""
-        if len(self._pending) >= self.BATCH:
+        source of :meth:`lay_out` has the values of the places it reserved)."""
+        if self._count >= self.BATCH:
             self._write_pending()
 
     def lay_out(self, source):
-        """Register and return ``source``: its ``take()`` returns, by topic, the messages
-        written :meth:`later` since its last call, in order."""
+        """Register and return ``source``: its ``topics`` are published through
+        :meth:`reserve`, and its ``take()`` returns, by topic, the places, stamps (ns) and
+        table of rows of the messages since its last call."""
         self._sources.append(source)
+        self._laid_out.update(source.topics)
         return source
 
     def _write_pending(self) -> None:
-        laid_out = {name: iter(messages) for source in self._sources
-                    for name, messages in source.take().items()}
-        messages, channels, add = [], self._channels, self.collector.add
-        sequences, first_publisher = self._sequence, self._first_publisher
-        for names, data, time_ns, publisher in self._pending:
-            for name in names:
-                key = (name, publisher or first_publisher[name])
-                sequences[key] = sequence = sequences[key] + 1
-                message = next(laid_out[name]) if data is None else data
-                messages.append((channels[name], message, time_ns, time_ns, sequence))
-                add(name, message, time_ns)
-        self.writer.write_messages(messages)
-        self._pending = []
+        tables = []
+        for source in self._sources:
+            for name, (places, stamps, rows) in source.take().items():
+                key = (name, self._first_publisher[name])
+                first = self._sequence[key] + 1
+                self._sequence[key] += len(places)
+                tables.append((name, MessageRows(self._channels[name], rows, stamps, stamps,
+                                                 np.arange(first, first + len(places)),
+                                                 places)))
+        for place, name, data, time_ns, publisher in self._written:
+            key = (name, publisher or self._first_publisher[name])
+            self._sequence[key] += 1
+            tables.append((name, MessageRows.single(self._channels[name], data, time_ns,
+                                                    time_ns, self._sequence[key], place)))
+        self.writer.write_batch([table for _, table in tables])
+        for name, table in tables:
+            self.collector.add(name, table.rows, table.log_times)
+        self._written, self._count = [], 0
 
     def close(self) -> None:
         self._write_pending()
@@ -412,7 +423,7 @@ class _Gait:
         self._ticks.add(now_ns, sample)
         return sample
 
-    def _pack(self, stamps: list[int], samples: list[GaitSample]) -> tuple[list, list]:
+    def _pack(self, stamps: list[int], samples: list[GaitSample]) -> tuple[np.ndarray, ...]:
         """The joint commands and intended contacts of the ticks at ``stamps``."""
         return (self.commands.pack_rows(stamps, [s.positions for s in samples],
                                         [s.velocities for s in samples]),
@@ -435,10 +446,12 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
         bag.write("/sim_settings", string_message(
             settings_document(config, session.terrain, robot)), 0)
         watch = _Watch(trial, session)
-        states = _LaidOut(bag, STATE_TOPICS, frames.pack_samples)
+        # with feedback on, gait_node takes the state messages one by one
+        states = _LaidOut(bag, STATE_TOPICS, frames.pack_samples) if gait.feedback is None \
+            else None
 
         def publish_state() -> None:
-            if gait.feedback is None:
+            if states is not None:
                 states.add(session.time_ns, session.world.state_reading())
                 return
             for name, data in zip(STATE_TOPICS,   # gait_node's feedback takes one of them
@@ -485,29 +498,33 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
 
 class _LaidOut:
     """Messages of ``topics`` whose values are kept until the bag writes them, then laid out
-    together by ``pack(stamps, values)`` (one list of messages per topic): packing a tick's
+    together by ``pack(stamps, values)`` (a table of rows per topic): packing a tick's
     two messages at once cost 4 to 9 us, a state publication's 10 us (6 ms of an N = 3
     trial, more with the code cold after physics steps)."""
 
     def __init__(self, bag: TrialBag, topics: tuple[str, ...], pack):
         self.bag, self.topics, self.pack = bag, topics, pack
+        self._places: list[int] = []
         self._stamps: list[int] = []
         self._values: list = []
         bag.lay_out(self)
 
     def add(self, stamp_ns: int, value) -> None:
         """The messages of ``value``, published at ``stamp_ns``."""
+        self._places.append(self.bag.reserve(len(self.topics)))
         self._stamps.append(stamp_ns)
         self._values.append(value)
-        self.bag.later(self.topics, stamp_ns)
 
-    def take(self) -> dict[str, list[bytes]]:
-        """The messages added since the last call, by topic."""
+    def take(self) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The places, stamps and rows of the messages added since the last call, by
+        topic."""
         if not self._stamps:
             return {}
-        messages = self.pack(self._stamps, self._values)
-        self._stamps, self._values = [], []
-        return dict(zip(self.topics, messages))
+        tables = self.pack(self._stamps, self._values)
+        places, stamps = np.array(self._places), np.array(self._stamps, dtype=np.int64)
+        self._places, self._stamps, self._values = [], [], []
+        return {name: (places + k, stamps, rows)
+                for k, (name, rows) in enumerate(zip(self.topics, tables))}
 
 
 def summary_document(summary: TrialSummary) -> str:

@@ -53,10 +53,11 @@ class StateFrames:
         return joint_states, measured, odom
 
     def pack_samples(self, stamps_ns: Sequence[int], readings: Sequence[StateReading]
-                     ) -> tuple[list[bytes], list[bytes], list[bytes]]:
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The :meth:`state_messages` of each of ``readings`` (``World.state_reading``)
-        stamped with ``stamps_ns`` (the same bytes), laid out at once: ``joint_states``,
-        ``contacts/measured`` and ``odom`` messages."""
+        stamped with ``stamps_ns`` (the same bytes), laid out at once: tables of
+        ``joint_states``, ``contacts/measured`` and ``odom`` messages, a row each
+        (:meth:`mt_robot.ros.wire.JointStateFrames.pack_rows`)."""
         columns = [np.array(column) for column in zip(*readings)]
         position, velocity, effort, in_contact, normal_force = columns[:5]
         joint_states = self.joints.pack_rows(stamps_ns, position, velocity, effort)

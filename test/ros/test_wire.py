@@ -9,7 +9,8 @@ from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from mt_robot.ros.wire import ClockFrame, JointStateFrames, JointStateReader, OdometryFrame
+from mt_robot.ros.wire import (ClockFrame, JointStateFrames, JointStateReader, OdometryFrame,
+                               messages)
 from mt_robot.contract.description import load_robot
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
@@ -75,20 +76,20 @@ def test_bad_uses_are_refused():
 @pytest.mark.parametrize("fields", [("position", "velocity"), ("position",),
                                     ("position", "velocity", "effort")])
 def test_rows_are_the_messages_pack_gives(fields):
-    """pack_rows lays out many messages at once: each row is pack's message, byte for
-    byte (bool contacts too, as the gait's intended contacts are packed)."""
+    """pack_rows lays out many messages at once: each row of its table is pack's message,
+    byte for byte (bool contacts too, as the gait's intended contacts are packed)."""
     names = load_robot(3).joint_names
     frames = JointStateFrames(names, fields)
     rng = np.random.default_rng(len(fields))
     stamps = [0, 1, 5 * 10**9 + 7, 1_797_143_946_211_997_702, 2**31 * 10**9 - 1]
     tables = [rng.normal(size=(len(stamps), len(names))) for _ in fields]
     tables[-1] = tables[-1] > 0
-    assert frames.pack_rows(stamps, *tables) == \
+    assert messages(frames.pack_rows(stamps, *tables)) == \
         [frames.pack(stamp, *rows) for stamp, *rows in zip(stamps, *tables)]
-    assert frames.pack_rows([], *(table[:0] for table in tables)) == []
+    assert messages(frames.pack_rows([], *(table[:0] for table in tables))) == []
     odometry = OdometryFrame("odom", "base_link")
     poses = [rng.normal(size=(len(stamps), n)) for n in (3, 4, 3, 3)]
-    assert odometry.pack_rows(stamps, *poses) == \
+    assert messages(odometry.pack_rows(stamps, *poses)) == \
         [odometry.pack(stamp, *rows) for stamp, *rows in zip(stamps, *poses)]
 
 
