@@ -9,6 +9,7 @@ it back from there when ``metadata.yaml`` is missing). Times are nanoseconds of 
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -79,8 +80,67 @@ def bag_metadata(file_name: str, topics: list[TopicCount], start_ns: int, end_ns
 
 
 def dump(metadata: dict[str, Any]) -> str:
-    """YAML text of the mapping (block style, rosbag2's key order)."""
-    return yaml.dump(metadata, Dumper=_DUMPER, default_flow_style=False, sort_keys=False)
+    """YAML text of the mapping (block style, rosbag2's key order): PyYAML's, emitted here
+    (:func:`_block_lines`) when every key and string is a plain word, as in the stack's
+    bags, else by PyYAML. An experiment trial's metadata takes 0.2 ms here against 1 ms
+    with libyaml's dumper, whose representer is Python (written twice per bag: 2 ms of
+    an N = 3 trial's cost beyond its physics)."""
+    try:
+        return "".join(_block_lines(metadata, ""))
+    except _NotPlain:
+        return yaml.dump(metadata, Dumper=_DUMPER, default_flow_style=False, sort_keys=False)
+
+
+class _NotPlain(Exception):
+    """A value :func:`_block_lines` leaves to PyYAML."""
+
+
+# A word PyYAML writes unquoted and reads back as a string: letters, digits and _/.- from a
+# letter, '_' or '/' on (or '.' and a letter: not a float), and none of YAML 1.1's
+# booleans and nulls (PyYAML resolves those whatever their case pattern; any case here).
+_PLAIN_WORD = re.compile(r"(?:[A-Za-z_/]|\.[A-Za-z])[A-Za-z0-9_/.-]*")
+_RESERVED = {"yes", "no", "true", "false", "on", "off", "null", "y", "n", ".inf", ".nan"}
+
+
+def _scalar(value: Any) -> str:
+    """The text of a scalar as PyYAML's safe dumper writes it."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, str):
+        if value == "":
+            return "''"
+        if _PLAIN_WORD.fullmatch(value) and value.lower() not in _RESERVED:
+            return value
+    if value == {} or value == []:
+        return "{}" if isinstance(value, dict) else "[]"
+    raise _NotPlain(value)
+
+
+def _block_lines(mapping: dict, indent: str):
+    """The lines of ``mapping`` in PyYAML's block style at ``indent``: a nested mapping two
+    spaces further in, a sequence in a mapping at the mapping's indentation."""
+    for key, value in mapping.items():
+        if not isinstance(key, str):
+            raise _NotPlain(key)
+        key = _scalar(key)
+        if isinstance(value, dict) and value:
+            yield f"{indent}{key}:\n"
+            yield from _block_lines(value, indent + "  ")
+        elif isinstance(value, list) and value:
+            yield f"{indent}{key}:\n"
+            for item in value:
+                if isinstance(item, dict) and item:
+                    lines = _block_lines(item, indent + "  ")
+                    yield f"{indent}- {next(lines)[len(indent) + 2:]}"
+                    yield from lines
+                else:
+                    yield f"{indent}- {_scalar(item)}\n"
+        else:
+            yield f"{indent}{key}: {_scalar(value)}\n"
 
 
 def write_metadata_yaml(directory: Path, metadata: dict[str, Any]) -> Path:
