@@ -66,12 +66,8 @@ class RunCollector:
         run = RunData(Path(path), "/", True, None, self.count, topics=dict(self.topics))
         for name, kind in JOINT_TOPICS.items():
             setattr(run, kind, _joint_series(self._tables.get(name, [])))
-        rows = sorted((odometry_pose(data) for data, _ in self._messages(ODOM)),
-                      key=lambda row: row[0])
-        if rows:
-            data = np.array([row[1:] for row in rows], dtype=float)
-            run.odom = OdomSeries(np.array([row[0] for row in rows], dtype=np.int64),
-                                  data[:, 0], data[:, 1], data[:, 2])
+        if self._tables.get(ODOM):
+            run.odom = _odometry(self._tables[ODOM])
         documents = {kind: [(log_time, json.loads(_text(data)))
                             for data, log_time in self._messages(name)]
                      for name, kind in DOCUMENT_TOPICS.items()}
@@ -85,19 +81,35 @@ class RunCollector:
         return run
 
 
-def odometry_pose(data: bytes) -> tuple[int, float, float, float]:
-    """``(stamp ns, x, y, yaw)`` of a serialized little-endian nav_msgs/Odometry, yaw from
-    the orientation as ``load_run`` computes it."""
-    sec, nanosec = struct.unpack_from("<iI", data, len(ENCAPSULATION))
-    offset = len(ENCAPSULATION) + 8
+def _odometry(tables: list[tuple[np.ndarray, np.ndarray]]) -> OdomSeries:
+    """load_run's OdomSeries of tables of serialized little-endian nav_msgs/Odometry of one
+    frame (the same frame ids, so the same layout), sorted by stamp; the fields are read a
+    table at a time (0.5 against 1.1 ms message by message for an N = 3 trial's 540), the
+    yaw value by value as ``load_run`` computes it (numpy's vectorised arctan2 may differ
+    in the last bit)."""
+    table = np.concatenate([rows for rows, _ in tables])
+    stamps = _stamps(table)
+    order = np.argsort(stamps, kind="stable")
+    pose = _field(table, _pose_offset(table[0].tobytes()), "<f8", 7)[order]
+    yaw = [float(np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
+           for qx, qy, qz, qw in pose[:, 3:].tolist()]
+    return OdomSeries(stamps[order], pose[:, 0], pose[:, 1], np.array(yaw))
+
+
+def _pose_offset(data: bytes) -> int:
+    """The offset of pose.pose in a serialized little-endian nav_msgs/Odometry ``data``."""
+    offset = len(ENCAPSULATION) + 8   # header.stamp
     for _ in range(2):   # header.frame_id, child_frame_id
         (size,) = struct.unpack_from("<I", data, offset)
         offset += 4 + size
         offset += -(offset - len(ENCAPSULATION)) % 4
-    offset += -(offset - len(ENCAPSULATION)) % 8
-    x, y, _, qx, qy, qz, qw = struct.unpack_from("<7d", data, offset)
-    yaw = float(np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
-    return sec * 1_000_000_000 + nanosec, x, y, yaw
+    return offset + -(offset - len(ENCAPSULATION)) % 8
+
+
+def _stamps(table: np.ndarray) -> np.ndarray:
+    """header.stamp of every row (a serialized message with a header) of ``table``, ns."""
+    return _field(table, 4, "<i4", 1)[:, 0].astype(np.int64) * 1_000_000_000 \
+        + _field(table, 8, "<u4", 1)[:, 0]
 
 
 def _joint_series(tables: list[tuple[np.ndarray, np.ndarray]]) -> JointSeries | None:
@@ -110,8 +122,7 @@ def _joint_series(tables: list[tuple[np.ndarray, np.ndarray]]) -> JointSeries | 
     message = table[0].tobytes()
     first = JointStateReader().read(message)
     base = np.frombuffer(message, np.uint8).__array_interface__["data"][0]
-    stamps = _field(table, 4, "<i4", 1)[:, 0].astype(np.int64) * 1_000_000_000 \
-        + _field(table, 8, "<u4", 1)[:, 0]
+    stamps = _stamps(table)
     width = len(first.names)
 
     def column(values: np.ndarray) -> np.ndarray:
