@@ -235,14 +235,24 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None = 
     finally:
         if node is not None:
             node.destroy_node()
-        # Ctrl-C also makes rclpy's signal handler shut the context down, in its own
-        # thread: checking ok() and then shutting down raced it ("rcl_shutdown already
-        # called", a traceback and exit code 1 in a CI run); try_shutdown does both under
-        # the context's lock.
-        rclpy.try_shutdown()
+        _shutdown()
         if spinner is not None:
             spinner.join(timeout=SPINNER_JOIN_TIMEOUT)
     return getattr(node, "exit_code", 0)
+
+
+def _shutdown() -> None:
+    """Shut rclpy down if it is not already. Ctrl-C also makes rclpy's signal handler shut
+    the context down, in its own thread and without the context's Python lock, so it can
+    come between try_shutdown's ok() and its shutdown ("rcl_shutdown already called": a
+    traceback and exit code 1 in two clean-clone CI runs, after plain ok() and shutdown
+    and again with try_shutdown): an error with the context down means the handler won."""
+    from rclpy._rclpy_pybind11 import RCLError
+    try:
+        rclpy.try_shutdown()
+    except RCLError:
+        if rclpy.ok():
+            raise
 
 
 def _spin_until_shutdown(executor: SingleThreadedExecutor) -> None:

@@ -282,3 +282,33 @@ def test_a_signal_ends_the_main_loop_and_the_node_cleanly(signal_name):
     with start_looping_node() as process:
         assert process.stop(getattr(signal, signal_name), timeout=20) == 0, process.output()
         assert "Traceback" not in process.output(), process.output()
+
+
+RACED_SHUTDOWN_NODE = """
+import sys
+import rclpy
+from rclpy.node import Node
+from mt_robot.ros.node_support import run_node
+
+try_shutdown = rclpy.try_shutdown
+
+def lost_race():
+    # rclpy's signal handler thread shuts the context down between try_shutdown's ok()
+    # and its shutdown, as it did in CI: the second rcl_shutdown raises
+    context = rclpy.get_default_context()
+    context._Context__context.shutdown()
+    context._Context__context.shutdown()
+
+rclpy.try_shutdown = lost_race
+sys.exit(run_node("raced", lambda: Node("raced"), main_loop=lambda node: None))
+"""
+
+
+def test_a_shutdown_that_rclpys_signal_handler_won_is_a_clean_stop():
+    """Ctrl-C: rclpy's signal handler may shut the context down between run_node's check
+    and its own shutdown (a CI run got 'rcl_shutdown already called', a traceback and exit
+    code 1); that is still exit code 0 and no traceback."""
+    import sys
+    process = NodeProcess(sys.executable, "-c", RACED_SHUTDOWN_NODE)
+    assert process.wait(timeout=30) == 0, process.output()
+    assert "Traceback" not in process.output(), process.output()
