@@ -76,7 +76,7 @@ class JointStateFrames:
         """The messages :meth:`pack` gives for each stamp of ``stamps_ns`` and the row of
         each table (one per field of ``fields``, a row of values per stamp), byte for
         byte, laid out at once (0.3 against 2 to 5 us a message) as the rows of a uint8
-        table (:func:`messages` splits it)."""
+        table."""
         if len(tables) != len(self.fields):
             raise ValueError(f"expected {len(self.fields)} tables ({', '.join(self.fields)}), "
                              f"got {len(tables)}")
@@ -267,12 +267,6 @@ def _put_doubles(rows: np.ndarray, offset: int, values: np.ndarray) -> None:
     data = np.ascontiguousarray(values, dtype="<f8")
     width = 8 * data.shape[1]
     rows[:, offset:offset + width] = data.view(np.uint8).reshape(len(rows), width)
-
-
-def messages(rows: np.ndarray) -> list[bytes]:
-    """The rows of a table (``pack_rows``) as one bytes object each."""
-    data, size = rows.tobytes(), rows.shape[1]
-    return [data[k:k + size] for k in range(0, len(data), size)]
 
 
 def _align(body: bytearray, size: int) -> None:

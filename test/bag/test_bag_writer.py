@@ -62,7 +62,8 @@ def header(sec: int, nanosec: int = 0, frame: str = ""):
 def joint_state(k: int):
     """A JointState; every third one has a longer frame_id."""
     return T["sensor_msgs/msg/JointState"](
-        header=header(k, 5 * k, "base_link" if k % 3 == 0 else "base"), name=["leg_0_left", "leg_0_right"],
+        header=header(k, 5 * k, "base_link" if k % 3 == 0 else "base"),
+        name=["leg_0_left", "leg_0_right"],
         position=np.array([1.0, k / 7]), velocity=np.array([]), effort=np.array([0.5, -k]))
 
 

@@ -9,8 +9,7 @@ from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from mt_robot.ros.wire import (ClockFrame, JointStateFrames, JointStateReader, OdometryFrame,
-                               messages)
+from mt_robot.ros.wire import ClockFrame, JointStateFrames, JointStateReader, OdometryFrame
 from mt_robot.contract.description import load_robot
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
@@ -219,3 +218,8 @@ def test_the_reader_refuses_malformed_messages_with_the_reason():
     bad_utf8[28] = 0xff   # the "a"
     with pytest.raises(ValueError, match="UTF-8"):
         JointStateReader().read(bytes(bad_utf8))
+
+
+def messages(table) -> list[bytes]:
+    """The rows of a table of messages (pack_rows), one bytes object each."""
+    return [row.tobytes() for row in table]

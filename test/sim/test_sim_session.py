@@ -6,7 +6,6 @@ import pytest
 
 from mt_gait.gait import Gait, GaitParams
 from mt_robot.contract.description import load_robot
-from mt_robot.ros.wire import messages
 from mt_sim_bridge.sim.commands import JointTargets
 from mt_sim_bridge.sim.config import config_from_values, defaults
 from mt_sim_bridge.sim.session import SimSession
@@ -89,6 +88,6 @@ def test_state_messages_laid_out_at_once_are_the_published_ones():
             samples.append(sim.world.state_reading())
             published.append(frames.state_messages(sim.world, sim.time_ns))
     assert stamps == [round(k * 4 / 240 * 1e9) for k in range(1, 13)]   # 60 Hz of 240 Hz
-    assert tuple(map(messages, frames.pack_samples(stamps, samples))) == \
-        tuple(map(list, zip(*published)))
+    assert [[row.tobytes() for row in table] for table in frames.pack_samples(stamps, samples)] \
+        == list(map(list, zip(*published)))
     sim.close()
