@@ -34,9 +34,9 @@ from __future__ import annotations
 
 import struct
 import zlib
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from dataclasses import dataclass
 from typing import BinaryIO, Iterable, Sequence
 
 import numpy as np

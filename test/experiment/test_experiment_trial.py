@@ -18,7 +18,8 @@ from mt_robot.bag.reader import BagReader
 from mt_robot.tools.cli import build_parser
 from mt_robot.contract.paths import config_file
 from mt_sim_bridge.experiment.measure import run_job, trial_fields
-from mt_sim_bridge.experiment.trial import TOPICS, TrialSpec, build_stack, simulate
+from mt_sim_bridge.experiment.trial import (TOPICS, TrialBag, TrialSpec, build_stack,
+                                               simulate)
 from test_support.processes import NodeProcess
 
 N, RUGOSITY, SEED, PERIODS = 3, 0.17, 5, 2
@@ -116,3 +117,24 @@ def test_the_collected_run_is_what_load_run_reads_from_the_bag(tmp_path):
     period = stack.gait.period
     assert trial_fields(trial, result, analyze(collected, options), period, 0.1) == \
         trial_fields(trial, result, analyze(from_bag, options), period, 0.1)
+
+
+class OdomSource:
+    """A source of laid-out /odom messages that never holds any."""
+
+    topics = ("/odom",)
+
+    def take(self) -> dict:
+        return {}
+
+
+def test_a_topic_a_source_lays_out_is_not_also_written_one_by_one(tmp_path):
+    """A topic's messages come all from a source of lay_out or all by write(): its
+    sequence numbers are counted a table at a time, so a mix would number them wrong."""
+    bag = TrialBag(tmp_path / "bag")
+    bag.lay_out(OdomSource())
+    with pytest.raises(ValueError, match="/odom: its messages come from a source of lay_out"):
+        bag.write("/odom", b"\x00\x01\x00\x00", 0)
+    bag.write("/sim_settings", b"\x00\x01\x00\x00\x01\x00\x00\x00\x00\x00\x00\x00", 0)
+    bag.close()
+    assert bag.writer.message_count == 1
