@@ -96,8 +96,9 @@ class _NotPlain(Exception):
 
 
 # A word PyYAML writes unquoted and reads back as a string: letters, digits and _/.- from a
-# letter, '_' or '/' on (or '.' and a letter: not a float), and none of YAML 1.1's
-# booleans and nulls (PyYAML resolves those whatever their case pattern; any case here).
+# letter, '_' or '/' on (or '.' and a letter: not a float), and none of YAML 1.1's booleans,
+# nulls and special floats in any case (PyYAML quotes some case patterns of them; leaving
+# every case to it only sends a few more words there).
 _PLAIN_WORD = re.compile(r"(?:[A-Za-z_/]|\.[A-Za-z])[A-Za-z0-9_/.-]*")
 _RESERVED = {"yes", "no", "true", "false", "on", "off", "null", "y", "n", ".inf", ".nan"}
 
