@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import json
 import struct
+from array import array
 from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
@@ -82,7 +83,7 @@ from mt_sim_bridge.sim.config import SimConfig, read_params_file
 from mt_sim_bridge.experiment.run_data import RunCollector
 from mt_sim_bridge.sim.outcome import STALLED
 from mt_sim_bridge.sim.session import COMPLETED, SimSession
-from mt_sim_bridge.sim.state_frames import StateFrames, settings_document
+from mt_sim_bridge.sim.state_frames import StateFrames, reading_values, settings_document
 from mt_sim_bridge.sim.trial import TrialSummary
 
 GAIT_NODE, BRIDGE = "gait_node", "sim_bridge_node"
@@ -398,6 +399,8 @@ class _Gait:
         self.commands = JointStateFrames(stack.robot.joint_names, ("position", "velocity"))
         self.contacts = JointStateFrames(stack.robot.leg_names, ("position",))
         self._ticks = _LaidOut(bag, self.TOPICS, self._pack)
+        joints = len(stack.robot.joint_names)
+        self._field_ends = (joints, 2 * joints)   # of positions and velocities in a row
         self.feedback = _Feedback(stack, bag) if stack.feedback else None
         self.start_ns: int | None = None
 
@@ -420,14 +423,16 @@ class _Gait:
                 self.publish_parameters(now_ns)
             if result.updated:
                 self.feedback.publish_state(now_ns)
-        self._ticks.add(now_ns, sample)
+        self._ticks.add(now_ns, sample.positions.tolist() + sample.velocities.tolist()
+                        + sample.contacts.tolist())
         return sample
 
-    def _pack(self, stamps: list[int], samples: list[GaitSample]) -> tuple[np.ndarray, ...]:
-        """The joint commands and intended contacts of the ticks at ``stamps``."""
-        return (self.commands.pack_rows(stamps, [s.positions for s in samples],
-                                        [s.velocities for s in samples]),
-                self.contacts.pack_rows(stamps, [s.contacts for s in samples]))
+    def _pack(self, stamps: list[int], values: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The joint commands and intended contacts of the ticks at ``stamps``, a row of
+        ``values`` each: positions, velocities, contacts (1.0 and 0.0)."""
+        positions, velocities, contacts = np.split(values, self._field_ends, axis=1)
+        return (self.commands.pack_rows(stamps, positions, velocities),
+                self.contacts.pack_rows(stamps, contacts))
 
 
 def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
@@ -447,12 +452,12 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
             settings_document(config, session.terrain, robot)), 0)
         watch = _Watch(trial, session)
         # with feedback on, gait_node takes the state messages one by one
-        states = _LaidOut(bag, STATE_TOPICS, frames.pack_samples) if gait.feedback is None \
+        states = _LaidOut(bag, STATE_TOPICS, frames.pack_readings) if gait.feedback is None \
             else None
 
         def publish_state() -> None:
             if states is not None:
-                states.add(session.time_ns, session.world.state_reading())
+                states.add(session.time_ns, reading_values(session.world.state_reading()))
                 return
             for name, data in zip(STATE_TOPICS,   # gait_node's feedback takes one of them
                                   frames.state_messages(session.world, session.time_ns)):
@@ -497,32 +502,37 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
 
 
 class _LaidOut:
-    """Messages of ``topics`` whose values are kept until the bag writes them, then laid out
-    together by ``pack(stamps, values)`` (a table of rows per topic): packing a tick's
-    two messages at once cost 4 to 9 us, a state publication's 10 us (6 ms of an N = 3
-    trial, more with the code cold after physics steps)."""
+    """Messages of ``topics`` whose values are kept, a row of floats per publication, until
+    the bag writes them, then laid out together by ``pack(stamps, table)`` (a table of rows
+    per topic). Packing a tick's two messages at once cost 4 to 9 us, a state
+    publication's 10 us (6 ms of an N = 3 trial, more with the code cold after physics
+    steps). The values go into one flat array as they come, while their objects are fresh
+    in the cache: kept as pybullet's tuples and the gait's arrays until the batch, reading
+    and freeing them cost an N = 3 trial 7 ms more (its cost beyond raw stepping 43.2 ->
+    36.3 ms, medians of 8 interleaved processes of 5 pairs)."""
 
     def __init__(self, bag: TrialBag, topics: tuple[str, ...], pack):
         self.bag, self.topics, self.pack = bag, topics, pack
         self._places: list[int] = []
         self._stamps: list[int] = []
-        self._values: list = []
+        self._values = array("d")
         bag.lay_out(self)
 
-    def add(self, stamp_ns: int, value) -> None:
-        """The messages of ``value``, published at ``stamp_ns``."""
+    def add(self, stamp_ns: int, values: list[float]) -> None:
+        """The messages of the row ``values``, published at ``stamp_ns``."""
         self._places.append(self.bag.reserve(len(self.topics)))
         self._stamps.append(stamp_ns)
-        self._values.append(value)
+        self._values.fromlist(values)   # 2 against 2.9 us for a reading by extend()
 
     def take(self) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """The places, stamps and rows of the messages added since the last call, by
         topic."""
         if not self._stamps:
             return {}
-        tables = self.pack(self._stamps, self._values)
+        values = np.frombuffer(self._values, dtype=float).reshape(len(self._stamps), -1)
+        tables = self.pack(self._stamps, values)
         places, stamps = np.array(self._places), np.array(self._stamps, dtype=np.int64)
-        self._places, self._stamps, self._values = [], [], []
+        self._places, self._stamps, self._values = [], [], array("d")
         return {name: (places + k, stamps, rows)
                 for k, (name, rows) in enumerate(zip(self.topics, tables))}
 

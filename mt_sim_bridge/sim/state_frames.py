@@ -33,6 +33,11 @@ class StateFrames:
                                        ("position", "velocity", "effort"))
         self.contacts = JointStateFrames(robot.leg_names, ("position", "effort"))
         self.odom = OdometryFrame("odom", "base_link")
+        # where each field of a StateReading ends in a row of pack_readings' values, but the
+        # last: joints (position, velocity, effort), legs (contact, force), base_link (3, 4,
+        # 3 and 3 values)
+        joints, legs = len(self.joints.names), len(self.contacts.names)
+        self._field_ends = np.cumsum((joints, joints, joints, legs, legs, 3, 4, 3))
 
     def clock_message(self, time_ns: int) -> bytes:
         """The ``/clock`` message for sim time ``time_ns``."""
@@ -53,19 +58,15 @@ class StateFrames:
                               in_body_frame(orientation, reading.base_angular))
         return joint_states, measured, odom
 
-    def pack_samples(self, stamps_ns: Sequence[int], readings: Sequence[StateReading]
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The :meth:`state_messages` of each of ``readings`` (``World.state_reading``)
-        stamped with ``stamps_ns`` (the same bytes), laid out at once: tables of
-        ``joint_states``, ``contacts/measured`` and ``odom`` messages, a row each
+    def pack_readings(self, stamps_ns: Sequence[int], values: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The :meth:`state_messages` of readings (``World.state_reading``) stamped with
+        ``stamps_ns``, the same bytes, laid out at once from ``values``: a row per reading
+        of its fields' values in :class:`~mt_sim_bridge.sim.world.StateReading` order
+        (:func:`reading_values`). Returns tables of ``joint_states``,
+        ``contacts/measured`` and ``odom`` messages, a row each
         (:meth:`mt_robot.ros.wire.JointStateFrames.pack_rows`)."""
-        # one pass over every value (the contact flags become 1.0 and 0.0, as np.asarray
-        # makes them), then a view per field: 0.75 against 1.2 ms for a batch of 512
-        # readings of N = 3 as an array per field
-        widths = [len(field) for field in readings[0]]
-        flat = np.fromiter(chain.from_iterable(chain.from_iterable(readings)), float,
-                           len(readings) * sum(widths)).reshape(len(readings), sum(widths))
-        columns = np.split(flat, np.cumsum(widths)[:-1], axis=1)
+        columns = np.split(values, self._field_ends, axis=1)
         position, velocity, effort, in_contact, normal_force = columns[:5]
         joint_states = self.joints.pack_rows(stamps_ns, position, velocity, effort)
         measured = self.contacts.pack_rows(stamps_ns, in_contact, normal_force)
@@ -75,6 +76,12 @@ class StateFrames:
                                    np.transpose(in_body_frame(quaternion, linear.T)),
                                    np.transpose(in_body_frame(quaternion, angular.T)))
         return joint_states, measured, odom
+
+
+def reading_values(reading: StateReading) -> list:
+    """The values of ``reading``'s fields in order, a row of
+    :meth:`StateFrames.pack_readings` (the contact flags count as 1.0 and 0.0)."""
+    return list(chain.from_iterable(reading))
 
 
 def settings_document(config: SimConfig, terrain: Terrain, robot: RobotDescription) -> str:

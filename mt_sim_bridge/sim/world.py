@@ -146,8 +146,8 @@ class ContactSample:
 
 class StateReading(NamedTuple):
     """What the bridge's state messages hold at one moment, as pybullet returns it (tuples
-    and lists of floats): tables of many readings are made at once
-    (:meth:`~mt_sim_bridge.sim.state_frames.StateFrames.pack_samples`).
+    and lists of floats): tables of many readings, a row of their values each, are made at
+    once (:meth:`~mt_sim_bridge.sim.state_frames.StateFrames.pack_readings`).
 
     The joints are the actuated ones in description order, then the passive knees in leg
     order, with the values of :meth:`World.joint_sample` and :meth:`World.knee_sample`;

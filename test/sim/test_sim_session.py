@@ -2,6 +2,7 @@
 the terrain, and says which (pure: the session without the bridge node)."""
 import math
 
+import numpy as np
 import pytest
 
 from mt_gait.gait import Gait, GaitParams
@@ -9,7 +10,7 @@ from mt_robot.contract.description import load_robot
 from mt_sim_bridge.sim.commands import JointTargets
 from mt_sim_bridge.sim.config import config_from_values, defaults
 from mt_sim_bridge.sim.session import SimSession
-from mt_sim_bridge.sim.state_frames import StateFrames
+from mt_sim_bridge.sim.state_frames import StateFrames, reading_values
 
 
 def session(n_modules=3, extent=(-1.3, 4.8, -0.8, 0.8), max_sim_time=0.0):
@@ -76,8 +77,9 @@ def test_watching_an_arrival_ends_the_trial_as_reached():
 
 
 def test_state_messages_laid_out_at_once_are_the_published_ones():
-    """An experiment trial keeps the state samples and packs their messages later, all at
-    once (StateFrames.pack_samples): the bytes the bridge publishes at each sample."""
+    """An experiment trial keeps the state samples' values, a row each, and packs their
+    messages later, all at once (StateFrames.pack_readings): the bytes the bridge publishes
+    at each sample."""
     sim = session(n_modules=2)
     frames, gait = StateFrames(sim.robot), Gait(sim.robot, GaitParams())
     stamps, samples, published = [], [], []
@@ -85,9 +87,23 @@ def test_state_messages_laid_out_at_once_are_the_published_ones():
         sample = gait.sample(sim.time)
         if sim.advance(JointTargets(sample.positions, sample.velocities, sim.time_ns)):
             stamps.append(sim.time_ns)
-            samples.append(sim.world.state_reading())
+            samples.append(reading_values(sim.world.state_reading()))
             published.append(frames.state_messages(sim.world, sim.time_ns))
     assert stamps == [round(k * 4 / 240 * 1e9) for k in range(1, 13)]   # 60 Hz of 240 Hz
-    assert [[row.tobytes() for row in table] for table in frames.pack_samples(stamps, samples)] \
+    tables = frames.pack_readings(stamps, np.array(samples))
+    assert [[row.tobytes() for row in table] for table in tables] \
         == list(map(list, zip(*published)))
+    sim.close()
+
+
+@pytest.mark.parametrize("change", [-1, 1])
+def test_state_rows_of_the_wrong_width_are_refused(change):
+    """A row of values one too short or too long for a reading of this robot is refused,
+    not packed into shifted fields."""
+    sim = session(n_modules=2)
+    frames = StateFrames(sim.robot)
+    row = reading_values(sim.world.state_reading())
+    values = np.array([row + [0.0]] if change > 0 else [row[:-1]])
+    with pytest.raises(ValueError, match="expected"):
+        frames.pack_readings([0], values)
     sim.close()
