@@ -26,7 +26,8 @@ class BagLock:
 
     def __init__(self, directory: str | Path):
         self.path = Path(directory) / LOCK_NAME
-        self._file = open(self.path, "a+")
+        # read-write without truncating: a writer that holds the lock keeps its pid there
+        self._file = open(os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666), "r+")
         try:
             fcntl.flock(self._file, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -35,9 +36,12 @@ class BagLock:
             self._file.close()
             raise BagBusy(f"{directory} is still being written (by process {holder}); "
                           "stop the recorder first") from None
+        # our pid over a dead writer's, then the rest cut off: truncated to zero first, the
+        # file was written out when it was closed (ext4's auto_da_alloc), 0.3 against 0.02 ms
+        # of every bag's close here (1 ms of an experiment trial's)
         self._file.seek(0)
-        self._file.truncate()
         self._file.write(str(os.getpid()))
+        self._file.truncate()
         self._file.flush()
 
     def release(self) -> None:
