@@ -160,6 +160,41 @@ class LatestContacts:
         return sample[1]
 
 
+
+class SampleGrid:
+    """Whether a contact source that publishes on a fixed grid of sim time (the bridge's
+    ``publish_rate``) owes a sample stamped at or before a tick's time: its step is the
+    difference of the two newest stamps seen, and only the next sample is awaited (with
+    two or more missing the source has stopped, and waiting would not bring them).
+
+    A lock-step simulator publishes each sample before the ``/clock`` of its time, but over
+    DDS the sample may arrive after that ``/clock``; gait_node's tick waits for it, so that
+    the controller sees what an in-process trial's does."""
+
+    #: ns: stamps are ``round(steps * time_step * 1e9)``, so the grid's intervals differ by
+    #: 1 ns; a stamp within this of the next grid point is that point.
+    SLACK_NS = 1000
+
+    def __init__(self):
+        self._newest: int | None = None
+        self._step: int | None = None
+
+    def saw(self, stamp_ns: int) -> None:
+        """A sample stamped ``stamp_ns`` arrived (an older or repeated one changes nothing)."""
+        if self._newest is not None and stamp_ns <= self._newest:
+            return
+        if self._newest is not None:
+            self._step = stamp_ns - self._newest
+        self._newest = stamp_ns
+
+    def owes(self, now_ns: int) -> bool:
+        """True if the sample after the newest falls at or before ``now_ns`` and is the only
+        one missing."""
+        if self._step is None:
+            return False
+        due = self._newest + self._step - self.SLACK_NS
+        return due <= now_ns < due + self._step
+
 class ContactEstimator:
     """Actual-to-ideal contact ratio per leg over the last ``window`` bacs, and b-hat.
 

@@ -5,7 +5,8 @@ gait at the node clock's time on every tick (so sim time and late ticks are hono
 publishes the setpoints and the intended bac schedule. Ticks come from a
 :class:`~mt_robot.ros.clock_ticker.ClockTicker` thread on the grid of ``1 / rate_hz`` of the node
 clock; the executor serves the services and parameters. With ``feedback`` on, each tick takes
-the measured contacts waiting on its subscription into a
+the measured contacts waiting on its subscription (on sim time, waiting for one still on
+its way: :class:`~mt_gait.feedback.SampleGrid`) into a
 :class:`~mt_gait.feedback.LatestContacts` buffer and feeds the newest with the intended ones
 to :class:`~mt_gait.feedback.FeedbackController`,
 which sets the vertical wave's amplitude once per period. See README.md for every topic,
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 from dataclasses import fields, replace
 
 import rclpy
@@ -27,12 +29,13 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from mt_gait.feedback import (HOLDING, STATE_NAMES, TIMED_OUT, ContactSource,
-                               FeedbackSettings, GaitFeedback, LatestContacts,
+                               FeedbackSettings, GaitFeedback, LatestContacts, SampleGrid,
                                body_pitch_limit, check_feedback_settings)
 from mt_gait.gait import TWO_PI, GaitParams, GaitRunner, check_gait_params
 from mt_robot.ros.wire import JointStateFrames
 from mt_robot.ros.clock_ticker import ClockTicker
-from mt_robot.ros.direct_take import TakenByOwner, no_callback, take_serialized
+from mt_robot.ros.direct_take import (MessageWaiter, TakenByOwner, no_callback,
+                                      take_serialized)
 from mt_robot.ros.qos import LATCHED
 from mt_robot.contract.description import load_robot
 from mt_robot.contract.parameters import ParamSpec
@@ -93,6 +96,10 @@ PARAMETERS = (
 )
 GAIT_FIELDS = tuple(f.name for f in fields(GaitParams))
 FEEDBACK_FIELDS = tuple(f.name for f in fields(FeedbackSettings))
+#: Wall seconds a tick on sim time waits for a contact sample the simulator has published
+#: but DDS not yet delivered: it comes within a millisecond or two, so this only bounds a
+#: simulator that stopped in between.
+SAMPLE_WAIT = 0.05
 
 
 class GaitNode(Node):
@@ -131,6 +138,8 @@ class GaitNode(Node):
 
     def destroy_node(self) -> None:
         self._ticker.stop()
+        if self._feedback is not None:
+            self._feedback.destroy()
         super().destroy_node()
 
     def _now(self) -> float:
@@ -240,11 +249,17 @@ class _Feedback:
         # taken here, a median 0.007 and at most 0.018 (8 runs).
         self._subscription = node.create_subscription(
             JointState, self._topic, no_callback, 10, callback_group=TakenByOwner(), raw=True)
+        # On sim time the tick also waits for a sample the simulator published before the
+        # tick's /clock but DDS has not delivered yet (SampleGrid).
+        self._grid = SampleGrid() if node.get_parameter("use_sim_time").value else None
+        self._waiter = MessageWaiter(node, self._subscription)
         node.get_logger().info(f"contact feedback on, from {self._topic}")
 
     def restart(self, params: GaitParams) -> None:
         """A new controller from the gait's open-loop A_v (after a clock jump)."""
         self.loop.restart(params)
+        if self._grid is not None:   # the stamps start again from the new time
+            self._grid = SampleGrid()
 
     def follow(self, changed, params: GaitParams) -> None:
         """A live change of the gait: a new ``vertical_amplitude`` is the open-loop value and
@@ -261,6 +276,8 @@ class _Feedback:
         state."""
         now = now_ns * 1e-9
         self._take_waiting()
+        if self._grid is not None:
+            self._await_owed_sample(now_ns)
         measured = self.contacts.get(now)
         result = self.loop.tick(self.node.runner, now, intended, measured)
         if not result.updated:
@@ -279,14 +296,27 @@ class _Feedback:
         self._state.position = self.loop.state_values()
         self._state_pub.publish(self._state)
 
+    def _await_owed_sample(self, now_ns: int) -> None:
+        """Wait, at most :data:`SAMPLE_WAIT` wall seconds, for the sample due at or before
+        ``now_ns`` that has not arrived."""
+        deadline = time.monotonic() + SAMPLE_WAIT
+        while self._grid.owes(now_ns) and (left := deadline - time.monotonic()) > 0:
+            self._waiter.wait(left)
+            self._take_waiting()
+
     def _take_waiting(self) -> None:
         """Store every message waiting on the subscription, in order."""
         while (data := take_serialized(self._subscription)) is not None:
             self._on_message(deserialize_message(data, JointState))
 
+    def destroy(self) -> None:
+        self._waiter.destroy()
+
     def _on_message(self, msg: JointState) -> None:
         """Store the message's contacts; a message without every wanted name is ignored,
         with a throttled warning."""
+        if self._grid is not None:
+            self._grid.saw(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
         contacts = self.source.contacts(msg.name, msg.position, msg.effort)
         if contacts is not None:
             self.contacts.put(_seconds(msg), contacts)

@@ -150,11 +150,13 @@ def test_the_feedback_bag_is_what_load_run_reads(rough):
 
 @pytest.mark.ros
 def test_the_in_process_controller_follows_the_nodes(tmp_path):
-    """The same feedback trial through ``bringup --sim --record``: the control updates at
-    the same sim times, with A_v and the mean contact ratio within the nodes' own spread
-    (eight such runs differed from the in-process trial by up to 0.018 in the ratio and
-    0.010 rad in A_v: over DDS a contact sample may still be on its way when the node's
-    tick takes the waiting ones)."""
+    """The same feedback trial through ``bringup --sim --record`` gives the same
+    ``feedback/state`` bit for bit: the control updates at the same sim times with the same
+    ratios, b-hat and A_v. Over DDS a contact sample the bridge published before a tick's
+    ``/clock`` may still be on its way at that tick; gait_node on sim time waits for it
+    (``SampleGrid``), as the in-process trial has it. Without that wait the nodes' first
+    update strayed by up to 0.022 in the mean ratio (28 runs), one leg's contact change seen
+    a tick late per 0.00104."""
     params = yaml.safe_load(config_file("matter_transport.yaml").read_text())
     params["sim_bridge_node"]["ros__parameters"].update(rugosity=0.32, terrain_seed=SEED)
     params["gait_node"]["ros__parameters"].update(feedback=True)
@@ -172,11 +174,8 @@ def test_the_in_process_controller_follows_the_nodes(tmp_path):
     simulate(trial, build_stack(trial, params_path), tmp_path / "in_process")
     nodes, ours = states(tmp_path / "nodes"), states(tmp_path / "in_process")
     assert [m.stamp_ns for m in nodes] == [m.stamp_ns for m in ours] and len(ours) >= 3
-    for name in ("mean_ratio", "vertical_amplitude"):
-        column = 2 * N + STATE_NAMES.index(name)
-        theirs = np.array([m.position[column] for m in nodes])
-        mine = np.array([m.position[column] for m in ours])
-        assert np.allclose(theirs, mine, atol=0.02, equal_nan=True), name
+    np.testing.assert_array_equal(np.array([m.position for m in nodes]),
+                                  np.array([m.position for m in ours]))   # NaN equal to NaN
     assert ours[-1].position[2 * N + STATE_NAMES.index("vertical_amplitude")] > 0.1
 
 

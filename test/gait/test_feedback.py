@@ -6,7 +6,7 @@ import pytest
 
 from mt_gait.feedback import (ACTIVE, HOLDING, STALE_AFTER, TIMED_OUT, WAITING,
                               ContactEstimator, FeedbackController, FeedbackSettings,
-                              LatestContacts, check_feedback_settings)
+                              LatestContacts, SampleGrid, check_feedback_settings)
 
 RATE = 100.0   # Hz, gait_node's default tick
 PERIOD = 2.0   # s
@@ -96,6 +96,26 @@ def test_latest_contacts_go_stale():
     latest.put(1.0, [True, False])
     assert latest.get(1.0 + STALE_AFTER) == (True, False)
     assert latest.get(1.0 + STALE_AFTER + 0.01) is None
+
+
+def test_the_sample_grid_owes_the_next_sample_only():
+    """The bridge's 60 Hz grid of a 240 Hz step: stamps round(4 k / 240 * 1e9), intervals
+    of 16666667 and 16666666 ns. A tick owes a sample from the next grid point (within
+    1 us) until the one after it; not before two samples gave the step."""
+    stamps = [round(4 * k / 240 * 1e9) for k in range(4)]
+    grid = SampleGrid()
+    assert not grid.owes(stamps[1])
+    grid.saw(stamps[0])
+    assert not grid.owes(stamps[1])      # one stamp: no step yet
+    grid.saw(stamps[1])
+    assert not grid.owes(stamps[2] - 2000)
+    assert grid.owes(stamps[2]) and grid.owes(stamps[2] - 1)   # due, at 1 ns from its place
+    assert grid.owes(stamps[3] - 2000)
+    assert not grid.owes(stamps[3])      # two missing: the source stopped, no waiting
+    grid.saw(stamps[2])
+    assert not grid.owes(stamps[2]) and grid.owes(stamps[3])
+    grid.saw(stamps[1])                  # an older one changes nothing
+    assert grid.owes(stamps[3])
 
 
 def controller(**changes) -> FeedbackController:
