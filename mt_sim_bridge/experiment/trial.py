@@ -41,9 +41,10 @@ contacts and the newest measured sample: the ``contacts/measured`` (or, with
 from its bytes by :class:`~mt_gait.feedback.ContactSource` into a
 :class:`~mt_gait.feedback.LatestContacts` with its stamp, as gait_node's subscription
 stores it. So the controller sees 60 Hz samples at 100 Hz ticks, stale after
-:data:`~mt_gait.feedback.STALE_AFTER`, like the node. The one difference: every sample the
-bridge published before a tick's ``/clock`` is there at that tick, while over DDS one may
-still be on its way when the node's tick takes the waiting samples. A new A_v
+:data:`~mt_gait.feedback.STALE_AFTER`, like the node. Every sample the bridge published
+before a tick's ``/clock`` is there at that tick; over DDS one may still be on its way, and
+gait_node on sim time waits for it (:class:`~mt_gait.feedback.SampleGrid`), so the
+node's ``feedback/state`` is this trial's bit for bit. A new A_v
 is cross-faded from the tick's time and republished on ``gait_parameters``, and each control
 update writes ``feedback/state`` (gait_node's message: the leg names, then
 :data:`~mt_gait.feedback.STATE_NAMES`).
