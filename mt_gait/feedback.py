@@ -160,7 +160,6 @@ class LatestContacts:
         return sample[1]
 
 
-
 class SampleGrid:
     """Whether a contact source that publishes on a fixed grid of sim time (the bridge's
     ``publish_rate``) owes a sample stamped at or before a tick's time: its step is the
@@ -194,6 +193,7 @@ class SampleGrid:
             return False
         due = self._newest + self._step - self.SLACK_NS
         return due <= now_ns < due + self._step
+
 
 class ContactEstimator:
     """Actual-to-ideal contact ratio per leg over the last ``window`` bacs, and b-hat.

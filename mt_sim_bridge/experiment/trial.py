@@ -235,8 +235,6 @@ def feedback_of(values: dict, robot: RobotDescription) -> Feedback | None:
                     float(values.get("feedback_effort_threshold", 0.0)))
 
 
-
-
 # Every trial's bag has the same topics: their definitions and type hashes were read from
 # the interface files for each trial (4 ms, 3 % of an N = 3 trial's cost beyond physics).
 _installed_topic = lru_cache(maxsize=64)(installed_topic)
