@@ -140,7 +140,11 @@ def test_joint_states_follow_the_gait_through_can_and_the_simulator(chain, ros_n
     # (at a single instant the feet carried under 5 N in 2.3 % of the steps of a servo
     # walk of this robot, mid-step: a CI run caught one, 3.7 N on two feet)
     contacts = chain.contact_samples(10, GAIT.period / 10)
-    assert np.median([c.in_contact.sum() for c in contacts]) >= 2
-    assert np.median([c.normal_force.sum() for c in contacts]) > 5.0
+    with chain.plant.locked() as world:   # if not: upside down, or down on its belly?
+        pose = (f"feet in contact {[int(c.in_contact.sum()) for c in contacts]}, modules' "
+                f"up z {np.round(world.module_up_z(), 2).tolist()}, base height "
+                f"{world.base_state().position[2]:.3f} m at {world.time:.2f} s")
+    assert np.median([c.in_contact.sum() for c in contacts]) >= 2, pose
+    assert np.median([c.normal_force.sum() for c in contacts]) > 5.0, pose
     efforts = np.array([s.effort for _, s in states[-100:]])
     assert np.max(np.abs(efforts)) > 0.05
