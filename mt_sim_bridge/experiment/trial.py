@@ -268,9 +268,17 @@ class TrialBag:
     handing the writer, the sequence numbers and the collector a table at a time instead
     of a message at a time took 3 ms off an N = 3 trial of 3433 messages (its cost beyond
     raw stepping 34.3 -> 31.4 ms, medians of three A/B runs of 15 pairs).
+
+    A batch has a fixed cost of about 1 ms besides its messages' (numpy's per-call cost on
+    each table, the chunk's indexes, caches gone cold between physics steps), so batches
+    are large: a trial publishes 380 messages a second of sim time (two a tick at 100 Hz,
+    three a state sample at 60 Hz), so one of up to 21 s (10 periods after the ramp)
+    writes them all at :meth:`close`, a few MB of rows. At 1024, the N = 3 trial of 3433
+    messages wrote four batches and cost 4.5 ms more (median of 40 paired runs), an N = 3
+    reference trial of 40 periods 36 ms more (4 paired runs).
     """
 
-    BATCH = 1024   # messages
+    BATCH = 8192   # messages
 
     def __init__(self, directory: Path, topics: dict = TOPICS):
         self.directory = Path(directory)

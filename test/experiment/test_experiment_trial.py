@@ -10,6 +10,7 @@ import json
 import numpy as np
 import pytest
 import yaml
+from mcap.reader import make_reader
 
 from mt_robot.analysis.cli import run as analyze_run
 from mt_robot.analysis.report import Options, analyze
@@ -138,3 +139,34 @@ def test_a_topic_a_source_lays_out_is_not_also_written_one_by_one(tmp_path):
     bag.write("/sim_settings", b"\x00\x01\x00\x00\x01\x00\x00\x00\x00\x00\x00\x00", 0)
     bag.close()
     assert bag.writer.message_count == 1
+
+
+@pytest.mark.parametrize("overrides", [(), (("feedback", True),)], ids=["open", "feedback"])
+def test_a_trial_written_in_many_batches_is_the_same_bag(tmp_path, monkeypatch, overrides):
+    """A trial short enough for one batch at close and the same trial written 97 messages
+    at a time (tables cut across a tick's and a state sample's messages, chunks ending
+    mid-batch) give the same file bytes and the same collected run."""
+    trial = TrialSpec("default", overrides, 3, 0.17, 1, "uniform", (4.0,), 4)
+    stack = build_stack(trial)
+    batches = []
+    write_pending = TrialBag._write_pending
+
+    def counted(bag):
+        batches.append(bag._count)
+        write_pending(bag)
+
+    monkeypatch.setattr(TrialBag, "_write_pending", counted)
+    whole = simulate(trial, stack, tmp_path / "whole" / "bag")
+    assert len(batches) == 1, batches   # the whole trial at close
+    monkeypatch.setattr(TrialBag, "BATCH", 97)
+    cut = simulate(trial, stack, tmp_path / "cut" / "bag")
+    assert len(batches) > 10 and all(count >= 97 for count in batches[1:-1]), batches
+    with open(tmp_path / "cut" / "bag" / "bag_0.mcap", "rb") as stream:
+        assert len(make_reader(stream).get_summary().chunk_indexes) >= 2
+    for name in ("bag_0.mcap", "metadata.yaml"):   # the bag's name is in both
+        assert (tmp_path / "whole" / "bag" / name).read_bytes() == \
+            (tmp_path / "cut" / "bag" / name).read_bytes(), name
+    for kind in ("intended", "measured", "joint_states"):
+        a, b = getattr(whole.run, kind), getattr(cut.run, kind)
+        assert np.array_equal(a.stamps, b.stamps) and np.array_equal(a.position, b.position)
+    assert np.array_equal(whole.run.odom.x, cut.run.odom.x)
