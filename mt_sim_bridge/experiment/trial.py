@@ -571,5 +571,5 @@ class _Watch:
             return
         x0 = float(np.interp(start_ns, [self._previous[0], now], [self._previous[1], x]))
         session.watch_arrival(self.distance, x0)   # the session feeds it from now on
-        session.outcome.update(now * 1e-9, x, y, session.world.module_up_z())  # this one too
+        session.outcome.update(now * 1e-9, x, y, (session.world.lowest_up_z(),))  # this one too
         self.distance = None

@@ -1,7 +1,8 @@
 """How a simulated trial ends (pure: no rclpy, no pybullet).
 
 :class:`OutcomeMonitor` is fed one sample at a time (sim time, the head's ``base_link`` x
-and y in the world frame, and each module's up-axis z from ``World.module_up_z()``) and
+and y in the world frame, and each module's up-axis z from ``World.module_up_z()``, or
+only their lower bound ``World.lowest_up_z()``: what counts is whether one is below 0) and
 says, at the first sample where one applies, how the trial ended:
 
 * ``rolled_over``: some module's up axis points below the horizontal (z < 0; z = 0, a

@@ -117,7 +117,7 @@ class SimSession:
             # the base position of the reading the state messages publish next (one
             # pybullet read fewer than base_xy: 1.5 ms of an N = 3 trial)
             x, y, _ = self.world.state_reading().base_position
-            self.outcome.update(now, x, y, self.world.module_up_z())
+            self.outcome.update(now, x, y, (self.world.lowest_up_z(),))
         return publish
 
     def watch_arrival(self, distance: float, x0: float) -> None:

@@ -63,6 +63,11 @@ BLOCK_BASE_DEPTH = 0.05
 # the robot's configuration changes little in 0.2 s, and each refresh costs a fifth of a
 # physics step plus three small matrix inverses (see mt_sim_bridge.sim.servo).
 SERVO_MATRIX_PERIOD = 0.2
+# World.lowest_up_z reads the modules' link frames only at a tilt bound of this many rad or
+# more: below it every module's up axis is at least 0.25 rad above the horizontal. The link
+# frames pybullet keeps lag the joint readings by up to a step (15 mrad at most in nine
+# trials of N = 3, 5 and 8 on R_g = 0.32), and the bound there reached 1.16 rad at most.
+UPRIGHT_TILT = math.pi / 2 - 0.25
 
 # Frozen pybullet solver settings (fixedTimeStep is added from WorldSettings). The values
 # are pybullet 3.2's defaults for a multibody world except numSolverIterations and
@@ -249,6 +254,9 @@ class World:
         # a link's index is that of the joint it hangs from (getJointInfo's child link name)
         link_index = {info[12].decode(): info[0] for info in infos}
         self._module_links = [link_index[f"module_{i}"] for i in range(robot.n_modules)]
+        # where the body pitches are in a state reading's positions (lowest_up_z)
+        self._pitch_positions = [robot.joint_names.index(name)
+                                 for name in robot.pitch_joint_names]
         self._foot_link_leg = {indices[name]: leg for leg, name in
                                enumerate(robot.knee_joint_names)}  # knee child = foot
         for link in [-1, *indices.values()]:
@@ -470,6 +478,25 @@ class World:
         states = self._call("getLinkStates", self._body, self._module_links)
         # the third row of the rotation matrix of quaternion (x, y, z, w): 1 - 2 (x^2 + y^2)
         return [1.0 - 2.0 * (q[0] * q[0] + q[1] * q[1]) for q in (s[5] for s in states)]
+
+    def lowest_up_z(self) -> float:
+        """A lower bound on :meth:`module_up_z` (below 0: a module is upside down): from the
+        state reading alone where that proves every module well upright, else the lowest
+        of the modules' values. Module i's up axis is the head's turned by the body
+        pitches ahead of it only (a body yaw turns the next module about its own up axis,
+        :mod:`mt_robot.contract.description`), so its tilt from the vertical is at most the
+        head's plus the sum of their |angle|; below :data:`UPRIGHT_TILT` the cosine of that
+        bound is the answer. The link read it spares was 3 ms of an N = 3 experiment
+        trial's 540 state samples (the roll-over check runs at each)."""
+        reading = self.state_reading()
+        x, y = reading.base_orientation[0], reading.base_orientation[1]
+        tilt = math.acos(max(-1.0, min(1.0 - 2.0 * (x * x + y * y), 1.0)))
+        position = reading.position
+        for j in self._pitch_positions:
+            tilt += abs(position[j])
+        if tilt < UPRIGHT_TILT:
+            return math.cos(tilt)
+        return min(self.module_up_z())
 
     def base_state(self) -> BaseState:
         """Pose and velocity of ``base_link`` in the world frame."""

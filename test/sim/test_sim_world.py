@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import yaml
 
+from mt_gait.gait import Gait, GaitParams
 from mt_robot.contract.description import load_robot
 from mt_robot.contract.paths import config_file
 from mt_sim_bridge.sim.terrain import SettingError, Terrain, TerrainSpec
@@ -290,3 +291,56 @@ def test_reading_the_state_between_steps_leaves_the_trajectory_bit_for_bit(mode)
                                           world.knee_sample().position]))
     assert finals[0].tobytes() == finals[1].tobytes()
     assert np.any(finals[0][-6:] != 0.0)   # the knees moved: their torques mattered
+
+
+def test_the_lowest_up_z_comes_from_the_state_reading_while_the_robot_is_upright():
+    """Walking the stack's gait on R_g = 0.32 blocks, the bound needs no link read and stays
+    below every module's up z (within the step by which pybullet's link frames lag the
+    joints); tilted beyond UPRIGHT_TILT, the modules' own values are read."""
+    robot = load_robot(5)
+    gait = Gait(robot, GaitParams())
+    with World(robot, Terrain.generate(SMALL_RUGOSE), WorldSettings()) as world:
+        calls, call = [], world._call
+
+        def counted(name, *args, **kwargs):
+            calls.append(name)
+            return call(name, *args, **kwargs)
+
+        world._call = counted
+        lowest = []
+        for _ in range(300):
+            sample = gait.sample(world.time)
+            world.command(sample.positions, sample.velocities)
+            world.step(4)
+            calls.clear()
+            lowest.append(world.lowest_up_z())
+            assert "getLinkStates" not in calls
+            assert 0.0 < lowest[-1] <= min(world.module_up_z()) + 0.02
+        assert min(lowest) < 0.99   # the blocks tilt it: the bound is not trivially 1
+        world._p.resetBasePositionAndOrientation(world._body, (0.0, 0.0, 0.3),
+                                                 (math.sin(0.7), 0.0, 0.0, math.cos(0.7)),
+                                                 physicsClientId=world._client)
+        world.step(1)
+        calls.clear()
+        assert world.lowest_up_z() == min(world.module_up_z()) and "getLinkStates" in calls
+
+
+def test_the_lowest_up_z_counts_each_body_pitch_ahead_of_a_module():
+    """Head level, the two body pitches bent the same way: the tail module is tilted by
+    their sum, and the bound says so."""
+    robot = load_robot(3)
+    with World(robot, FLAT, WorldSettings()) as world:
+        p, body, client = world._p, world._body, world._client
+        p.resetBasePositionAndOrientation(body, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0, 1.0),
+                                          physicsClientId=client)
+        joints = {p.getJointInfo(body, j, physicsClientId=client)[1].decode(): j
+                  for j in range(p.getNumJoints(body, physicsClientId=client))}
+        for name in robot.pitch_joint_names:
+            p.resetJointState(body, joints[name], 0.45, physicsClientId=client)
+        targets = [0.45 if name in robot.pitch_joint_names else 0.0
+                   for name in robot.joint_names]
+        world.command(targets, [0.0] * len(targets))
+        world.step(1)   # in the air, falling
+        tail = world.module_up_z()[-1]
+        assert tail == pytest.approx(math.cos(0.9), abs=0.01)
+        assert world.lowest_up_z() == pytest.approx(tail, abs=0.01)
