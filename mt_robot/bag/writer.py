@@ -25,7 +25,7 @@ statistics, summary offsets, summary CRC), byte for byte: ``test_bag_writer`` ch
 
 Messages come one at a time (:meth:`BagWriter.write`: the recorder, as they arrive) or as a
 batch of tables (:meth:`BagWriter.write_batch`: an experiment trial, whose frequent
-messages are laid out a few hundred at a time as the rows of a table per topic,
+messages are laid out thousands at a time as the rows of a table per topic,
 :mod:`mt_robot.ros.wire`): the batch's records, indexes and counts are made a table at a
 time, and no bytes object is made per message before its record (0.52 against 0.61 us a
 message with warm caches, writing 4096 messages of 140 to 724 bytes in batches of 1024).

@@ -27,8 +27,8 @@ publisher sequence numbers; log time and publish time are the sim time of the pu
 timestamp of a live publisher is wall time). Unlike a live recording, which misses what
 the nodes publish before the recorder has subscribed, it holds the whole trial from sim
 time 0. For speed the trial keeps the values of the frequent messages (setpoints, intended
-contacts and, without contact feedback, the state) and lays their bytes out a few hundred
-at a time (:class:`TrialBag`); they are the bytes the nodes' per-message frames give.
+contacts and, without contact feedback, the state) and lays their bytes out thousands at
+a time (:class:`TrialBag`); they are the bytes the nodes' per-message frames give.
 
 **Speed** (``matter-transport bench experiment``, docs/experiments.md, "Speed"): what a
 trial costs beyond stepping the world is the bookkeeping of each control step, tick and
