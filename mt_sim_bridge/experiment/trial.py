@@ -271,9 +271,9 @@ class TrialBag:
 
     A batch has a fixed cost of about 1 ms besides its messages' (numpy's per-call cost on
     each table, the chunk's indexes, caches gone cold between physics steps), so batches
-    are large: a trial publishes 380 messages a second of sim time (two a tick at 100 Hz,
-    three a state sample at 60 Hz), so one of up to 21 s (10 periods after the ramp)
-    writes them all at :meth:`close`, a few MB of rows. At 1024, the N = 3 trial of 3433
+    are large. A trial publishes 380 messages a second of sim time (two a tick at 100 Hz,
+    three a state sample at 60 Hz): one of up to 21 s (10 periods after the ramp) writes
+    them all at :meth:`close`, a few MB of rows. At 1024, the N = 3 trial of 3433
     messages wrote four batches and cost 4.5 ms more (median of 40 paired runs), an N = 3
     reference trial of 40 periods 36 ms more (4 paired runs).
     """
