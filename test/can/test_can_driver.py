@@ -21,26 +21,11 @@ from mt_robot.can.protocol import PROTOCOLS, Command, MitCodec, special_frame
 from mt_robot.contract.description import load_robot
 from mt_robot.contract.paramfile import ConfigError
 from mt_robot.contract.paths import config_file
+from test_support.simtime import SimTime
 
 NEUTRAL = bytes.fromhex("7FFF7FF0000007FF")
 EXIT = bytes.fromhex("FFFFFFFFFFFFFFFD")
 ENTER = bytes.fromhex("FFFFFFFFFFFFFFFC")
-
-
-class SimTime:
-    """A clock the test advances; ``sleep`` advances it and lets the emulator answer."""
-
-    def __init__(self):
-        self.now = 1000.0
-        self.pollers = []
-
-    def __call__(self) -> float:
-        return self.now
-
-    def sleep(self, seconds: float) -> None:
-        self.now += seconds
-        for poll in self.pollers:
-            poll()
 
 
 class Rig:
