@@ -59,7 +59,10 @@ class StableServo:
     over steps of ``dt`` (see the module docstring).
 
     Call :meth:`set_mass_matrix` whenever the configuration has changed enough, then
-    :meth:`torques` once per physics step with the joints' state at its start.
+    :meth:`torques` once per physics step with the joints' state at its start. "Enough" is
+    tight: the load estimate takes ``(G0^-1 G0_true - 1) tau_last`` for load, and once the
+    true inverse inertia outgrows the matrix's by a factor near 1.5 (2 for one joint) the
+    torques alternate in sign and grow every step (docs/sim.md).
 
     Matrix inverses are few: two per new mass matrix, one per change of gains.
     """

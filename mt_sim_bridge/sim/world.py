@@ -59,9 +59,15 @@ START_CLEARANCE = 0.001
 ROOT_MASS = 1e-3
 # Depth of every block below the lowest block top, m (the blocks are columns).
 BLOCK_BASE_DEPTH = 0.05
-# In servo mode, the mass matrix behind the stable motor law is refreshed this often, s:
-# the robot's configuration changes little in 0.2 s, and each refresh costs a fifth of a
-# physics step plus three small matrix inverses (see mt_sim_bridge.sim.servo).
+# In servo mode, the mass matrix behind the stable motor law is refreshed as soon as an
+# actuated joint has moved SERVO_MATRIX_MOVE rad from where it was computed, and at least
+# every SERVO_MATRIX_PERIOD s (for the passive knees). A stale matrix makes the servo's load
+# estimate oscillate once it is off by a factor of about 1.5 (mt_sim_bridge.sim.servo): with
+# the period alone, a fast move (the driver catching up after a stall) took it to 1.76 and
+# the CAN chain's robot blew up; with the move limit it stayed within 1.21. A refresh costs
+# a fifth of a physics step plus three small matrix inverses; the gait needs one every 13
+# steps or so (N = 3).
+SERVO_MATRIX_MOVE = 0.1
 SERVO_MATRIX_PERIOD = 0.2
 # World.lowest_up_z reads the modules' link frames only at a tilt bound of this many rad or
 # more: below it every module's up axis is at least 0.25 rad above the horizontal. The link
@@ -276,6 +282,7 @@ class World:
         self._stable_servo: StableServo | None = None
         self._servo_torque = np.zeros(len(robot.joints))
         self._mass_matrix_age = 0  # servo steps since the mass matrix was computed
+        self._mass_matrix_positions = None  # the actuated joints' positions then, rad
         self._lower = np.array([joint.lower for joint in robot.joints])
         self._upper = np.array([joint.upper for joint in robot.joints])
         self._stiffness = robot.leg.compliance_stiffness
@@ -366,16 +373,19 @@ class World:
     def _apply_servo(self) -> None:
         """This step's motor torques of the servo law (see :mod:`mt_sim_bridge.sim.servo`)."""
         servo = self._stable_servo
-        if self._mass_matrix_age * self.settings.time_step >= SERVO_MATRIX_PERIOD:
+        states = self._call("getJointStates", self._body, self._actuated)
+        position = np.array([s[0] for s in states])
+        if self._mass_matrix_age * self.settings.time_step >= SERVO_MATRIX_PERIOD \
+                or np.max(np.abs(position - self._mass_matrix_positions)) > SERVO_MATRIX_MOVE:
             positions = [s[0] for s in self._call("getJointStates", self._body, self._movable)]
             mass = np.array(self._call("calculateMassMatrix", self._body, positions))
             base_dofs = len(mass) - len(self._movable)  # 6: the floating base comes first
             servo.set_mass_matrix(mass, np.array([base_dofs + self._movable.index(j)
                                                   for j in self._actuated]))
             self._mass_matrix_age = 0
+            self._mass_matrix_positions = position
         self._mass_matrix_age += 1
-        states = self._call("getJointStates", self._body, self._actuated)
-        self._servo_torque = servo.torques(self._servo, np.array([s[0] for s in states]),
+        self._servo_torque = servo.torques(self._servo, position,
                                            np.array([s[1] for s in states]))
         self._call("setJointMotorControlArray", self._body, self._actuated,
                    self._p.TORQUE_CONTROL, forces=self._servo_torque.tolist())
