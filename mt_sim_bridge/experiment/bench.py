@@ -14,7 +14,10 @@ arrival) it measures, with medians over ``--runs``:
   process. Target: raw / trial >= 0.9.
 * **jobs**: the sweep's trials on the local executor with 1 and with 2 worker processes;
   trials per minute with the machine's cores, and the speed-up of 2 jobs over 1.
-  Target: >= 1.7. Beside it, what this machine gives two processes at that moment: the
+  Target: >= 1.7. The workers fork from a fork server that the first sweep starts and
+  the later ones find running (:func:`~mt_sim_bridge.experiment.executors.worker_context`),
+  so what a sweep costs beyond its trials is mostly the workers' forks and their first
+  trial's warm-up. Beside it, what this machine gives two processes at that moment: the
   same number of tasks of a fixed pure-Python loop (:func:`busy_loop`) on the local
   executor with 1 and 2 workers, timed once the workers are up, and the trials' share of
   that ceiling.

@@ -5,8 +5,9 @@ and yield ``(trial, fields, error)`` as each job ends, in the order they end. Ea
 is deterministic from its :class:`~mt_sim_bridge.experiment.trial.TrialSpec`, so the
 results do not depend on the executor, the number of jobs or the order.
 
-* :class:`LocalExecutor`: ``jobs`` worker processes (one trial at a time each); a worker
-  that dies fails only its own trial and is replaced.
+* :class:`LocalExecutor`: ``jobs`` worker processes (one trial at a time each, forked from
+  a fork server: :func:`worker_context`); a worker that dies fails only its own trial and
+  is replaced.
 * :class:`RayExecutor`: one Ray task per trial (1 CPU each) on the cluster at ``address``,
   or on a local Ray instance of ``jobs`` CPUs without one (bound to 127.0.0.1). Workers
   write bags straight to ``out``, which must therefore be the same path on every node (a
@@ -42,10 +43,7 @@ class LocalExecutor:
     """
 
     def __init__(self, jobs: int, task=run_job):
-        # spawn, not fork: a worker forked from a process that runs other threads (rclpy's,
-        # DDS's: the test suite, or any caller that has ROS up) can crash in the child (a
-        # worker segfaulted in CI). A fresh interpreter costs about a second, once per worker.
-        self._context = multiprocessing.get_context("spawn")
+        self._context = worker_context()
         self._task = task
         self._workers = [self._start() for _ in range(jobs)]
 
@@ -104,6 +102,30 @@ class LocalExecutor:
             worker.process.join()
             worker.connection.close()
         self._workers = []
+
+
+#: What the fork server imports before it forks a worker: the trial code.
+PRELOAD = ["mt_sim_bridge.experiment.measure"]
+
+
+def worker_context() -> multiprocessing.context.BaseContext:
+    """How workers start: forked from multiprocessing's fork server, a fresh process started
+    once per driver process that has imported :data:`PRELOAD`; spawned where there is no
+    fork server (Windows).
+
+    Not forked from the driver: a worker forked from a process that runs other threads
+    (rclpy's, DDS's: the test suite, or any caller that has ROS up) can crash in the child
+    (a worker segfaulted in CI). Not spawned: each spawned worker imports the trial code
+    itself (0.2 to 0.4 s), two at once on two cores. A sweep of 8 N = 3 trials in a fresh
+    process sped up 1.61 times with 2 jobs over 1 with spawned workers and 1.70 with forked
+    ones (medians of 4 interleaved runs); later sweeps of the same process find the server
+    running.
+    """
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(PRELOAD)   # takes effect when the server starts
+    return context
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,11 +1,14 @@
 """Executor equivalence: the same sweep on worker processes and on a local Ray instance
 gives the same rows apart from wall and CPU time; a worker that dies fails only its own
 trial (mt_sim_bridge.experiment.executors)."""
+import multiprocessing
 import os
 import signal
 import subprocess
 import sys
 import textwrap
+import threading
+import time
 
 import pytest
 import yaml
@@ -87,6 +90,29 @@ def test_a_local_worker_that_dies_fails_only_its_trial_and_is_replaced():
         assert sorted(f for _, f, _ in executor.run([(9,), (10,), (11,)])) == [81, 100, 121]
     finally:
         executor.close()
+
+
+def parent_pid(_value):
+    """A stand-in for run_job: the worker's parent process."""
+    return os.getppid()
+
+
+@pytest.mark.skipif("forkserver" not in multiprocessing.get_all_start_methods(),
+                    reason="no fork server on this platform: the workers are spawned")
+def test_local_workers_fork_from_one_server_not_from_the_driver():
+    """The workers are forked from the fork server, never from the driver (which may run
+    rclpy's threads, as this thread stands in for), and a second executor's workers come
+    from the same server: they need not import the trial code again."""
+    beside = threading.Thread(target=time.sleep, args=(1.0,), daemon=True)
+    beside.start()
+    parents = set()
+    for jobs in (2, 1):
+        executor = LocalExecutor(jobs, task=parent_pid)
+        try:
+            parents |= {fields for _, fields, _ in executor.run([(k,) for k in range(4)])}
+        finally:
+            executor.close()
+    assert len(parents) == 1 and os.getpid() not in parents
 
 
 def test_a_ray_worker_that_dies_fails_only_its_trial():
