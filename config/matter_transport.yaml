@@ -68,6 +68,7 @@ can_driver_node:
     kd: 0.5                 # N*m*s/rad
     limp_kd: 0.0            # N*m*s/rad while limp
     rate_limit: 10.0        # rad/s, fastest setpoint motion
+    max_extrapolation: 0.05 # s a command is carried along its velocity past its stamp
     stale_cycles: 5         # cycles without a reply: stale
     probe_timeout: 0.5      # s
     buses:

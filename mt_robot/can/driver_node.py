@@ -15,6 +15,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -59,6 +60,9 @@ def driver_parameters(robot: RobotDescription) -> tuple[ParamSpec, ...]:
         ParamSpec("rate_limit", DEFAULTS.rate_limit, "fastest setpoint motion (each joint "
                   "also keeps its velocity limit from the robot description)", "rad/s",
                   0.01, 100.0),
+        ParamSpec("max_extrapolation", DEFAULTS.max_extrapolation, "longest a followed "
+                  "command is carried along its velocity past its stamp (0: never)", "s",
+                  0.0, 10.0),
         ParamSpec("stale_cycles", DEFAULTS.stale_cycles, "cycles without a reply before a "
                   "joint is stale (limp, reported)", "", 1, 1000),
         ParamSpec("backoff_initial", DEFAULTS.backoff_initial, "first wait before reopening "
@@ -195,7 +199,11 @@ class CanDriverNode(LifecycleNode):
         self._states_pub.publish(msg)
 
     def _on_commands(self, msg: JointState) -> None:
-        result = self.driver.set_commands(msg.name, msg.position, msg.velocity, msg.effort)
+        stamp = Time.from_msg(msg.header.stamp)
+        age = 0.0 if not stamp.nanoseconds else \
+            (self.get_clock().now() - stamp).nanoseconds * 1e-9   # 0: unstamped, as if new
+        result = self.driver.set_commands(msg.name, msg.position, msg.velocity, msg.effort,
+                                          age=age)
         problem = result.error or "; ".join(
             [f"{name}: {reason}" for name, reason in result.rejected.items()]
             + [f"unknown joint {name!r}" for name in result.unknown])

@@ -174,6 +174,42 @@ def test_rate_limit_moves_the_setpoint_smoothly(rig):
         assert commands[-1].velocity == pytest.approx(0.0, abs=0.03)    # arrived
 
 
+def test_a_followed_command_is_carried_along_its_velocity_from_its_stamp(rig):
+    joint = "body_0_yaw"   # limits -0.8..0.8 rad
+    r = rig().start()
+    r.cycle(40, position={joint: 0.1})
+    r.sent()
+    # stamped 20 ms before it arrives: at each cycle the target is 0.5 rad/s further along
+    # from the stamp, up to max_extrapolation (0.05 s) past it
+    r.driver.set_commands([joint], [0.1], [0.5], age=0.02)
+    r.cycle(12)
+    setpoints = [c.position for c in r.commands(joint, r.sent())]
+    assert setpoints == pytest.approx(
+        [0.1 + 0.5 * min(0.02 + k * r.period, 0.05) for k in range(1, 13)], abs=1e-3)
+    for _ in range(20):   # never past the joint's limit
+        r.driver.set_commands([joint], [0.79], [0.5], age=0.02)
+        r.cycle()
+    assert r.commands(joint, r.sent())[-1].position == pytest.approx(0.8, abs=1e-3)
+    r.cycle(20, position={joint: 0.1})
+    r.sent()
+    r.driver.set_commands([joint], [0.1], [0.5], age=-1.0)    # a stamp from the future
+    r.cycle(12)
+    setpoints = [c.position for c in r.commands(joint, r.sent())]
+    assert setpoints[-1] == pytest.approx(0.1 + 0.5 * 0.05, abs=1e-3)   # from its arrival
+    assert setpoints[3] == pytest.approx(0.1 + 0.5 * 4 * r.period, abs=1e-3)
+
+
+def test_no_extrapolation_holds_the_commanded_position(rig):
+    joint = "body_0_yaw"
+    r = rig(settings=DriverSettings(max_extrapolation=0.0)).start()
+    r.cycle(40, position={joint: 0.1})
+    r.driver.set_commands([joint], [0.1], [0.5], age=0.02)
+    r.cycle(12)
+    commands = r.commands(joint, r.sent())[-12:]
+    assert [c.position for c in commands] == pytest.approx([0.1] * 12, abs=1e-3)
+    assert [c.velocity for c in commands] == pytest.approx([0.5] * 12, abs=0.03)   # 12 bits
+
+
 def test_bad_commands_are_rejected_per_joint_and_counted(rig):
     r = rig().start()
     r.cycle(position=0.1)

@@ -10,6 +10,7 @@ from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import SetParameters
+from rclpy.duration import Duration
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -174,6 +175,36 @@ def test_autostart_and_live_parameters(composed, ros_node):
                            for f in composed.frames()
                            if f.arbitration_id == 1 and special_frame(f.data) is None),
                5, "command frames carrying kp 30")
+
+
+@pytest.mark.parametrize("composed", [{"overrides": {"autostart": True}}],
+                         indirect=True)
+def test_commands_count_from_their_stamps(composed, ros_node):
+    """A command stamped 40 ms before it is sent is carried 40 ms or more along its velocity
+    (its age when it arrives), and at most max_extrapolation (0.05 s): read from the
+    stamp, not from when the message came (0 to 20 ms between these messages)."""
+    wait_until(lambda: composed.node.runner is not None, 10, "autostart to activate")
+    publisher = ros_node.node.create_publisher(JointState, "joint_commands", 10)
+    wait_until(lambda: publisher.get_subscription_count() > 0, 20,
+               "can_driver_node subscribing joint_commands")
+    clock = ros_node.node.get_clock()
+
+    def publish():
+        command = JointState(name=NAMES, position=[0.0] * len(NAMES),
+                             velocity=[0.5] * len(NAMES))
+        command.header.stamp = (clock.now() - Duration(seconds=0.04)).to_msg()
+        publisher.publish(command)
+    ros_node.node.create_timer(0.02, publish)
+    codec, seen = MitCodec(ROBOT.joints[0].actuator.motor), []
+    composed.frames()
+
+    def collect() -> bool:
+        seen.extend(f for f in composed.frames()
+                    if f.arbitration_id == 1 and special_frame(f.data) is None)
+        return len(seen) >= 60
+    wait_until(collect, 10, "60 command frames to the first actuator")
+    positions = [codec.unpack(bytes(f.data)).position for f in seen[-30:]]   # the last 0.2 s
+    assert all(0.5 * 0.04 - 1e-3 <= p <= 0.5 * 0.05 + 1e-3 for p in positions), positions
 
 
 @pytest.mark.parametrize("composed", [{"silent": ["body_0_yaw"]}], indirect=True)

@@ -123,8 +123,11 @@ def test_joint_states_follow_the_gait_through_can_and_the_simulator(chain, ros_n
     errors, motion = np.array(errors), np.array(motion)
     assert len(errors) > 50
     # the simulated joints really move with the gait and follow it as README promises
-    # (measured: median 0.011-0.013 rad, p95 0.036-0.047 rad; without the velocity
-    # feed-forward in the MIT frames 0.020 and 0.098)
+    # (measured: median 0.009-0.010 rad, p95 0.029-0.035 rad; beside three busy loops
+    # 0.010-0.012 and 0.035-0.044. With each command held, not carried along its velocity
+    # from its stamp (max_extrapolation 0), 0.011-0.013 and 0.036-0.047, beside the loops
+    # 0.012-0.013 and 0.043-0.047, and a CI run on a slow VM 0.013 and 0.063; without the
+    # velocity feed-forward in the MIT frames 0.020 and 0.098)
     assert np.max(motion) > 0.3
     assert np.median(errors) < 0.02 and np.percentile(errors, 95) < 0.05
     # the measured body wave travels head -> tail (a reversed wave lags by -phase_lag)
