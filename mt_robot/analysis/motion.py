@@ -16,6 +16,10 @@
 * **Transport**: ``D_hat(T)`` = displacement from ``t0`` after time ``T``; the transport
   time ``T_[D]`` is the first ``T`` with ``D_hat(T) >= D`` (linear between odometry
   samples), None if never reached.
+* **Heading and lateral position at the end**: the time average of the odometry's yaw and y
+  over the run's last gait period (:func:`period_mean`). The head swings with the body's
+  wave once a cycle (on flat ground its yaw by +-0.24 to 0.32 rad about a steady heading),
+  so a single sample says where in the swing the run stopped, not where the robot went.
 """
 from __future__ import annotations
 
@@ -125,6 +129,19 @@ def cycles(boundaries: np.ndarray, odom: OdomSeries, bacs: list[Bac],
         result.append(Cycle(index, start, end, displacement, displacement * NS / (end - start),
                             len(members), sum(1 for b in members if b.lost), clean))
     return result
+
+
+def period_mean(stamps: np.ndarray, values: np.ndarray, start: int, end: int,
+                period: int) -> float:
+    """Time average of ``values`` (sampled at ``stamps``, ns; linear between samples)
+    over the last ``period`` ns up to ``end``, or over ``[start, end]`` where that is
+    shorter: the level about which a signal that oscillates with that period swings."""
+    first = max(end - period, start)
+    if end <= first:
+        return float(np.interp(end, stamps, values))
+    inside = (stamps > first) & (stamps < end)
+    times = np.concatenate(([first], stamps[inside], [end])).astype(float)
+    return float(np.trapezoid(np.interp(times, stamps, values), times) / (end - first))
 
 
 def transport_curve(odom: OdomSeries, t0: int, direction: float) -> \

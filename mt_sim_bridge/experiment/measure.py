@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mt_robot.analysis.motion import period_mean
 from mt_robot.analysis.report import Options, Report, analyze
 from mt_sim_bridge.experiment.trial import SimResult, TrialSpec, build_stack, simulate
 
@@ -74,6 +75,10 @@ def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: fl
     t0 = report.t0
     x0, y0 = (float(np.interp(t0, odom.stamps, series)) for series in (odom.x, odom.y))
     yaw = np.unwrap(odom.yaw)
+    # the end's y and heading over the last gait period: the head swings with the body's wave
+    end, period_ns = int(odom.stamps[-1]), round(period * NS)
+    y_end, yaw_end = (period_mean(odom.stamps, series, t0, end, period_ns)
+                      for series in (odom.y, yaw))
     periods_to = {d: (None if t is None else t / period) for d, t in report.transport_times}
     loss = report.loss
     # against the flat-ground reference only: without one (it never moved forward) none
@@ -91,8 +96,8 @@ def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: fl
         "b_hat_high": loss and loss.high, "tau_u_ratio_mean": _mean(report.ratios),
         "v_open": v_open, "speed_bl_per_cycle": result.summary.bl_per_cycle,
         "v_over_v_open_mean": _mean(ratios),
-        "lateral_drift": float(odom.y[-1]) - y0,
-        "heading_change": wrap_angle(float(yaw[-1]) - float(np.interp(t0, odom.stamps, yaw))),
+        "lateral_drift": y_end - y0,
+        "heading_change": wrap_angle(yaw_end - float(np.interp(t0, odom.stamps, yaw))),
         "v_over_v_open": ratios.tolist(),
         "tau_u_ratio": report.ratios.tolist(),
         "periods_to": {f"{d:g}": periods_to[d] for d in trial.distances},

@@ -170,3 +170,17 @@ def test_a_trial_written_in_many_batches_is_the_same_bag(tmp_path, monkeypatch, 
         a, b = getattr(whole.run, kind), getattr(cut.run, kind)
         assert np.array_equal(a.stamps, b.stamps) and np.array_equal(a.position, b.position)
     assert np.array_equal(whole.run.odom.x, cut.run.odom.x)
+
+
+def test_on_flat_ground_the_row_has_no_turn_though_the_head_swings(tmp_path):
+    """The head yaws with the body's wave; the row's heading change and lateral drift are
+    the levels it swings about at the end (README.md, "Experiments"), which on flat ground
+    stay where they started."""
+    trial = TrialSpec("default", (), 3, 0.0, 0, "uniform", (4.0,), 3)
+    row = run_job(trial, str(tmp_path), 0.1)
+    odom = load_run(tmp_path / row["bag"]).odom
+    moving = odom.stamps >= odom.stamps[-1] - round(build_stack(trial).gait.period * 1e9)
+    swing = np.ptp(np.unwrap(odom.yaw)[moving])
+    assert swing > 0.4   # rad, peak to peak over the last period
+    assert abs(row["heading_change"]) < 0.05 * swing
+    assert abs(row["lateral_drift"]) < 0.04   # m, over 0.6 m of travel (N = 3: 0.023)
