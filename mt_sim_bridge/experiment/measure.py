@@ -75,7 +75,7 @@ def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: fl
     t0 = report.t0
     x0, y0 = (float(np.interp(t0, odom.stamps, series)) for series in (odom.x, odom.y))
     yaw = np.unwrap(odom.yaw)
-    # the end's y and heading over the last gait period: the head swings with the body's wave
+    # y and heading at the end over the last gait period: the head swings with the wave
     end, period_ns = int(odom.stamps[-1]), round(period * NS)
     y_end, yaw_end = (period_mean(odom.stamps, series, t0, end, period_ns)
                       for series in (odom.y, yaw))

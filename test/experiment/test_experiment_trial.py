@@ -179,7 +179,8 @@ def test_on_flat_ground_the_row_has_no_turn_though_the_head_swings(tmp_path):
     trial = TrialSpec("default", (), 3, 0.0, 0, "uniform", (4.0,), 3)
     row = run_job(trial, str(tmp_path), 0.1)
     odom = load_run(tmp_path / row["bag"]).odom
-    last_period = odom.stamps >= odom.stamps[-1] - round(build_stack(trial).gait.period * 1e9)
+    period_ns = round(build_stack(trial).gait.period * 1e9)
+    last_period = odom.stamps >= odom.stamps[-1] - period_ns
     swing = np.ptp(np.unwrap(odom.yaw)[last_period])
     assert swing > 0.4   # rad, peak to peak over the last period
     assert abs(row["heading_change"]) < 0.05 * swing
