@@ -75,12 +75,11 @@ class ResultsDir:
         documents = {}
         for document in self._jsonl_documents():
             documents.setdefault(document.get("trial_id"), document)
-        done = [row for row in rows if row["trial_id"] in documents]
-        ids = {row["trial_id"] for row in done}
-        self._rewrite(done, [documents[row["trial_id"]] for row in done])
+        done = [documents[row["trial_id"]] for row in rows if row["trial_id"] in documents]
+        self._rewrite(done)
         for partial in (self.out / BAGS).glob(".*.partial"):
             shutil.rmtree(partial)
-        return ids
+        return {document["trial_id"] for document in done}
 
     def append(self, fields: dict) -> None:
         """Append a finished trial's row to both tables, each flushed to disk."""
@@ -124,11 +123,13 @@ class ResultsDir:
                 continue   # cannot happen for a complete line; a torn one is skipped
         return documents
 
-    def _rewrite(self, rows: list[dict], documents: list[dict]) -> None:
+    def _rewrite(self, documents: list[dict]) -> None:
+        """Both tables anew from ``documents``, the csv's rows from the documents too (a
+        folder written before a fix of a cell's text reads right once resumed)."""
         header = io.StringIO()
         csv.writer(header, lineterminator="\n").writerow(self.columns)
         _write_atomically(self.out / CSV_FILE, header.getvalue() + "".join(
-            self._csv_line(row) for row in rows))
+            self._csv_line(document) for document in documents))
         _write_atomically(self.out / JSONL_FILE, "".join(
             json.dumps(document) + "\n" for document in documents))
 
@@ -140,11 +141,12 @@ def read_rows(out: str | Path) -> list[dict]:
 
 
 def _cell(value) -> str:
-    """A CSV cell: empty for None, full precision for floats (``repr``)."""
+    """A CSV cell: empty for None, full precision for floats (``repr`` of the plain float:
+    numpy 2 writes its own scalars as ``np.float64(...)``, which is not a number)."""
     if value is None:
         return ""
     if isinstance(value, float):
-        return repr(value)
+        return repr(float(value))
     return str(value)
 
 

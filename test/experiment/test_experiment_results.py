@@ -1,11 +1,13 @@
 """Results that survive: rows appended as trials end, resumption after SIGKILL, refusal of
 another spec's folder (mt_sim_bridge.experiment.results, ``experiment run``)."""
+import csv
 import json
 import os
 import signal
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import yaml
 
@@ -54,6 +56,31 @@ def test_prepare_keeps_only_rows_in_both_tables_and_drops_torn_lines(tmp_path):
     documents = [json.loads(line) for line in (tmp_path / JSONL_FILE).read_text().splitlines()]
     assert [(d["trial_id"], d["tau_u_ratio"]) for d in documents] == [("a", [0.5]), ("b", [0.5])]
     assert not list((tmp_path / "bags").iterdir())
+
+
+def test_numpy_floats_are_written_as_numbers(tmp_path):
+    # the analysis hands some figures over as numpy scalars (b-hat's interval)
+    results = ResultsDir(tmp_path, parse_spec(TINY))
+    results.prepare()
+    results.append(fields("a", b_hat=np.float64(0.25), b_hat_high=np.float64(1 / 3)))
+    assert csv_rows(tmp_path)[0]["b_hat"] == "0.25"
+    assert float(csv_rows(tmp_path)[0]["b_hat_high"]) == 1 / 3
+
+
+def test_resuming_rewrites_a_csv_cell_from_its_jsonl_document(tmp_path):
+    # a folder written before the fix above: its csv held numpy's text in some cells
+    results = ResultsDir(tmp_path, parse_spec(TINY))
+    results.prepare()
+    results.append(fields("a", b_hat_high=0.5))
+    path = tmp_path / CSV_FILE
+    path.write_text(path.read_text().replace(",0.5,", ",np.float64(0.5),"))
+    assert results.prepare() == {"a"}
+    assert csv_rows(tmp_path)[0]["b_hat_high"] == "0.5"
+
+
+def csv_rows(out) -> list[dict]:
+    with open(out / CSV_FILE, newline="") as stream:
+        return list(csv.DictReader(stream))
 
 
 def test_another_specs_folder_is_refused(tmp_path, capsys):
