@@ -19,6 +19,7 @@ import numpy as np
 
 from mt_robot.analysis.motion import period_mean
 from mt_robot.analysis.report import Options, Report, analyze
+from mt_sim_bridge.experiment.spec import distance_label, periods_to_column
 from mt_sim_bridge.experiment.trial import SimResult, TrialSpec, build_stack, simulate
 
 NS = 1_000_000_000
@@ -100,14 +101,9 @@ def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: fl
         "heading_change": wrap_angle(yaw_end - float(np.interp(t0, odom.stamps, yaw))),
         "v_over_v_open": ratios.tolist(),
         "tau_u_ratio": report.ratios.tolist(),
-        "periods_to": {f"{d:g}": periods_to[d] for d in trial.distances},
+        "periods_to": {distance_label(d): periods_to[d] for d in trial.distances},
     })
     return fields
-
-
-def periods_to_column(distance: float) -> str:
-    """``periods_to_<D in cm>cm``, e.g. ``periods_to_60cm`` for 0.6 m."""
-    return f"periods_to_{round(distance * 100, 6):g}cm"
 
 
 def wrap_angle(angle: float) -> float:

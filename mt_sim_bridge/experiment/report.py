@@ -27,6 +27,7 @@ import yaml
 
 from mt_robot.analysis import stats
 from mt_sim_bridge.experiment.results import JSONL_FILE, SPEC_FILE, V_OPEN_FILE, read_rows
+from mt_sim_bridge.experiment.spec import distance_label
 from mt_sim_bridge.sim.outcome import LEFT_TERRAIN, REACHED, ROLLED_OVER, STALLED
 
 #: The outcomes in the order the tables show them.
@@ -116,7 +117,7 @@ def _trial(document: dict, distances: tuple[float, ...], path: Path) -> Trial:
             n_modules=int(document["n_modules"]), rugosity=float(document["rugosity"]),
             seed=int(document["seed"]), outcome=document["outcome"],
             periods_run=float(document["periods_run"]),
-            periods_to={d: _float(periods_to[f"{d:g}"]) for d in distances},
+            periods_to={d: _float(periods_to[distance_label(d)]) for d in distances},
             v_open=_float(document.get("v_open")),
             bag=document.get("bag") or "",
             v_over_v_open=tuple(float(v) for v in document.get("v_over_v_open") or ()),

@@ -21,8 +21,8 @@ import os
 import shutil
 from pathlib import Path
 
-from mt_sim_bridge.experiment.measure import BAGS, periods_to_column
-from mt_sim_bridge.experiment.spec import Spec
+from mt_sim_bridge.experiment.measure import BAGS
+from mt_sim_bridge.experiment.spec import Spec, periods_to_column
 
 SPEC_FILE, CSV_FILE, JSONL_FILE, V_OPEN_FILE = ("spec.yaml", "trials.csv", "trials.jsonl",
                                                 "v_open.json")

@@ -147,15 +147,51 @@ def parse_spec(document: Any) -> Spec:
     return Spec(
         name=name,
         n_modules=_integers("n_modules", document["n_modules"], MIN_MODULES, MAX_MODULES),
-        rugosity=_numbers("rugosity", document["rugosity"], rugosity.low, rugosity.high),
+        rugosity=_distinct("rugosity", _numbers("rugosity", document["rugosity"],
+                                                rugosity.low, rugosity.high),
+                           rugosity_label, "the trial id's R"),
         seeds=_integers("seeds", get("seeds", [0]), int(seed.low), int(seed.high)),
         gaits=_gaits(get("gaits", {"default": {}})),
-        distances=_numbers("distances", get("distances", [0.6]), 0.0, MAX_DISTANCE,
-                           low_open=True),
+        distances=_distances(get("distances", [0.6])),
         period_cap=_integer("period_cap", get("period_cap", 30), 1, MAX_PERIOD_CAP),
         distribution=distribution,
         reference_periods=_integer("reference_periods", get("reference_periods", 6), 2,
                                    MAX_PERIOD_CAP))
+
+
+def rugosity_label(rugosity: float) -> str:
+    """R_g as a trial id writes it (six significant digits: ``0.17``, ``0``)."""
+    return f"{rugosity:g}"
+
+
+def distance_label(distance: float) -> str:
+    """D (m) as a row's ``periods_to`` mapping names it (six significant digits)."""
+    return f"{distance:g}"
+
+
+def periods_to_column(distance: float) -> str:
+    """``periods_to_<D in cm>cm``, e.g. ``periods_to_60cm`` for 0.6 m."""
+    return f"periods_to_{round(distance * 100, 6):g}cm"
+
+
+def _distances(value: Any) -> tuple[float, ...]:
+    distances = _numbers("distances", value, 0.0, MAX_DISTANCE, low_open=True)
+    _distinct("distances", distances, periods_to_column, "the column")
+    return _distinct("distances", distances, distance_label, "the periods_to key")
+
+
+def _distinct(key: str, values: tuple[float, ...], label, what: str) -> tuple[float, ...]:
+    """``values`` if ``label`` names each differently (two that one name stands for would
+    share a trial id or a column, and one trial's row would hide the other's)."""
+    seen = {}
+    for k, value in enumerate(values):
+        name = label(value)
+        if name in seen:
+            raise SpecError(f"{key}[{seen[name]}] and {key}[{k}] ({values[seen[name]]!r} and "
+                            f"{value!r}) both give {what} {name!r}; give values that differ "
+                            "within 6 significant digits")
+        seen[name] = k
+    return values
 
 
 def gait_ranges() -> dict[str, Any]:

@@ -82,6 +82,7 @@ from mt_robot.ros.wire import ENCAPSULATION, JointStateFrames, JointStateReader
 from mt_sim_bridge.sim.commands import JointTargets
 from mt_sim_bridge.sim.config import SimConfig, read_params_file
 from mt_sim_bridge.experiment.run_data import RunCollector
+from mt_sim_bridge.experiment.spec import rugosity_label
 from mt_sim_bridge.sim.outcome import STALLED
 from mt_sim_bridge.sim.session import COMPLETED, SimSession
 from mt_sim_bridge.sim.state_frames import StateFrames, reading_values, settings_document
@@ -132,7 +133,7 @@ class TrialSpec:
         """``<gait>-N<n>-R<R_g>-s<seed>``, or ``v_open-<gait>-N<n>`` for a reference."""
         if self.reference:
             return f"v_open-{self.gait}-N{self.n_modules}"
-        return f"{self.gait}-N{self.n_modules}-R{self.rugosity:g}-s{self.seed}"
+        return f"{self.gait}-N{self.n_modules}-R{rugosity_label(self.rugosity)}-s{self.seed}"
 
 
 @dataclass(frozen=True)

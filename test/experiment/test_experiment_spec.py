@@ -19,6 +19,11 @@ MINIMAL = {"n_modules": [2, 3], "rugosity": [0.0, 0.17]}
     ({"seeds": [1, 1]}, ["seeds = [1, 1] repeats a value"]),
     ({"seeds": [True]}, ["seeds[0] = True", "an integer from 0"]),
     ({"distances": [0.0]}, ["distances[0] = 0.0", "a number in (0.0, 100.0]"]),
+    # values one name would stand for: two trials would share an id, two D a column
+    ({"rugosity": [0, 0.0]}, ["rugosity[0] and rugosity[1] (0.0 and 0.0)", "R '0'"]),
+    ({"rugosity": [0.1, 0.1000001]}, ["rugosity[0] and rugosity[1]", "R '0.1'"]),
+    ({"distances": [1, 1.0]}, ["distances[0] and distances[1]", "'periods_to_100cm'"]),
+    ({"distances": [0.6, 0.6000004]}, ["(0.6 and 0.6000004)", "'periods_to_60cm'"]),
     ({"period_cap": 2.5}, ["period_cap = 2.5", "an integer from 1"]),
     ({"distribution": "gamma"}, ["distribution = 'gamma'", "'uniform'"]),
     ({"gaits": {"fast": {"period": 0.1}}}, ["gaits.fast.period = 0.1", "0.2 to 20"]),
