@@ -66,12 +66,12 @@ class ResultsDir:
                 f"{self.spec.name!r}, hash {self.spec_hash}); choose another --out")
         self.out.mkdir(parents=True, exist_ok=True)
         (self.out / BAGS).mkdir(exist_ok=True)
-        _write_atomically(spec_path, self.spec.canonical())
         rows = self._csv_rows()
         foreign = sorted({row["spec_hash"] for row in rows} - {self.spec_hash})
         if foreign:
             raise ResultsError(f"{self.out / CSV_FILE} holds rows of spec hash {foreign[0]}, "
                                f"not {self.spec_hash}; choose another --out")
+        _write_atomically(spec_path, self.spec.canonical())   # only once the rows agree
         documents = {}
         for document in self._jsonl_documents():
             documents.setdefault(document.get("trial_id"), document)

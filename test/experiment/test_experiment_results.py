@@ -58,6 +58,18 @@ def test_prepare_keeps_only_rows_in_both_tables_and_drops_torn_lines(tmp_path):
     assert not list((tmp_path / "bags").iterdir())
 
 
+def test_a_folder_without_its_spec_file_is_refused_to_another_spec_and_left_as_it_was(
+        tmp_path):
+    results = ResultsDir(tmp_path, parse_spec(TINY))
+    results.prepare()
+    results.append(fields("a"))
+    (tmp_path / "spec.yaml").unlink()
+    with pytest.raises(ResultsError, match="holds rows of spec hash"):
+        ResultsDir(tmp_path, parse_spec({**TINY, "seeds": [1]})).prepare()
+    assert not (tmp_path / "spec.yaml").exists()
+    assert results.prepare() == {"a"}
+
+
 def test_numpy_floats_are_written_as_numbers(tmp_path):
     # the analysis hands some figures over as numpy scalars (b-hat's interval)
     results = ResultsDir(tmp_path, parse_spec(TINY))
