@@ -50,6 +50,9 @@ def run(args: argparse.Namespace) -> int:
         results.prepare()
     except (SpecError, ConfigError, ResultsError) as err:
         return _refuse(str(err))
+    except OSError as err:   # --out is a file, or under one, or not writable
+        return _refuse(f"--out {args.out}: cannot be used as a results folder "
+                       f"({err.strerror or err}: {err.filename})")
     if args.executor == "ray":
         try:
             import ray  # noqa: F401

@@ -115,7 +115,14 @@ def load_spec(source: str) -> Spec:
         if not path.is_file():
             raise SpecError(f"spec {source!r} is neither a file nor a built-in spec "
                             f"({', '.join(BUILT_IN)})")
-        text, where = path.read_text(encoding="utf-8"), str(path)
+        where = str(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as err:
+            raise SpecError(f"{where}: not UTF-8 text (byte {err.start}: "
+                            f"{err.object[err.start:err.start + 1]!r})") from None
+        except OSError as err:
+            raise SpecError(f"{where}: cannot be read ({err.strerror or err})") from None
     try:
         document = yaml.safe_load(text)
     except yaml.YAMLError as err:

@@ -64,6 +64,21 @@ def test_missing_required_key_and_a_missing_file(tmp_path, capsys):
     assert "neither a file nor a built-in spec" in capsys.readouterr().err
 
 
+def test_a_spec_not_in_utf8_and_an_out_that_is_a_file_are_one_line(tmp_path, capsys):
+    path = tmp_path / "spec.yaml"
+    path.write_bytes("name: caf\u00e9\nn_modules: [3]\nrugosity: [0]\n".encode("latin-1"))
+    assert main(["experiment", "run", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert capsys.readouterr().err.strip() == \
+        f"experiment run: {path}: not UTF-8 text (byte 9: b'\\xe9')"
+    taken = tmp_path / "a_file"
+    taken.write_text("")
+    for out in (taken, taken / "under"):
+        assert main(["experiment", "run", "fig4-quick", "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1
+        assert err.startswith(f"experiment run: --out {out}: cannot be used as a results folder")
+
+
 def test_a_gait_the_robot_cannot_follow_is_refused_before_anything_runs(tmp_path, capsys):
     path = tmp_path / "spec.yaml"
     path.write_text(yaml.safe_dump({**MINIMAL, "gaits": {"wide": {"body_amplitude": 1.5}}}))
