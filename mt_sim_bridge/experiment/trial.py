@@ -60,6 +60,7 @@ from __future__ import annotations
 import json
 import struct
 from array import array
+from contextlib import ExitStack
 from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
@@ -446,9 +447,11 @@ class _Gait:
 def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
     """Run ``trial`` with ``stack`` and write its bag to ``bag_dir`` (created)."""
     robot, config = stack.robot, stack.config
-    bag = TrialBag(bag_dir, stack.topics)
-    session = SimSession(robot, config, config.load_terrain())
-    try:
+    with ExitStack() as cleanup:   # the session, then the bag, closed however it ends
+        bag = TrialBag(bag_dir, stack.topics)
+        cleanup.callback(bag.close)
+        session = SimSession(robot, config, config.load_terrain())
+        cleanup.callback(session.close)
         frames = StateFrames(robot)
         command = JointTargets.before_any_message(len(robot.joint_names))
         gait = _Gait(stack, bag)
@@ -502,9 +505,6 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
         summary = publish_summary()
         outcome = session.trial_outcome()
         outcome, end_ns = STALLED if outcome == COMPLETED else outcome, session.time_ns
-    finally:
-        session.close()
-        bag.close()
     return SimResult(outcome, gait.start_ns or 0, end_ns, summary,
                      bag.collector.run_data(bag_dir))
 

@@ -6,6 +6,7 @@ The same trial (N, terrain, seed, gait, lock-step) run through ``matter-transpor
 latched documents, topic types and offered QoS in the bag.
 """
 import json
+import os
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from mt_robot.analysis.run import load_run
 from mt_robot.bag.reader import BagReader
 from mt_robot.tools.cli import build_parser
 from mt_robot.contract.paths import config_file
+from mt_sim_bridge.experiment import trial as trial_module
 from mt_sim_bridge.experiment.measure import run_job, trial_fields
 from mt_sim_bridge.experiment.trial import (TOPICS, TrialBag, TrialSpec, build_stack,
                                                simulate)
@@ -185,3 +187,28 @@ def test_on_flat_ground_the_row_has_no_turn_though_the_head_swings(tmp_path):
     assert swing > 0.4   # rad, peak to peak over the last period
     assert abs(row["heading_change"]) < 0.05 * swing
     assert abs(row["lateral_drift"]) < 0.04   # m, over 0.6 m of travel (N = 3: 0.023)
+
+
+def test_a_trial_whose_world_cannot_be_made_leaves_its_bag_closed(tmp_path, monkeypatch):
+    """A worker runs trial after trial: one that fails before it steps (the terrain or the
+    world cannot be made) must not keep its bag's file open."""
+    def no_world(*args):
+        raise RuntimeError("no world")
+
+    monkeypatch.setattr(trial_module, "SimSession", no_world)
+    trial = TrialSpec("default", (), 3, 0.17, 0, "uniform", (4.0,), 2)
+    with pytest.raises(RuntimeError, match="no world") as raised:
+        simulate(trial, build_stack(trial), tmp_path / "bag")
+    # while the error is held (its traceback holds the trial's frame, so its locals)
+    assert raised.traceback and not [p for p in open_paths() if p.startswith(str(tmp_path))]
+
+
+def open_paths() -> list[str]:
+    """The paths of this process's open file descriptors."""
+    paths = []
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            paths.append(os.readlink(f"/proc/self/fd/{fd}"))
+        except OSError:   # the listing's own descriptor, closed by now
+            pass
+    return paths
