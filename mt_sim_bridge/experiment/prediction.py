@@ -193,27 +193,43 @@ def discrepancy(simulated: TransportTimes, modelled: TransportTimes) -> Discrepa
     if simulated.reached == 0 or modelled.reached == 0:
         who = "the simulation" if simulated.reached == 0 else "the model"
         return Discrepancy(None, None, f"{who} never reached D: no comparison of times")
-    sim_mean, model_mean = simulated.mean.value, modelled.mean.value
-    mean = (model_mean - sim_mean) / sim_mean
-    noise = np.sqrt(simulated.sd.value ** 2 / simulated.n + modelled.sd.value ** 2 / modelled.n)
-    if abs(model_mean - sim_mean) <= 2.0 * noise:
-        words = ["means agree within noise"]
+    sim_mean = simulated.mean.value
+    mean = (modelled.mean.value - sim_mean) / sim_mean
+    single = [who for who, times in (("simulation", simulated), ("model", modelled))
+              if times.sd.value is None]
+    if single:   # without an sd neither the noise of the means nor the spreads are known
+        words, spread = [_differs(mean), f"one trial in the {' and the '.join(single)}: "
+                                         "no spread to compare"], None
     else:
-        words = [f"model {abs(mean):.0%} {'slower' if mean > 0 else 'faster'}"]
-    spread = None
-    if simulated.sd.value > 0:
-        ratio = modelled.sd.value / simulated.sd.value
-        spread = ratio - 1.0
-        words.append("about the same spread" if SAME_SPREAD[0] <= ratio <= SAME_SPREAD[1]
-                     else f"model spread {ratio:.2g}x the simulation's")
-    elif modelled.sd.value > 0:
-        words.append(f"the simulation has no spread, the model an sd of "
-                     f"{modelled.sd.value:.2g} periods")
+        words, spread = _compared(simulated, modelled, mean)
     for who, times in (("simulation", simulated), ("model", modelled)):
         if times.censored:
             words.append(f"{who}'s figures are lower bounds ({times.censored} of {times.n} "
                          f"did not reach D)")
     return Discrepancy(mean, spread, "; ".join(words))
+
+
+def _compared(simulated: TransportTimes, modelled: TransportTimes,
+              mean: float) -> tuple[list[str], float | None]:
+    """The words on the means and the spreads of two samples that have an sd, and the
+    spreads' relative difference (None where the simulation has no spread)."""
+    sim_sd, model_sd = simulated.sd.value, modelled.sd.value
+    noise = np.sqrt(sim_sd ** 2 / simulated.n + model_sd ** 2 / modelled.n)
+    close = abs(modelled.mean.value - simulated.mean.value) <= 2.0 * noise
+    words = ["means agree within noise" if close else _differs(mean)]
+    if sim_sd > 0:
+        ratio = model_sd / sim_sd
+        words.append("about the same spread" if SAME_SPREAD[0] <= ratio <= SAME_SPREAD[1]
+                     else f"model spread {ratio:.2g}x the simulation's")
+        return words, ratio - 1.0
+    if model_sd > 0:
+        words.append(f"the simulation has no spread, the model an sd of {model_sd:.2g} "
+                     "periods")
+    return words, None
+
+
+def _differs(mean: float) -> str:
+    return f"model {abs(mean):.0%} {'slower' if mean > 0 else 'faster'}"
 
 
 COMPARISON_COLUMNS = ["gait", "rugosity", "N", "b_hat", "sim_trials", "sim_reached",

@@ -251,9 +251,10 @@ def transport_times(times: list[float | None], caps: list[float],
     values, censored = values[order], censored[order]
     first = int(np.argmax(censored)) if censored.any() else n
     any_censored = bool(censored.any())
-    # equal times (flat ground: every seed the same) have no spread; numpy's std of equal
-    # floats is a rounding residue (5e-16) that would read as a spread
-    sd = float(values.std(ddof=1)) if n > 1 and values[0] != values[-1] else 0.0
+    # one trial has no sample sd (None, not 0: the model comparison would read 0 as no
+    # spread); equal times (flat ground: every seed the same) have none, where numpy's std
+    # of equal floats is a rounding residue (5e-16) that would read as a spread
+    sd = None if n == 1 else float(values.std(ddof=1)) if values[0] != values[-1] else 0.0
     return TransportTimes(
         n, int(n - censored.sum()), Quantity(float(values.mean()), any_censored),
         Quantity(sd, any_censored), _quantile(values, first, 0.5),

@@ -342,3 +342,8 @@ def test_equal_times_have_no_spread():
     (4.68e-16, which made the model's spread '2.5e+14x the simulation's')."""
     times = report.transport_times([3.3166666666666664] * 10, [40.0] * 10)
     assert times.sd.value == 0.0
+
+
+def test_one_trial_has_no_sd():
+    times = report.transport_times([12.5], [40.0])
+    assert (times.n, times.mean.value, times.sd.value, times.sd.text()) == (1, 12.5, None, "–")

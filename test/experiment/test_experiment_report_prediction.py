@@ -170,6 +170,13 @@ def test_discrepancy_within_noise_and_with_censoring():
                                                 "comparison of times")
 
 
+def test_discrepancy_of_a_single_simulated_trial_compares_no_spread():
+    """A spec of one seed: one trial a cell, whose spread is unknown, not 0."""
+    d = prediction.discrepancy(times([10.0]), times([11, 12, 13, 14]))
+    assert d.mean == pytest.approx(0.25) and d.spread is None
+    assert d.words == "model 25% slower; one trial in the simulation: no spread to compare"
+
+
 # ---------------------------------------------------------------- the report with the model
 
 
