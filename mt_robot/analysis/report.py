@@ -232,9 +232,10 @@ def _v_open(report: Report) -> None:
 
 
 def _statistics(report: Report) -> None:
+    # v / v_open needs the cycles and v_open only, not the contacts
+    report.velocity_ratio = stats.describe(report.velocity_ratios)
     observed = report.observed
     if report.bacs and not observed:
         return  # why is already in missing (no contact source)
     lost = sum(1 for b in observed if b.lost)
     report.loss = stats.loss_rate(lost, len(observed), report.options.confidence)
-    report.velocity_ratio = stats.describe(report.velocity_ratios)

@@ -99,6 +99,13 @@ def test_cli_writes_tables_plots_and_summary(placed_bag, tmp_path, capsys):
     assert (out / "bac_raster.png").read_bytes()[:4] == b"\x89PNG"
 
 
+def test_without_contacts_the_cycles_still_give_v_over_v_open(placed_bag):
+    run = dataclasses.replace(load_run(placed_bag), measured=None, joint_states=None)
+    report = analyze(run, Options(v_open=0.1))
+    assert report.loss is None and report.cycles
+    assert report.velocity_ratio.n == len(report.velocity_ratios) == len(report.cycles)
+
+
 def test_bag_without_contacts_gives_intended_bacs_only(tmp_path, capsys):
     source = write_synthetic_bag(tmp_path / "full", SyntheticRun(n_modules=1, cycles=3))
     stripped = tmp_path / "stripped"
