@@ -136,6 +136,14 @@ def _absent(run: RunData, kind: str) -> str:
 
 
 def _choose_contacts(report: Report) -> Contacts | None:
+    try:
+        return _contacts(report)
+    except ValueError as err:   # a source without some of the bag's legs
+        report.missing.append(f"{err}: tau_u, c1 and b-hat are not available")
+        return None
+
+
+def _contacts(report: Report) -> Contacts | None:
     run, options, legs = report.run, report.options, report.legs
     if options.contacts in ("auto", "measured") and run.measured is not None:
         return measured_contacts(run.measured, legs)

@@ -106,6 +106,19 @@ def test_without_contacts_the_cycles_still_give_v_over_v_open(placed_bag):
     assert report.velocity_ratio.n == len(report.velocity_ratios) == len(report.cycles)
 
 
+@pytest.mark.parametrize("contacts", ["measured", "effort"])
+def test_a_contact_source_without_a_leg_is_named_missing(placed_bag, contacts):
+    run = load_run(placed_bag)   # a bag of a robot whose names are not the ones it says
+    field = "measured" if contacts == "measured" else "joint_states"
+    series = getattr(run, field)
+    run = dataclasses.replace(run, **{field: dataclasses.replace(
+        series, names=tuple(f"{name}_x" for name in series.names))})
+    report = analyze(run, Options(contacts=contacts, effort_threshold=0.1))
+    assert report.bacs and report.loss is None
+    topic = "contacts/measured" if contacts == "measured" else "joint_states"
+    assert [m for m in report.missing if m.startswith(f"{topic} has no entry for leg_0_left")]
+
+
 def test_bag_without_contacts_gives_intended_bacs_only(tmp_path, capsys):
     source = write_synthetic_bag(tmp_path / "full", SyntheticRun(n_modules=1, cycles=3))
     stripped = tmp_path / "stripped"
