@@ -55,12 +55,16 @@ def period_schedule(gait_parameters: list[tuple[int, dict]], stamps: np.ndarray,
     """``(from stamp, period ns)`` for every ``gait_parameters`` message with a period.
 
     A message logged at time L applies from the earliest intended sample logged at or after
-    L (so the header-stamp clock and the log clock need not be the same).
+    L (so the header-stamp clock and the log clock need not be the same). A period shorter
+    than the intended samples' median interval is left out: no cycle of it can be seen in
+    them (and one under 0.5 ns, rounded to 0, would never end a cycle).
     """
+    shortest = float(np.median(np.diff(stamps))) if len(stamps) > 1 else 1.0
     schedule = []
     for log_time, document in gait_parameters:
         period = document.get("period")
-        if not isinstance(period, (int, float)) or isinstance(period, bool) or period <= 0:
+        if not isinstance(period, (int, float)) or isinstance(period, bool) \
+                or not period * NS >= shortest:
             continue
         later = stamps[log_times >= log_time]
         applies = int(later.min()) if len(later) else int(stamps[-1]) + 1

@@ -186,8 +186,8 @@ def _bacs(report: Report, gait: dict) -> None:
         report.boundaries = motion.cycle_boundaries(report.t0, int(intended.stamps[-1]),
                                                     schedule)
     else:
-        report.missing.append("no gait_parameters and too few bacs to tell the period: "
-                              "no cycles")
+        report.missing.append("no usable period in gait_parameters and too few bacs to "
+                              "tell the period: no cycles")
     report.contacts = contacts = _choose_contacts(report)
     report.bacs = extract_bacs(
         report.legs, intended.stamps, flags,

@@ -154,6 +154,14 @@ def test_period_changes_apply_from_the_next_sample_received():
                                9 * 10**9]
 
 
+def test_a_period_the_samples_cannot_resolve_is_left_out():
+    """Samples every 0.1 s: a period of under 0.1 s is no period of theirs (one of 1e-10 s
+    rounds to 0 ns and made cycle_boundaries loop for ever)."""
+    stamps = np.arange(0, 100, dtype=np.int64) * 10**8
+    params = [(0, {"period": 1e-10}), (0, {"period": 0.09}), (0, {"period": 0.1})]
+    assert motion.period_schedule(params, stamps, stamps) == [(0, 10**8)]
+
+
 def test_gait_start_and_estimated_period():
     run = SyntheticRun(n_modules=1, cycles=4)
     stamps, intended, _, _ = signals(run)
