@@ -11,6 +11,7 @@ samples they apply to.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -141,6 +142,8 @@ def load_run(path: str | Path, namespace: str | None = None,
             decoded = _decoded(decoder, message, problems)
             if decoded is not None:
                 collector.add(message, decoded, problems)
+        problems += [f"{name}: {collector.not_finite} messages with a non-finite pose left out"
+                     for name, collector in collectors.items() if collector.not_finite]
         run = RunData(Path(path), "/", reader.damage is None and reader.complete,
                       reader.damage.reason if reader.damage else None, count,
                       topics={t.name: t.type for t in reader.topics.values()},
@@ -190,6 +193,7 @@ class _Collector:
         self.kind = kind
         self.rows: list[tuple] = []
         self.wrong_type = ""   # the topic's type when it is not TOPIC_TYPES[kind]: skipped
+        self.not_finite = 0    # odometry messages left out: a NaN would spoil every figure
 
     def add(self, message, msg, problems: list[str]) -> None:
         if self.kind in (INTENDED, MEASURED, JOINT_STATES):
@@ -201,6 +205,9 @@ class _Collector:
             q = pose.orientation
             yaw = float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y),
                                    1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
+            if not all(map(math.isfinite, (pose.position.x, pose.position.y, yaw))):
+                self.not_finite += 1
+                return
             self.rows.append((_stamp(msg.header), pose.position.x, pose.position.y, yaw))
         elif self.kind == ROBOT_DESCRIPTION:
             self.rows.append((message.log_time, msg.data))

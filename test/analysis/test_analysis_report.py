@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from mt_robot.tools import cli
+from mt_robot.analysis import synthetic
 from mt_robot.analysis.report import Options, analyze
 from mt_robot.analysis.run import load_run
 from mt_robot.analysis.synthetic import (MS, Placement, SyntheticRun, expected_bacs,
@@ -117,6 +118,29 @@ def test_a_contact_source_without_a_leg_is_named_missing(placed_bag, contacts):
     assert report.bacs and report.loss is None
     topic = "contacts/measured" if contacts == "measured" else "joint_states"
     assert [m for m in report.missing if m.startswith(f"{topic} has no entry for leg_0_left")]
+
+
+def test_odometry_that_is_not_finite_is_counted_and_left_out(tmp_path, monkeypatch, capsys):
+    """An odometry estimate that blew up for two samples (NaN, inf): the analysis goes on
+    without them and says so (a NaN in the summary made analyze fail writing it)."""
+    signals = synthetic.signals
+
+    def blown_up(run):
+        stamps, intended, contact, x = signals(run)
+        x = x.astype(float)
+        x[[40, len(x) - 1]] = np.nan, np.inf
+        return stamps, intended, contact, x
+
+    monkeypatch.setattr(synthetic, "signals", blown_up)
+    bag = write_synthetic_bag(tmp_path / "bag", PLACED)
+    monkeypatch.undo()
+    run = load_run(bag)
+    assert "/odom: 2 messages with a non-finite pose left out" in run.problems
+    assert len(run.odom.x) == len(synthetic.signals(PLACED)[0]) - 2
+    assert np.isfinite(run.odom.x).all()
+    assert cli.main(["analyze", str(bag), "--out", str(tmp_path / "out")]) == 0
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert "/odom: 2 messages with a non-finite pose left out" in summary["problems"]
 
 
 def test_bag_without_contacts_gives_intended_bacs_only(tmp_path, capsys):
