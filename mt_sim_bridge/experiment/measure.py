@@ -19,6 +19,7 @@ import numpy as np
 
 from mt_robot.analysis.motion import period_mean
 from mt_robot.analysis.report import Options, Report, analyze
+from mt_robot.bag.writer import default_file_name
 from mt_sim_bridge.experiment.spec import distance_label, periods_to_column
 from mt_sim_bridge.experiment.trial import SimResult, TrialSpec, build_stack, simulate
 
@@ -45,7 +46,8 @@ def run_job(trial: TrialSpec, out: str, v_open: float | None) -> dict:
     partial, final = partial_dir(out, trial.trial_id), bag_dir(out, trial.trial_id)
     shutil.rmtree(partial, ignore_errors=True)
     stack = build_stack(trial)
-    result = simulate(trial, stack, partial)
+    # the file named for the folder it will be in, as rosbag2 names it
+    result = simulate(trial, stack, partial, default_file_name(final))
     report = analyze(result.run, Options(
         v_open=None if v_open is None else v_open / stack.gait.period,
         distances=trial.distances))

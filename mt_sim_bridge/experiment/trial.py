@@ -282,9 +282,9 @@ class TrialBag:
 
     BATCH = 8192   # messages
 
-    def __init__(self, directory: Path, topics: dict = TOPICS):
+    def __init__(self, directory: Path, topics: dict = TOPICS, file_name: str | None = None):
         self.directory = Path(directory)
-        self.writer = BagWriter(directory)
+        self.writer = BagWriter(directory, file_name)
         self.topics = topics
         self.collector = RunCollector({name: spec[0] for name, spec in topics.items()})
         self._channels = {}
@@ -444,11 +444,13 @@ class _Gait:
                 self.contacts.pack_rows(stamps, contacts))
 
 
-def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path) -> SimResult:
-    """Run ``trial`` with ``stack`` and write its bag to ``bag_dir`` (created)."""
+def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path,
+             file_name: str | None = None) -> SimResult:
+    """Run ``trial`` with ``stack`` and write its bag to ``bag_dir`` (created), in the file
+    ``file_name`` (default: rosbag2's name in that folder)."""
     robot, config = stack.robot, stack.config
     with ExitStack() as cleanup:   # the session, then the bag, closed however it ends
-        bag = TrialBag(bag_dir, stack.topics)
+        bag = TrialBag(bag_dir, stack.topics, file_name)
         cleanup.callback(bag.close)
         session = SimSession(robot, config, config.load_terrain())
         cleanup.callback(session.close)

@@ -134,7 +134,9 @@ def test_a_killed_run_resumes_with_only_the_missing_trials(tmp_path):
                            "default-N3-R0.17-s0"]
     bags = sorted(p.name for p in (out / "bags").iterdir())
     assert bags == sorted(ids + ["v_open-default-N2", "v_open-default-N3"])
-    assert all((out / "bags" / name / "metadata.yaml").is_file() for name in bags)
+    for name in bags:   # each file named for its folder, as rosbag2 names it
+        assert {p.name for p in (out / "bags" / name).iterdir()} == \
+            {f"{name}_0.mcap", "metadata.yaml"}
     assert len((out / JSONL_FILE).read_text().splitlines()) == 4
 
 
