@@ -30,10 +30,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="results folder of `matter-transport experiment run`")
     parser.add_argument("--out", type=Path, default=None, metavar="OUT",
                         help="folder for the figures and tables (default DIR/report)")
-    parser.add_argument("--distance", type=DISTANCE, default=report.HEADLINE_DISTANCE,
-                        metavar="D",
+    parser.add_argument("--distance", type=DISTANCE, default=None, metavar="D",
                         help="D of the T_[D] tables and Fig. 4E, m; one of the spec's "
-                             f"distances (default {report.HEADLINE_DISTANCE:g})")
+                             f"distances (default {report.HEADLINE_DISTANCE:g}, the paper's, "
+                             "where the sweep measured it, else its largest)")
     parser.add_argument("--no-model", action="store_true",
                         help="leave the model out (no calibration, no comparison)")
     parser.add_argument("--model-trials", type=integer(1), default=DEFAULT_TRIALS,
@@ -59,6 +59,9 @@ def run(args: argparse.Namespace) -> int:
         results = report.load_results(args.folder)
     except report.ResultsError as error:
         return _fail(str(error))
+    if args.distance is None and results.distances:
+        args.distance = report.HEADLINE_DISTANCE \
+            if report.HEADLINE_DISTANCE in results.distances else max(results.distances)
     if args.distance not in results.distances:
         shown = ", ".join(f"{d:g}" for d in results.distances) or "none"
         return _fail(checks.not_allowed("--distance", args.distance,

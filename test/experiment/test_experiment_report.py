@@ -281,6 +281,18 @@ def test_figure_csvs_hold_the_plotted_data(results_dir):
     assert float(at_zero["model_G"]) == pytest.approx(0.4)
 
 
+def test_the_headline_distance_is_the_papers_where_measured_else_the_largest(results_dir):
+    report_cli.run(parse([str(results_dir), "--no-model"]))
+    assert {r["D"] for r in read_csv(results_dir / "report" / "fig4e.csv")} == {"0.6"}
+    (results_dir / "spec.yaml").write_text(yaml.safe_dump({**SPEC, "distances": [0.1, 0.2]}))
+    documents = trial_documents()
+    for document in documents:
+        document["periods_to"]["0.1"] = None
+    (results_dir / "trials.jsonl").write_text("".join(json.dumps(d) + "\n" for d in documents))
+    assert report_cli.run(parse([str(results_dir), "--no-model"])) == 0
+    assert {r["D"] for r in read_csv(results_dir / "report" / "fig4e.csv")} == {"0.2"}
+
+
 def test_a_distance_the_sweep_did_not_measure_exits_2(results_dir, capsys):
     assert report_cli.run(parse([str(results_dir), "--no-model", "--distance", "0.5"])) == 2
     assert capsys.readouterr().err.strip() == (
