@@ -19,7 +19,7 @@ from mt_robot.contract.paramfile import ConfigError
 from mt_sim_bridge.experiment.executors import make_executor
 from mt_sim_bridge.experiment.results import ResultsDir, ResultsError
 from mt_sim_bridge.experiment.spec import BUILT_IN, SpecError, load_spec
-from mt_sim_bridge.experiment.sweep import check_stacks, run_sweep
+from mt_sim_bridge.experiment.sweep import check_stacks, references_of, run_sweep
 
 PROGRAM = "experiment run"
 
@@ -62,8 +62,8 @@ def run(args: argparse.Namespace) -> int:
         executor = make_executor(args.executor, args.jobs, args.address)
     except ConnectionError as err:   # Ray: no cluster at --address
         return _refuse(f"--address {args.address}: {' '.join(str(err).split())}")
-    print(f"{PROGRAM}: spec {spec.name!r} (hash {spec.hash()}): "
-          f"{len(spec.grid())} trials into {args.out}", flush=True)
+    print(f"{PROGRAM}: spec {spec.name!r} (hash {spec.hash()}): {len(spec.grid())} trials "
+          f"and {len(references_of(spec))} v_open references into {args.out}", flush=True)
     bar = _ProgressBar()
     try:
         summary = run_sweep(spec, results, executor,
