@@ -9,9 +9,11 @@ plots and JSON is in :mod:`mt_robot.analysis.output`.
 complete) comes from, in this order: the ``--v-open`` option; a ``v_open`` entry of
 ``gait_parameters``, then of ``sim_settings`` (at any depth of the JSON); else it is
 measured on the run as the median velocity of its clean cycles (every bac observed, none
-lost, each at least 95 % of tau), which on flat ground is every cycle; on terrain where no
-cycle is clean, as the 90 % quantile of the cycle velocities (the speed of the run's best
-cycles, an estimate from below). Pass ``--v-open`` (for instance the value ``matter-transport
+lost, each at least 95 % of tau); where no cycle is clean, as the 90 % quantile of the
+cycle velocities (the speed of the run's best cycles, an estimate from below). In the
+simulator no cycle is clean even on flat ground (feet land late: the mean tau_u / tau of
+fig4's flat-ground references is 0.49 to 0.94), so there it is the quantile; the experiments measure their flat-ground reference
+themselves (:func:`mt_sim_bridge.experiment.measure.reference_fields`). Pass ``--v-open`` (for instance the value ``matter-transport
 sim calibrate`` measured) to compare against the open-loop velocity proper.
 """
 from __future__ import annotations

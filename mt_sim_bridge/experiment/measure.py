@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mt_gait.gait import GaitParams
 from mt_robot.analysis.motion import period_mean
 from mt_robot.analysis.report import Options, Report, analyze
 from mt_robot.bag.writer import default_file_name
@@ -52,7 +53,7 @@ def run_job(trial: TrialSpec, out: str, v_open: float | None) -> dict:
         v_open=None if v_open is None else v_open / stack.gait.period,
         distances=trial.distances))
     period = stack.gait.period
-    fields = reference_fields(report, period, stack.robot.body_length) if trial.reference \
+    fields = reference_fields(report, stack.gait, stack.robot.body_length) if trial.reference \
         else trial_fields(trial, result, report, period, v_open)
     shutil.rmtree(final, ignore_errors=True)   # a bag of a trial whose row was lost
     partial.rename(final)
@@ -62,11 +63,20 @@ def run_job(trial: TrialSpec, out: str, v_open: float | None) -> dict:
     return fields
 
 
-def reference_fields(report: Report, period: float, body_length: float) -> dict:
-    """The flat-ground reference: ``v_open`` (m per cycle: the analysis's measured v_open,
-    the median velocity of the clean cycles, times the period), in body lengths per cycle,
-    and the mean tau_u / tau."""
-    v_open = report.v_open * period if report.v_open else None
+def reference_fields(report: Report, gait: GaitParams, body_length: float) -> dict:
+    """The flat-ground reference: ``v_open`` (m per cycle), the median velocity of its
+    steady cycles, those that start once the start ramp is over, times the period (None
+    where none moved forward); in body lengths per cycle too; and the mean tau_u / tau.
+
+    The first cycle, ramping up from rest, is 10 to 24 % slower than the rest (fig4's
+    references). None of a reference's cycles is clean (every bac full) even on flat
+    ground, where feet still land late, so the analysis's own estimate would be its
+    fallback, the 90 % quantile of every cycle's velocity: 0.06 to 2.1 % above this one
+    in fig4's references."""
+    steady = [] if report.t0 is None else [
+        c.velocity for c in report.cycles if c.start >= report.t0 + round(gait.ramp_time * NS)]
+    median = float(np.median(steady)) if steady else 0.0
+    v_open = median * gait.period if median > 0 else None
     return {"v_open": v_open, "v_open_bl": None if v_open is None else v_open / body_length,
             "tau_u_ratio": _mean(report.ratios)}
 

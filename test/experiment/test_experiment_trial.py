@@ -212,3 +212,16 @@ def open_paths() -> list[str]:
         except OSError:   # the listing's own descriptor, closed by now
             pass
     return paths
+
+
+def test_a_references_v_open_is_its_steady_cycles_median_speed(tmp_path):
+    """v_open leaves out the cycle of the start ramp (from rest, slower) and takes the
+    median of the rest, not the analysis's 90 % quantile of every cycle."""
+    trial = TrialSpec("default", (), 3, 0.0, 0, "uniform", (0.6,), 4, reference=True)
+    fields = run_job(trial, str(tmp_path), None)
+    gait = build_stack(trial).gait
+    report = analyze(load_run(tmp_path / fields["bag"]), Options())
+    velocities = [c.velocity for c in report.cycles]
+    assert len(velocities) == 4 and report.cycles[1].start >= report.t0 + gait.ramp_time * 1e9
+    assert velocities[0] < 0.9 * min(velocities[1:])   # the ramp
+    assert fields["v_open"] == pytest.approx(np.median(velocities[1:]) * gait.period)
