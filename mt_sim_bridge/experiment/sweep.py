@@ -19,6 +19,11 @@ from mt_sim_bridge.experiment.trial import TrialSpec, build_stack
 
 #: What v_open.json keeps of a reference (its bag stays in bags/v_open-<gait>-N<n>/).
 REFERENCE_FIELDS = ("v_open", "v_open_bl", "tau_u_ratio")
+#: The longest sim time a trial may run, s. A trial keeps what it records for its analysis
+#: until it ends: 19 MB after 40 s for N = 8 (about twice that for N = 16), so an hour is
+#: 2 to 4 GB a worker, and a spec that let a stalled robot run for 10000 periods of 2 s
+#: would need ten times that.
+MAX_TRIAL_SIM_TIME = 3600.0
 
 
 def trials_of(spec: Spec) -> list[TrialSpec]:
@@ -37,10 +42,21 @@ def references_of(spec: Spec) -> list[TrialSpec]:
 
 
 def check_stacks(spec: Spec) -> None:
-    """Build the stack of every (gait, N) once, so a gait the robot cannot follow is refused
-    before anything runs; raises ConfigError naming it."""
+    """Build the stack of every (gait, N) once, so a gait the robot cannot follow, or one
+    whose trials would run longer than :data:`MAX_TRIAL_SIM_TIME`, is refused before
+    anything runs; raises ConfigError naming it."""
     for trial in references_of(spec):
-        build_stack(trial)
+        gait = build_stack(trial).gait
+        for key in ("reference_periods", "period_cap"):
+            periods = getattr(spec, key)
+            seconds = gait.ramp_time + periods * gait.period
+            if seconds > MAX_TRIAL_SIM_TIME:
+                raise ConfigError(
+                    f"{key} = {periods} is not allowed for gait {trial.gait}: its trials "
+                    f"would run {seconds:g} s of sim time (the {gait.ramp_time:g} s ramp and "
+                    f"{periods} periods of {gait.period:g} s), at most "
+                    f"{MAX_TRIAL_SIM_TIME:g} s allowed (a trial keeps what it records in "
+                    "memory for its analysis)")
 
 
 @dataclass

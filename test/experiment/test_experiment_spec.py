@@ -5,7 +5,7 @@ import yaml
 
 from mt_robot.tools.cli import main
 from mt_sim_bridge.experiment.spec import BUILT_IN, SpecError, load_spec, parse_spec
-from mt_sim_bridge.experiment.sweep import references_of, trials_of
+from mt_sim_bridge.experiment.sweep import check_stacks, references_of, trials_of
 
 MINIMAL = {"n_modules": [2, 3], "rugosity": [0.0, 0.17]}
 
@@ -53,6 +53,25 @@ def test_a_bad_spec_is_one_line_naming_it_and_exit_2(tmp_path, capsys, change, w
     for word in words:
         assert word in err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"period_cap": 1800}, "period_cap = 1800 is not allowed for gait default: its trials "
+                           "would run 3601 s of sim time (the 1 s ramp and 1800 periods of 2 s),"
+                           " at most 3600 s allowed"),
+    ({"reference_periods": 400, "gaits": {"slow": {"period": 10.0}}},
+     "reference_periods = 400 is not allowed for gait slow: its trials would run 4001 s"),
+])
+def test_trials_that_would_run_too_long_are_refused_before_anything_runs(
+        tmp_path, capsys, change, words):
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump({**MINIMAL, **change}))
+    assert main(["experiment", "run", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and words in err
+    assert not (tmp_path / "out").exists()
+    fits = {**MINIMAL, "period_cap": 1799}
+    assert check_stacks(parse_spec(fits)) is None
 
 
 def test_missing_required_key_and_a_missing_file(tmp_path, capsys):
