@@ -196,6 +196,7 @@ class GaitRunner:
         self._origin: float | None = None         # clock time of the gait's phase zero
         self._ramp_from = 0.0                     # envelope value when the last ramp began
         self._ramp_start = 0.0
+        self._ramp_time = params.ramp_time        # its duration: ramp_time when it began
         self._running = False
 
     @property
@@ -274,11 +275,13 @@ class GaitRunner:
 
     def _begin_ramp(self, t: float, running: bool) -> None:
         self._ramp_from, self._ramp_start = self._envelope(t)[0], t
-        self._running = running
+        self._ramp_time, self._running = self.params.ramp_time, running
 
     def _envelope(self, t: float) -> tuple[float, float]:
-        """Envelope e(t) in [0, 1] scaling the gait, and de/dt."""
-        ramp = self.params.ramp_time
+        """Envelope e(t) in [0, 1] scaling the gait, and de/dt, of the last start or stop
+        over the ramp_time in force when it began (a later ramp_time applies to the next:
+        rescaling a ramp under way, or one done, would jump the setpoints)."""
+        ramp = self._ramp_time
         target = 1.0 if self._running else 0.0
         if ramp <= 0.0:
             return target, 0.0

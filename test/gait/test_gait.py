@@ -171,6 +171,21 @@ def test_stop_during_start_ramp_has_no_jump():
     assert max_step(runner, 0.0, 1.6) < 20.0
 
 
+@pytest.mark.parametrize("at", [0.5, 3.0, 12.0], ids=["start ramp", "walking", "stopped"])
+def test_a_new_ramp_time_leaves_the_ramp_it_finds_alone(at):
+    """A start or stop ramp runs over the ramp_time in force when it began: a new one
+    rescaled it, jumping the setpoints (walking: the envelope fell from 1 to 0.22) and
+    waking a gait that had stopped."""
+    runner = GaitRunner(ROBOT, GaitParams(ramp_time=1.0))
+    runner.start(0.0)
+    if at > 10.0:
+        runner.stop(10.0)
+    runner.set_params(at, replace(runner.params, ramp_time=10.0))
+    assert max_step(runner, at - 0.1, at + 2.0) < 20.0
+    assert runner.active(at + 1.0) == (at < 10.0)
+    assert not runner.active(at) or runner._envelope(at + 1.0) == (1.0, 0.0)
+
+
 def test_live_change_cross_fades():
     runner = GaitRunner(ROBOT, GaitParams(ramp_time=0.5))
     runner.start(0.0)
