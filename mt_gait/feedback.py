@@ -76,12 +76,25 @@ class FeedbackSettings:
     timeout: float = 2.0           # s without contact data before A_v returns to open loop
 
 
-def check_feedback_settings(settings: FeedbackSettings, pitch_limit: float) -> None:
+def check_feedback_settings(settings: FeedbackSettings, pitch_limit: float,
+                            open_loop_amplitude: float) -> None:
     """ValueError naming the setting when ``max_amplitude`` exceeds the body pitch joints'
-    limit (``pitch_limit``, rad); the single-value ranges are the node's descriptors."""
+    limit (``pitch_limit``, rad), or the gait's own A_v (``open_loop_amplitude``, the
+    ``vertical_amplitude`` parameter) exceeds ``max_amplitude``; the single-value ranges
+    are the node's descriptors."""
     if settings.max_amplitude > pitch_limit:
         raise ValueError(f"feedback_max_amplitude: {settings.max_amplitude} rad exceeds the "
                          f"body pitch joint limit {pitch_limit} rad")
+    check_open_loop_amplitude(settings, open_loop_amplitude)
+
+
+def check_open_loop_amplitude(settings: FeedbackSettings, amplitude: float) -> None:
+    """ValueError when the gait's own A_v ``amplitude`` exceeds ``max_amplitude``: the
+    controller would clamp it at its next update, a jump the rate limit does not bound."""
+    if amplitude > settings.max_amplitude:
+        raise ValueError(f"vertical_amplitude: {amplitude} rad exceeds "
+                         f"feedback_max_amplitude {settings.max_amplitude} rad (with contact "
+                         "feedback on, A_v stays within it)")
 
 
 def body_pitch_limit(robot) -> float:
@@ -238,6 +251,13 @@ class ContactEstimator:
         self._last = (t, intended, measured)
         return closed
 
+    def resync(self) -> None:
+        """Start afresh at the next :meth:`update` as at the first, the windows kept: after
+        ticks it was not fed (a stopped gait), a bac open at the stop would close with the
+        idle time inside it."""
+        self._open = [None] * self.n_legs
+        self._last = None
+
     def leg_ratios(self) -> list[float]:
         """Mean ``tau_u / tau`` of each leg's window (NaN for a leg with no bac yet)."""
         return [sum(r) / len(r) if r else math.nan for r in self._ratios]
@@ -300,6 +320,12 @@ class FeedbackController:
             self._next_update += (missed + 1) * self.period  # late ticks: stay on the grid
             self._step(t, measured is not None)
         return self.amplitude
+
+    def resync(self) -> None:
+        """The gait starts again after a stop: the estimator starts afresh
+        (:meth:`ContactEstimator.resync`) and the next update is a period on."""
+        self.estimator.resync()
+        self._next_update = None
 
     def _step(self, t: float, fresh: bool) -> None:
         """One control update: the target A_v for the mode, then the rate limit."""
@@ -365,6 +391,10 @@ class GaitFeedback:
             return TickResult(True, False)
         runner.set_params(t, replace(runner.params, vertical_amplitude=amplitude))
         return TickResult(True, True)
+
+    def resync(self) -> None:
+        """The gait starts again after a stop (:meth:`FeedbackController.resync`)."""
+        self.controller.resync()
 
     def state_values(self) -> list[float]:
         """``feedback/state``'s ``position``: each leg's ratio, then :data:`STATE_NAMES`."""

@@ -30,7 +30,8 @@ from std_srvs.srv import Trigger
 
 from mt_gait.feedback import (HOLDING, STATE_NAMES, TIMED_OUT, ContactSource,
                                FeedbackSettings, GaitFeedback, LatestContacts, SampleGrid,
-                               body_pitch_limit, check_feedback_settings)
+                               body_pitch_limit, check_feedback_settings,
+                               check_open_loop_amplitude)
 from mt_gait.gait import TWO_PI, GaitParams, GaitRunner, check_gait_params
 from mt_robot.ros.wire import JointStateFrames
 from mt_robot.ros.clock_ticker import ClockTicker
@@ -155,9 +156,12 @@ class GaitNode(Node):
         start it again from rest on the new clock, as at start-up if it was running."""
         with self._lock:
             was_running = self._autostart or self.runner.running
-            self.runner = GaitRunner(self.robot, self.runner.params)
+            params = self.runner.params
+            if self._feedback is not None:   # the gait's own A_v, not the one feedback set
+                params = replace(params, vertical_amplitude=self._feedback.open_loop_amplitude)
+            self.runner = GaitRunner(self.robot, params)
             if self._feedback is not None:
-                self._feedback.restart(self.runner.params)
+                self._feedback.restart(params)
             self._autostart = was_running
             self._publish_parameters()
         self.get_logger().warning(
@@ -183,6 +187,8 @@ class GaitNode(Node):
         with self._lock:
             self._autostart = False
             response.success = self.runner.start(self._now())
+            if response.success and self._feedback is not None:
+                self._feedback.loop.resync()   # it was not fed while the gait stood
             self._publish_parameters()
         response.message = "gait started" if response.success else "gait already running"
         return response
@@ -202,7 +208,11 @@ class GaitNode(Node):
 
     def _check_change(self, parameters) -> SetParametersResult:
         try:
-            check_gait_params(self._changed_params(parameters), self.robot)
+            params = self._changed_params(parameters)
+            check_gait_params(params, self.robot)
+            if self._feedback is not None and any(p.name == "vertical_amplitude"
+                                                  for p in parameters):
+                check_open_loop_amplitude(self._feedback.settings, params.vertical_amplitude)
         except ValueError as err:
             return SetParametersResult(successful=False, reason=f"refused: {err}")
         return SetParametersResult(successful=True)
@@ -230,7 +240,8 @@ class _Feedback:
         self.settings = FeedbackSettings(**{name: values[f"feedback_{name}"]
                                             for name in FEEDBACK_FIELDS})
         try:
-            check_feedback_settings(self.settings, body_pitch_limit(node.robot))
+            check_feedback_settings(self.settings, body_pitch_limit(node.robot),
+                                    node.runner.params.vertical_amplitude)
         except ValueError as err:
             raise StartupError(f"parameter {err}") from None
         self.contacts = LatestContacts()
@@ -260,6 +271,12 @@ class _Feedback:
         self.loop.restart(params)
         if self._grid is not None:   # the stamps start again from the new time
             self._grid = SampleGrid()
+
+    @property
+    def open_loop_amplitude(self) -> float:
+        """The gait's own A_v (the ``vertical_amplitude`` parameter), which the controller
+        starts from and returns to."""
+        return self.loop.controller.open_loop_amplitude
 
     def follow(self, changed, params: GaitParams) -> None:
         """A live change of the gait: a new ``vertical_amplitude`` is the open-loop value and

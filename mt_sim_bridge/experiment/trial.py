@@ -184,7 +184,7 @@ def build_stack(trial: TrialSpec, params: str | Path | None = None) -> Stack:
                    _file_stamp(config_file("motors.yaml")))
     try:
         check_gait_params(gait, robot)
-        feedback = feedback_of(values, robot)
+        feedback = feedback_of(values, robot, gait.vertical_amplitude)
     except ValueError as err:
         raise ConfigError(f"gait {trial.gait}, N = {trial.n_modules}: {err}") from None
     rate_hz = float(values.get("rate_hz", 100.0))
@@ -224,15 +224,17 @@ def _robot(n_modules: int, robot_config: str | None, *file_stamps) -> RobotDescr
     return load_robot(n_modules, robot_config)
 
 
-def feedback_of(values: dict, robot: RobotDescription) -> Feedback | None:
+def feedback_of(values: dict, robot: RobotDescription,
+                open_loop_amplitude: float) -> Feedback | None:
     """The contact feedback of gait_node's parameter ``values`` (its defaults where one is
-    missing), None when ``feedback`` is off; ValueError as gait_node refuses it."""
+    missing) for a gait of A_v ``open_loop_amplitude``, None when ``feedback`` is off;
+    ValueError as gait_node refuses it."""
     if not values.get("feedback", False):
         return None
     settings = FeedbackSettings(**{name: values[f"feedback_{name}"]
                                    for name in FeedbackSettings.__dataclass_fields__
                                    if f"feedback_{name}" in values})
-    check_feedback_settings(settings, body_pitch_limit(robot))
+    check_feedback_settings(settings, body_pitch_limit(robot), open_loop_amplitude)
     return Feedback(settings, values.get("feedback_source", "contacts"),
                     float(values.get("feedback_effort_threshold", 0.0)))
 

@@ -43,6 +43,8 @@ MINIMAL = {"n_modules": [2, 3], "rugosity": [0.0, 0.17]}
      ["gaits.fb.feedback_gian is not a gait parameter", "feedback_gain"]),
     ({"gaits": {"fb": {"feedback": True, "feedback_max_amplitude": 1.2}}},
      ["feedback_max_amplitude: 1.2 rad exceeds the body pitch joint limit"]),
+    ({"gaits": {"fb": {"feedback": True, "vertical_amplitude": 0.4}}},
+     ["vertical_amplitude: 0.4 rad exceeds feedback_max_amplitude 0.3 rad"]),
 ])
 def test_a_bad_spec_is_one_line_naming_it_and_exit_2(tmp_path, capsys, change, words):
     path = tmp_path / "spec.yaml"

@@ -188,6 +188,28 @@ def test_updates_stay_on_the_period_grid_after_a_late_tick():
 
 
 def test_max_amplitude_beyond_the_pitch_joints_is_refused():
-    check_feedback_settings(FeedbackSettings(max_amplitude=0.6), 0.6)
+    check_feedback_settings(FeedbackSettings(max_amplitude=0.6), 0.6, 0.0)
     with pytest.raises(ValueError, match="feedback_max_amplitude: 0.7 rad exceeds"):
-        check_feedback_settings(FeedbackSettings(max_amplitude=0.7), 0.6)
+        check_feedback_settings(FeedbackSettings(max_amplitude=0.7), 0.6, 0.0)
+
+
+def test_an_open_loop_amplitude_beyond_max_amplitude_is_refused():
+    """The controller would clamp it at its first update, a jump past the rate limit."""
+    check_feedback_settings(FeedbackSettings(max_amplitude=0.3), 0.6, 0.3)
+    with pytest.raises(ValueError, match="vertical_amplitude: 0.4 rad exceeds "
+                                         "feedback_max_amplitude 0.3 rad"):
+        check_feedback_settings(FeedbackSettings(max_amplitude=0.3), 0.6, 0.4)
+
+
+def test_after_a_stop_the_estimator_resyncs_and_counts_no_idle_time():
+    """The node feeds the controller only while the gait runs: a bac open at a stop must
+    not close after the restart with the idle time inside it."""
+    half = contact_for(lambda leg, cycle: 0.5)
+    ctl = controller()
+    stopped = run(ctl, 2.3 * PERIOD, half)   # stops in the second half of some legs' bacs
+    before = ctl.estimator.counts()
+    ctl.resync()
+    run(ctl, 3 * PERIOD, half, start=stopped + 20.0)
+    assert ctl.estimator.counts()[1] > before[1]
+    np.testing.assert_allclose(ctl.estimator.leg_ratios(), 0.5, atol=0.011)
+    assert ctl.updates == 2 + 2   # before the stop; after it, a period on, then the next

@@ -7,6 +7,7 @@
 * feedback off (and on without data): the commands are bit for bit the open-loop gait's.
 """
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -136,3 +137,46 @@ def test_commands_are_the_open_loop_gait_bit_for_bit(feedback, ros_node):
         sample = runner.sample(stamp)
         np.testing.assert_array_equal(msg.position, sample.positions)
         np.testing.assert_array_equal(msg.velocity, sample.velocities)
+
+
+@pytest.fixture
+def feedback_node():
+    """gait_node with feedback on, in this process (its own context, not spun: the test
+    calls what its callbacks and clock call)."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from mt_gait.gait_node import GaitNode
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = GaitNode(context=context, parameter_overrides=[
+        Parameter("use_sim_time", value=True), Parameter("feedback", value=True),
+        Parameter("vertical_amplitude", value=0.1)])
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def test_a_clock_jump_restarts_from_the_gaits_own_amplitude(feedback_node):
+    """The A_v the feedback set is not the gait's: after a restarted simulator the runner
+    and the controller start again from the vertical_amplitude parameter."""
+    node = feedback_node
+    with node._lock:   # what a control update does
+        node.runner.set_params(0.0, replace(node.runner.params, vertical_amplitude=0.25))
+    node._on_time_jump(5_000_000_000, 1_000_000_000)
+    controller = node._feedback.loop.controller
+    assert node.runner.params.vertical_amplitude == 0.1
+    assert controller.open_loop_amplitude == controller.amplitude == 0.1
+
+
+def test_a_live_amplitude_beyond_the_feedbacks_bound_is_refused(feedback_node):
+    from rclpy.parameter import Parameter
+    node = feedback_node
+    result = node.set_parameters([Parameter("vertical_amplitude", value=0.5)])[0]
+    assert not result.successful
+    assert "vertical_amplitude: 0.5 rad exceeds feedback_max_amplitude 0.3 rad" in result.reason
+    assert node.get_parameter("vertical_amplitude").value == 0.1
+    assert node.runner.params.vertical_amplitude == 0.1
+    assert node.set_parameters([Parameter("vertical_amplitude", value=0.3)])[0].successful
+    assert node.runner.params.vertical_amplitude == 0.3
