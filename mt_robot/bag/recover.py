@@ -4,8 +4,10 @@ A recorder stopped by SIGKILL (or a power cut) leaves an MCAP file without summa
 footer, ending in a partial chunk, and no ``metadata.yaml``. Everything up to the recorder's
 last flush is in complete chunks. :func:`recover` reads those (:class:`BagReader` stops
 before the first incomplete or corrupt record), writes them into a new file of the same
-name with a ``rosbag2`` metadata record, summary and footer, and writes ``metadata.yaml``.
-The original file is kept beside it as ``<name>.truncated``. A complete file only gets its
+name with a ``rosbag2`` metadata record, summary and footer, and writes ``metadata.yaml``
+(both in a ``.recovering`` folder first, moved into place when complete, so a recovery cut
+short leaves the bag as it was). The original file is kept beside it as
+``<name>.truncated``. A complete file only gets its
 ``metadata.yaml`` if that is missing.
 
 Recover never touches a bag that is still being written (its writer holds the folder's
@@ -15,6 +17,7 @@ in the folder) cannot rewrite the bag's description.
 """
 from __future__ import annotations
 
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +28,7 @@ from mt_robot.bag.topic import Topic
 from mt_robot.bag.writer import BagWriter
 
 BACKUP_SUFFIX = ".truncated"
+STAGING = ".recovering"   # the folder, in the bag's, where the new file is written
 
 
 @dataclass
@@ -88,19 +92,28 @@ def _recover(directory: Path, mcap_path: Path, lock: BagLock) -> RecoveryReport:
         raise BagError(f"{mcap_path} is incomplete but {metadata_path} exists (recover "
                        "writes metadata.yaml only for a bag without one); move the file or "
                        "metadata.yaml away first")
-    mcap_path.rename(backup)
-    with BagReader(backup) as reader:
-        writer = BagWriter(directory, file_name=mcap_path.name, lock=lock)
+    # the new file and its metadata.yaml are written aside and moved in once complete: a
+    # recovery cut short (Ctrl-C, a full disk) leaves the bag as it found it
+    staging = directory / STAGING
+    shutil.rmtree(staging, ignore_errors=True)   # an earlier recovery's, cut short
+    with BagReader(mcap_path) as reader:
+        writer = BagWriter(staging, file_name=mcap_path.name, lock=lock)
         channels: dict[Topic, int] = {}
-        for message in reader.messages():
-            channel = channels.get(message.topic)
-            if channel is None:
-                channel = channels[message.topic] = writer.add_topic(message.topic)
-            writer.write(channel, message.data, message.log_time, message.publish_time,
-                         message.sequence)
-        for topic in reader.topics.values():
-            if topic not in channels:
-                channels[topic] = writer.add_topic(topic)
-        writer.close()
-        return RecoveryReport(mcap_path, False, writer.message_count, len(channels),
-                              reader.chunks, reader.damage, backup, True)
+        try:
+            for message in reader.messages():
+                channel = channels.get(message.topic)
+                if channel is None:
+                    channel = channels[message.topic] = writer.add_topic(message.topic)
+                writer.write(channel, message.data, message.log_time, message.publish_time,
+                             message.sequence)
+            for topic in reader.topics.values():
+                if topic not in channels:
+                    channels[topic] = writer.add_topic(topic)
+        finally:
+            writer.close()
+    mcap_path.rename(backup)
+    (staging / mcap_path.name).rename(mcap_path)
+    (staging / bag_metadata.FILE_NAME).rename(metadata_path)
+    staging.rmdir()
+    return RecoveryReport(mcap_path, False, writer.message_count, len(channels),
+                          reader.chunks, reader.damage, backup, True)

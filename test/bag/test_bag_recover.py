@@ -92,6 +92,35 @@ def test_cut_file_keeps_its_complete_chunks(tmp_path):
                                                          "/gait_parameters"}
 
 
+def test_a_recovery_cut_short_leaves_the_bag_as_it_found_it(tmp_path, monkeypatch):
+    bag = tmp_path / "cut"
+    write_sample_bag(bag, count=50, flush_every=10)
+    (bag / "metadata.yaml").unlink()
+    path = bag / "cut_0.mcap"
+    path.write_bytes(path.read_bytes()[:len(path.read_bytes()) // 2])
+    cut = path.read_bytes()
+    write, written = BagWriter.write, []
+
+    def interrupted(self, *args, **kwargs):   # Ctrl-C, or a full disk, half-way
+        written.append(1)
+        if len(written) == 10:
+            raise KeyboardInterrupt
+        return write(self, *args, **kwargs)
+
+    monkeypatch.setattr(BagWriter, "write", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        recover(bag)
+    assert path.read_bytes() == cut
+    assert {p.name for p in bag.iterdir() if not p.name.startswith(".")} == {"cut_0.mcap"}
+    monkeypatch.undo()
+    report = recover(bag)   # and it can be recovered still
+    assert report.messages == 20 * report.chunks + 1
+    assert {p.name for p in bag.iterdir()} >= {"cut_0.mcap", "cut_0.mcap.truncated",
+                                                "metadata.yaml"}
+    assert not (bag / ".recovering").exists()
+    assert (bag / "cut_0.mcap.truncated").read_bytes() == cut
+
+
 def test_complete_bag_only_gets_its_missing_metadata(tmp_path):
     bag = tmp_path / "whole"
     write_sample_bag(bag, count=3)
