@@ -62,6 +62,11 @@ _STATISTICS = struct.Struct("<QHIIIIQQ")
 _CHANNEL_COUNT = struct.Struct("<HQ")
 
 
+#: What parsing a record of corrupt bytes raises: a length past the buffer, a size no
+#: buffer can have, a value the format does not allow.
+CORRUPT = (struct.error, OverflowError, ValueError, IndexError)
+
+
 class BagError(Exception):
     """A path is not a readable rosbag2 MCAP bag; the message says what is wrong."""
 
@@ -157,7 +162,11 @@ class BagReader:
         self.size = self.mcap_path.stat().st_size
         self._map = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ) \
             if self.size else b""
-        self._data_start = self._read_header()
+        try:
+            self._data_start = self._read_header()
+        except BagError:
+            self.close()   # a rejected file is not held open by the error
+            raise
         self.complete = self._has_footer()
         self.topics: dict[int, Topic] = {}
         self._schemas: dict[int, tuple[str, str, str]] = {}
@@ -177,8 +186,11 @@ class BagReader:
         length = _U64.unpack_from(buf, start + 1)[0]
         if start + 9 + length > self.size:
             raise BagError(f"{self.mcap_path} is truncated inside its MCAP header")
-        self.profile, pos = _string(buf, start + 9)
-        self.library, _ = _string(buf, pos)
+        try:
+            self.profile, pos = _string(buf, start + 9)
+            self.library, _ = _string(buf, pos)
+        except CORRUPT:
+            raise BagError(f"{self.mcap_path} has a corrupt MCAP header") from None
         if self.profile != "ros2":
             raise BagError(f"{self.mcap_path} is an MCAP file of profile {self.profile!r}, not "
                            "'ros2': not a rosbag2 bag")
@@ -213,24 +225,28 @@ class BagReader:
                 self._damaged(pos, f"the file ends inside a record (opcode 0x{opcode:02x}) "
                                    f"that needs {end - size} more bytes")
                 break
-            if opcode == OP_MESSAGE:
-                message = self._message(buf, body, end, keep)
-                if message is not None:
-                    yield message
-            elif opcode == OP_CHUNK:
-                try:
+            try:
+                if opcode == OP_MESSAGE:
+                    message = self._message(buf, body, end, keep)
+                    if message is not None:
+                        yield message
+                elif opcode == OP_CHUNK:
                     records = self._chunk_records(buf, body, end)
-                except ValueError as err:
-                    self._damaged(pos, str(err))
+                    self.chunks += 1
+                    yield from self._records(records, 0, len(records), wanted, keep)
+                elif opcode in (OP_SCHEMA, OP_CHANNEL):
+                    self._definition(opcode, buf, body, wanted, keep)
+                elif opcode == OP_METADATA:
+                    name, p = _string(buf, body)
+                    self.mcap_metadata[name] = _string_map(buf, p)
+                elif opcode in (OP_DATA_END, OP_FOOTER):
                     break
-                self.chunks += 1
-                yield from self._records(records, 0, len(records), wanted, keep)
-            elif opcode in (OP_SCHEMA, OP_CHANNEL):
-                self._definition(opcode, buf, body, wanted, keep)
-            elif opcode == OP_METADATA:
-                name, p = _string(buf, body)
-                self.mcap_metadata[name] = _string_map(buf, p)
-            elif opcode in (OP_DATA_END, OP_FOOTER):
+            except _ChunkError as err:
+                self._damaged(pos, str(err))
+                break
+            except CORRUPT as err:   # reading stops before it, as before a cut record
+                self._damaged(pos, f"a corrupt record (opcode 0x{opcode:02x}): "
+                                   f"{type(err).__name__}: {err}")
                 break
             pos = end
             if progress is not None:
@@ -268,10 +284,13 @@ class BagReader:
             body, pos = pos + 9, pos + 9 + length
             if pos > footer:
                 return None  # a record runs into the footer: not a summary to trust
-            if opcode in (OP_SCHEMA, OP_CHANNEL):
-                self._definition(opcode, buf, body, None, keep)
-            elif opcode == OP_STATISTICS:
-                statistics = _statistics(buf, body, pos)
+            try:
+                if opcode in (OP_SCHEMA, OP_CHANNEL):
+                    self._definition(opcode, buf, body, None, keep)
+                elif opcode == OP_STATISTICS:
+                    statistics = _statistics(buf, body, pos)
+            except CORRUPT:
+                return None  # nor is a corrupt one: the messages are read instead
         if statistics is None or not statistics[0].keys() <= self.topics.keys():
             return None  # no statistics, or counts of channels the summary does not repeat
         per_channel, start, end, self.chunks = statistics
@@ -325,22 +344,22 @@ class BagReader:
         length = _U64.unpack_from(buf, p)[0]
         data = buf[p + 8:p + 8 + length]
         if p + 8 + length > end:
-            raise ValueError("a chunk's records run past the chunk's end")
-        if compression == "zstd":
-            try:
+            raise _ChunkError("a chunk's records run past the chunk's end")
+        try:
+            if compression == "zstd":
                 records = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-            except zstandard.ZstdError as err:
-                raise ValueError(f"a zstd chunk does not decompress: {err}") from None
-        elif compression == "lz4":
-            records = lz4.frame.decompress(data)
-        elif compression == "":
-            records = data
-        else:
-            raise ValueError(f"a chunk uses unknown compression {compression!r}")
+            elif compression == "lz4":
+                records = lz4.frame.decompress(data)
+            elif compression == "":
+                records = data
+            else:
+                raise _ChunkError(f"a chunk uses unknown compression {compression!r}")
+        except (zstandard.ZstdError, RuntimeError, OverflowError, MemoryError) as err:
+            raise _ChunkError(f"a {compression} chunk does not decompress: {err}") from None
         if len(records) != size:
-            raise ValueError(f"a chunk decompresses to {len(records)} bytes instead of {size}")
+            raise _ChunkError(f"a chunk decompresses to {len(records)} bytes instead of {size}")
         if crc and zlib.crc32(records) != crc:
-            raise ValueError("a chunk fails its CRC check")
+            raise _ChunkError("a chunk fails its CRC check")
         return records
 
     def close(self) -> None:
@@ -353,6 +372,10 @@ class BagReader:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class _ChunkError(ValueError):
+    """A chunk that cannot be read; the message says why."""
 
 
 def channel_topic(name: str, message_encoding: str, metadata: dict[str, str],

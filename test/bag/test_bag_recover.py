@@ -121,6 +121,40 @@ def test_a_recovery_cut_short_leaves_the_bag_as_it_found_it(tmp_path, monkeypatc
     assert (bag / "cut_0.mcap.truncated").read_bytes() == cut
 
 
+def test_every_corrupt_byte_is_a_bag_error_or_damage_never_a_crash(tmp_path):
+    """Every 7th byte of a small bag set to 0xAA in turn (lengths, sizes, opcodes, strings,
+    CRCs): info and reading end in a BagError or a reported damage, not in a struct.error
+    or OverflowError from the parser (one byte in 400 random ones did)."""
+    write_sample_bag(tmp_path / "good", count=4, chunk_size=512)
+    data = (tmp_path / "good" / "good_0.mcap").read_bytes()
+    path = tmp_path / "bad.mcap"
+    outcomes = set()
+    for offset in range(0, len(data), 7):
+        corrupt = bytearray(data)
+        corrupt[offset] = 0xAA if data[offset] != 0xAA else 0x55
+        path.write_bytes(bytes(corrupt))
+        try:
+            bag_info(path)
+            with BagReader(path) as reader:
+                list(reader.messages())
+                outcomes.add("damaged" if reader.damage else "read")
+        except BagError:
+            outcomes.add("refused")
+    assert outcomes == {"damaged", "read", "refused"}
+
+
+def test_a_file_refused_is_not_kept_open(tmp_path):
+    path = tmp_path / "not_a_bag.mcap"
+    path.write_bytes(b"not an mcap file at all")
+    errors = []
+    for _ in range(5):
+        with pytest.raises(BagError, match="not an MCAP file") as raised:
+            BagReader(path)
+        errors.append(raised.value)   # held, with their tracebacks
+    assert not [fd for fd in os.listdir("/proc/self/fd")
+                if os.path.realpath(f"/proc/self/fd/{fd}") == str(path)]
+
+
 def test_complete_bag_only_gets_its_missing_metadata(tmp_path):
     bag = tmp_path / "whole"
     write_sample_bag(bag, count=3)
