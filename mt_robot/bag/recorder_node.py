@@ -150,7 +150,7 @@ class RecorderNode(Node):
         self._channels: dict[str, _Channel] = {}
         self._passed_over: set[str] = set()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(values["flush_period"], self.writer.flush, clock=steady)
+        self.create_timer(values["flush_period"], self.writer.sync, clock=steady)
         self.create_timer(values["discovery_period"], self.discover, clock=steady)
         self.get_logger().info(f"recording to {self.writer.path}")
         self.discover()

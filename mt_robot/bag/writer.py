@@ -32,6 +32,7 @@ message with warm caches, writing 4096 messages of 140 to 724 bytes in batches o
 """
 from __future__ import annotations
 
+import os
 import struct
 import zlib
 from dataclasses import dataclass
@@ -99,25 +100,46 @@ def default_file_name(directory: Path) -> str:
     return f"{Path(directory).name}_0.mcap"
 
 
+def _remove_if_made(directory: Path, made: bool) -> None:
+    """Remove ``directory`` if this writer made it and it is empty (a failed start leaves
+    no folder that the next start would find in its way)."""
+    if made:
+        try:
+            directory.rmdir()
+        except OSError:
+            pass   # not empty: something else is in it now
+
+
 class BagWriter:
     """Writes one bag folder; use as a context manager or call :meth:`close`.
 
-    ``directory`` is created if needed; the MCAP file (``file_name``, default
-    :func:`default_file_name`) must not exist yet. The folder's lock is taken (raises
-    :class:`~mt_robot.bag.lock.BagBusy` if another process writes there), or ``lock`` is
-    one the caller already holds; either is released at :meth:`close`.
+    ``directory`` is created if needed (and removed again if the file cannot be made in
+    it); it must not hold a bag (``metadata.yaml``: FileExistsError), and the MCAP file
+    (``file_name``, default :func:`default_file_name`) must not exist yet. The folder's
+    lock is taken (raises :class:`~mt_robot.bag.lock.BagBusy` if another process writes
+    there), or ``lock`` is one the caller already holds; either is released at
+    :meth:`close`.
     """
 
     def __init__(self, directory: str | Path, file_name: str | None = None,
                  chunk_size: int = CHUNK_SIZE, lock: BagLock | None = None):
         self.directory = Path(directory)
+        if (self.directory / bag_metadata.FILE_NAME).exists():   # its close would replace it
+            raise FileExistsError(17, "the folder holds a bag already",
+                                  str(self.directory / bag_metadata.FILE_NAME))
+        made = not self.directory.exists()
         self.directory.mkdir(parents=True, exist_ok=True)
         self.path = self.directory / (file_name or default_file_name(self.directory))
-        self._lock = lock or BagLock(self.directory)
+        try:
+            self._lock = lock or BagLock(self.directory)
+        except OSError:
+            _remove_if_made(self.directory, made)
+            raise
         try:
             self._stream = open(self.path, "xb")
         except OSError:
             self._lock.release()
+            _remove_if_made(self.directory, made)
             raise
         self._mcap = _McapFile(self._stream, chunk_size)
         self._mcap.start(PROFILE, LIBRARY)
@@ -125,6 +147,7 @@ class BagWriter:
         self._schema_ids: dict[str, int] = {}
         self.topics: dict[int, Topic] = {}
         self.closed = False
+        self._synced_once = False
 
     def add_topic(self, topic: Topic) -> int:
         """Register ``topic`` (its schema once per type) and return its channel id."""
@@ -172,8 +195,22 @@ class BagWriter:
         return self._mcap.message_count
 
     def flush(self) -> None:
-        """End the chunk in progress and pass everything written so far to the OS."""
+        """End the chunk in progress and pass everything written so far to the OS (it then
+        survives the process: a SIGKILL)."""
         self._mcap.flush()
+
+    def sync(self) -> None:
+        """:meth:`flush`, then have the OS write it to the disk (it then survives a power
+        cut too); the first time, the folder's entry for the file as well."""
+        self.flush()
+        os.fsync(self._stream.fileno())
+        if not self._synced_once:
+            directory = os.open(self.directory, os.O_RDONLY)
+            try:
+                os.fsync(directory)
+            finally:
+                os.close(directory)
+            self._synced_once = True
 
     def metadata(self) -> dict:
         """The rosbag2 version-9 metadata mapping of what was written so far."""

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import array
 import dataclasses
+import os
 import types
 
 import numpy as np
@@ -248,6 +249,36 @@ def test_flushed_messages_are_readable_while_the_bag_is_open(tmp_path):
         writer.write(channel, b"\x00\x01\x00\x00\x01\x00\x00\x00\x00\x00\x00\x00", 9)
     with BagReader(tmp_path / "open") as reader:
         assert len(list(reader.messages())) == 4 and reader.complete
+
+
+def test_a_folder_that_holds_a_bag_is_refused_and_left_as_it_was(tmp_path):
+    write_sample_bag(tmp_path / "bag", count=3)
+    before = {p.name: p.read_bytes() for p in (tmp_path / "bag").iterdir()}
+    with pytest.raises(FileExistsError, match="the folder holds a bag already"):
+        BagWriter(tmp_path / "bag", file_name="second.mcap")
+    assert {p.name: p.read_bytes() for p in (tmp_path / "bag").iterdir()} == before
+
+
+def test_a_writer_that_cannot_start_leaves_no_folder(tmp_path):
+    with pytest.raises(OSError):
+        BagWriter(tmp_path / "bag", file_name="x" * 300 + ".mcap")   # too long a name
+    assert not (tmp_path / "bag").exists()
+
+
+def test_sync_puts_the_file_and_its_folder_entry_on_the_disk(tmp_path, monkeypatch):
+    """What the recorder calls every flush_period: after it, a power cut loses nothing."""
+    synced = []
+    fsync = os.fsync
+    monkeypatch.setattr(os, "fsync", lambda fd: (synced.append(os.readlink(
+        f"/proc/self/fd/{fd}")), fsync(fd)))
+    with BagWriter(tmp_path / "bag") as writer:
+        channel = writer.add_topic(installed_topic("/a", "std_msgs/msg/String"))
+        for k in range(2):
+            writer.write(channel, b"\x00\x01\x00\x00\x01\x00\x00\x00\x00\x00\x00\x00", k)
+            writer.sync()
+    assert synced == [str(writer.path), str(tmp_path / "bag"), str(writer.path)]
+    with BagReader(tmp_path / "bag") as reader:
+        assert len(list(reader.messages())) == 2
 
 
 @pytest.mark.parametrize("cut", [0.2, 0.5, 0.8, 0.97])
