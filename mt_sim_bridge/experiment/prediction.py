@@ -396,13 +396,14 @@ def predict_sweep(results: Results, losses: dict[tuple[str, float], Loss], perio
         inputs = calibration_inputs(results.spec, gait, n, periods)
         cap = model_cap(results.spec, inputs.params, results.trials)
         started = time.monotonic()
-        path, computed = cached_calibration(inputs, results.folder / "calibration", calibrate)
-        seconds = time.monotonic() - started
-        if computed:
-            progress(f"calibrated {gait} N = {n} in {seconds:.1f} s: {path}")
         try:
+            path, computed = cached_calibration(inputs, results.folder / "calibration",
+                                                calibrate)
+            seconds = time.monotonic() - started
+            if computed:
+                progress(f"calibrated {gait} N = {n} in {seconds:.1f} s: {path}")
             model = bac_model(path, inputs.params.period)
-        except ValueError as error:
+        except ValueError as error:   # a gait calibration refuses, or a file it cannot use
             notes.append(f"no model for {gait} N = {n}: {error}")
             continue
         matches, differences = sweep_match(inputs, results)

@@ -102,7 +102,14 @@ class Calibration:
 
 def calibrate(robot: RobotDescription, params: GaitParams, settings: WorldSettings,
               command_rate: float = 100.0, periods: int = 2, settle: int = 1) -> Calibration:
-    """Measure thrust, drag and open-loop speed of ``params`` on flat ground."""
+    """Measure thrust, drag and open-loop speed of ``params`` on flat ground; ValueError
+    for a gait period that is not a whole number of command periods (the thrust is
+    sampled once a command period and averaged period by period)."""
+    ticks = params.period * command_rate
+    if abs(ticks - round(ticks)) > 1e-6:
+        raise ValueError(f"period: {params.period} s is not a whole number of command "
+                         f"periods ({1 / command_rate:g} s at {command_rate:g} Hz), as "
+                         "calibration needs")
     gait = Gait(robot, params)
     flat = Terrain.generate(TerrainSpec())
     phase, thrust, module_thrust = measure_thrust(robot, gait, flat, settings, command_rate,

@@ -72,9 +72,9 @@ def run_calibrate(args: argparse.Namespace) -> int:
         params = replace(GaitParams(), **{k: v for k, v in gait_values.items() if k in names})
         check_gait_params(params, robot)
         command_rate = float(gait_values.get("rate_hz", config.command_rate))
+        result = calibrate(robot, params, config.world, command_rate, periods=args.periods)
     except (ConfigError, ValueError, TypeError) as err:
         return _fail(err)
-    result = calibrate(robot, params, config.world, command_rate, periods=args.periods)
     try:
         result.save(args.output)
     except OSError as err:

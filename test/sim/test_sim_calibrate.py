@@ -101,6 +101,20 @@ def test_cli_errors_name_what_is_wrong(tmp_path, capsys):
     assert "--rugosity = -1.0 is not allowed; expected" in capsys.readouterr().err
 
 
+def test_a_period_of_no_whole_number_of_commands_is_refused(tmp_path, capsys):
+    """The thrust is sampled once a command period: at 100 Hz a period of 0.205 s failed in
+    a reshape, and one of 0.215 s was taken as 22 samples, 0.22 s."""
+    with pytest.raises(ValueError, match=r"period: 0.205 s is not a whole number of "
+                                         r"command periods \(0.01 s at 100 Hz\)"):
+        calibrate(load_robot(1), GaitParams(period=0.205), WorldSettings())
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump({"gait_node": {"ros__parameters": {"period": 0.215}}}))
+    assert cli(["sim", "calibrate", "--params", str(params), "--n-modules", "1",
+                "--output", str(tmp_path / "out.yaml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "period: 0.215 s is not a whole number" in err
+
+
 def test_cli_terrain_saves_what_the_bridge_would_build(tmp_path):
     output = tmp_path / "terrain.json"
     assert cli(["sim", "terrain", "--rugosity", "0.32", "--seed", "8", "--output",
