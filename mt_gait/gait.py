@@ -261,6 +261,17 @@ class GaitRunner:
         self._steady = _Blend(old, self._gait, gait_time, params.ramp_time) \
             if params.ramp_time > 0 else self._gait
 
+    def fades(self, t: float) -> int:
+        """Cross-fades under way at clock time ``t``: each change made before the last one's
+        fade ended blends over it, and a sample evaluates every gait of the chain."""
+        if self._origin is None:
+            return 0
+        count, blend, gait_time = 0, self._steady, t - self._origin
+        while isinstance(blend, _Blend):
+            count += not blend.done(gait_time)
+            blend = blend.old
+        return count
+
     def sample(self, t: float) -> GaitSample:
         """Setpoints and intended contacts at clock time ``t``."""
         if not self.active(t):

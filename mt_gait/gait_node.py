@@ -45,6 +45,11 @@ from mt_robot.ros.node_support import (StartupError, declare_parameters,
 
 NODE_NAME = "gait_node"
 DEFAULTS = GaitParams()
+#: Live gait changes refused while this many cross-fades are under way: each sample blends
+#: every gait of the chain (21.7 ms a sample at 900, past the 10 ms tick, and a
+#: RecursionError that stopped the node at 1200). The feedback's once-per-period changes
+#: stay under 51 (ramp_time 10 s over a period of 0.2 s) on top of these.
+MAX_LIVE_FADES = 32
 FEEDBACK = FeedbackSettings()
 
 #: Every parameter of gait_node; the gait's own are the fields of GaitParams.
@@ -207,6 +212,12 @@ class GaitNode(Node):
         return replace(self.runner.params, **changes)
 
     def _check_change(self, parameters) -> SetParametersResult:
+        fades = self.runner.fades(self._now())
+        if fades >= MAX_LIVE_FADES and any(p.name in GAIT_FIELDS for p in parameters):
+            return SetParametersResult(successful=False, reason=(
+                f"refused: {fades} cross-fades of earlier changes are still under way "
+                f"(ramp_time {self.runner.params.ramp_time:g} s each); change again once "
+                "some have ended"))
         try:
             params = self._changed_params(parameters)
             check_gait_params(params, self.robot)

@@ -20,7 +20,7 @@ from mt_gait.gait import GaitParams, GaitRunner
 from mt_gait.gait_node import STATE_NAMES
 from mt_robot.contract.description import load_robot
 from test_support.processes import NodeProcess
-from test_support.ros import LATCHED, SpinningNode, wait_until
+from test_support.ros import LATCHED, SpinningNode, node_in_process, wait_until
 
 pytestmark = pytest.mark.ros  # starts processes or DDS participants
 
@@ -141,21 +141,11 @@ def test_commands_are_the_open_loop_gait_bit_for_bit(feedback, ros_node):
 
 @pytest.fixture
 def feedback_node():
-    """gait_node with feedback on, in this process (its own context, not spun: the test
-    calls what its callbacks and clock call)."""
-    import rclpy
-    from rclpy.parameter import Parameter
+    """gait_node with feedback on, in this process."""
     from mt_gait.gait_node import GaitNode
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = GaitNode(context=context, parameter_overrides=[
-        Parameter("use_sim_time", value=True), Parameter("feedback", value=True),
-        Parameter("vertical_amplitude", value=0.1)])
-    try:
+    with node_in_process(GaitNode, use_sim_time=True, feedback=True,
+                         vertical_amplitude=0.1) as node:
         yield node
-    finally:
-        node.destroy_node()
-        rclpy.shutdown(context=context)
 
 
 def test_a_clock_jump_restarts_from_the_gaits_own_amplitude(feedback_node):

@@ -186,6 +186,15 @@ def test_a_new_ramp_time_leaves_the_ramp_it_finds_alone(at):
     assert not runner.active(at) or runner._envelope(at + 1.0) == (1.0, 0.0)
 
 
+def test_fades_counts_the_cross_fades_under_way():
+    runner = GaitRunner(ROBOT, GaitParams(ramp_time=1.0))
+    assert runner.fades(0.0) == 0
+    runner.start(0.0)
+    for k, t in enumerate((2.0, 2.3, 2.6)):
+        runner.set_params(t, replace(runner.params, body_amplitude=0.3 + 0.01 * k))
+    assert (runner.fades(2.7), runner.fades(3.1), runner.fades(3.7)) == (3, 2, 0)
+
+
 def test_live_change_cross_fades():
     runner = GaitRunner(ROBOT, GaitParams(ramp_time=0.5))
     runner.start(0.0)

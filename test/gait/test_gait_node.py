@@ -15,7 +15,7 @@ from std_srvs.srv import Trigger
 from mt_gait.gait import GaitParams, GaitRunner
 from mt_robot.contract.description import load_robot
 from test_support.processes import NodeProcess
-from test_support.ros import LATCHED, wait_until
+from test_support.ros import LATCHED, node_in_process, wait_until
 
 pytestmark = pytest.mark.ros  # starts processes or DDS participants
 
@@ -124,6 +124,26 @@ def test_bad_live_changes_are_refused_and_the_old_value_stays(gait, ros_node, na
     result = set_parameter(ros_node, name, value)
     assert not result.successful and reason in result.reason
     assert get_parameter(ros_node, name) == before
+
+
+def test_live_changes_faster_than_their_fades_are_refused_past_a_bound():
+    """Each change made before the last one's fade ended blends over it: past
+    MAX_LIVE_FADES under way, a change is refused and the gait keeps the old value."""
+    from mt_gait.gait_node import MAX_LIVE_FADES, GaitNode
+    with node_in_process(GaitNode, ramp_time=10.0, autostart=False) as node:
+        node.runner.start(node._now())
+        for k in range(MAX_LIVE_FADES):
+            amplitude = 0.3 + 0.001 * (k + 1)
+            change = rclpy.parameter.Parameter("body_amplitude", value=amplitude)
+            assert node.set_parameters([change])[0].successful, k
+        refused = node.set_parameters([rclpy.parameter.Parameter("body_amplitude",
+                                                                 value=0.2)])[0]
+        assert not refused.successful
+        assert f"{MAX_LIVE_FADES} cross-fades of earlier changes are still under way" in \
+            refused.reason
+        assert node.get_parameter("body_amplitude").value == amplitude
+        assert node.runner.params.body_amplitude == amplitude
+        node.runner.sample(node._now())   # and the chain is still sampled
 
 
 def test_good_live_change_is_published(gait, ros_node):

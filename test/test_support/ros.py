@@ -1,6 +1,7 @@
 """An independent rclpy observer for end-to-end tests, with deadline-based waits."""
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from typing import Callable
@@ -97,3 +98,19 @@ class SpinningNode:
         if self.context.ok():
             rclpy.shutdown(context=self.context)
         self._thread.join(timeout=2.0)
+
+
+@contextlib.contextmanager
+def node_in_process(node_class, **parameters):
+    """A ``node_class`` node in a private context of this process, not spun (the test calls
+    what its executor and clock would), with ``parameters`` overridden."""
+    from rclpy.parameter import Parameter
+    context = Context()
+    rclpy.init(context=context)
+    node = node_class(context=context, parameter_overrides=[
+        Parameter(name, value=value) for name, value in parameters.items()])
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
