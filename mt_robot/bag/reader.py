@@ -48,7 +48,7 @@ MAGIC = b"\x89MCAP0\r\n"
 FOOTER_LENGTH = 1 + 8 + 8 + 8 + 4  # opcode, length, summary start, summary offset start, crc
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, \
     0x05, 0x06
-OP_STATISTICS, OP_METADATA, OP_DATA_END = 0x0B, 0x0C, 0x0F
+OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX, OP_DATA_END = 0x0B, 0x0C, 0x0D, 0x0F
 
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
@@ -272,7 +272,8 @@ class BagReader:
 
     def _summary_counts(self) -> MessageCounts | None:
         """Counts from the summary section's channels and statistics, which also set
-        :attr:`topics` and :attr:`chunks`; None without a summary or statistics."""
+        :attr:`topics`, :attr:`chunks` and :attr:`mcap_metadata` (through the metadata
+        indexes); None without a summary or statistics."""
         buf, footer = self._map, self.size - len(MAGIC) - FOOTER_LENGTH
         pos = _U64.unpack_from(buf, footer + 9)[0]  # summary start; 0: no summary
         if not self._data_start <= pos < footer:
@@ -289,6 +290,11 @@ class BagReader:
                     self._definition(opcode, buf, body, None, keep)
                 elif opcode == OP_STATISTICS:
                     statistics = _statistics(buf, body, pos)
+                elif opcode == OP_METADATA_INDEX:   # the record it points to, in the data
+                    offset = _U64.unpack_from(buf, body)[0]
+                    if buf[offset] == OP_METADATA:
+                        name, p = _string(buf, offset + 9)
+                        self.mcap_metadata[name] = _string_map(buf, p)
             except CORRUPT:
                 return None  # nor is a corrupt one: the messages are read instead
         if statistics is None or not statistics[0].keys() <= self.topics.keys():

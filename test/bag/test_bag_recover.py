@@ -277,6 +277,16 @@ def test_info_of_a_complete_bag_reads_its_summary_only(tmp_path):
         assert reader.damage.offset == chunk.chunk_start_offset
 
 
+def test_info_without_metadata_yaml_reads_the_distro_from_the_files_own_record(tmp_path,
+                                                                            monkeypatch):
+    monkeypatch.setenv("ROS_DISTRO", "jazzy")
+    write_sample_bag(tmp_path / "run", count=3)
+    (tmp_path / "run" / "metadata.yaml").unlink()
+    info = bag_info(tmp_path / "run")
+    assert info.complete and info.ros_distro == "jazzy"
+    assert "ROS Distro:        jazzy" in format_info(info)
+
+
 @pytest.mark.parametrize("options", [{"use_statistics": False}, {"repeat_channels": False}])
 def test_info_of_a_complete_file_with_a_partial_summary_reads_the_messages(tmp_path, options):
     # a summary without statistics, or without the channels they count: read through
