@@ -83,9 +83,10 @@ class BusLink:
         return self.state in (LinkState.UP, LinkState.RECOVERING)
 
     def open(self, now: float) -> None:
-        """Open the bus; raises :class:`BusOpenError`."""
+        """Open the bus (its back-off starting afresh); raises :class:`BusOpenError`."""
         self.bus = self.opener(self.config)
         self.state = LinkState.UP
+        self._attempts = 0
         self._load_window = (now, self.counters.bits)
 
     def close(self) -> None:

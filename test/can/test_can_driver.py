@@ -16,7 +16,7 @@ from mt_robot.can.diagnostics import Level
 from mt_robot.can.driver import (Driver, DriverSettings, EstopLatched, EstopReport,
                                  EstopReset, JointMode)
 from mt_sim_bridge.standins.emulator import RobotEmulator
-from mt_robot.can.link import LinkState
+from mt_robot.can.link import BusLink, LinkState
 from mt_robot.can.protocol import PROTOCOLS, Command, MitCodec, special_frame
 from mt_robot.contract.description import load_robot
 from mt_robot.contract.paramfile import ConfigError
@@ -758,3 +758,25 @@ def test_estop_report_names_the_joints_a_bus_missed():
         "E-stop latched, but zero gains and exit motor mode reached 4 of 5 actuators: "
         "bus can0: all 3; bus can1: 1 of 2, not leg_2_left_lift (down: send failed: No "
         "buffer space available)")
+
+
+def test_a_reopened_bus_backs_off_from_the_start_again():
+    """After six failed sends, cleanup and configure: the next failure waits
+    backoff_initial again, not the sixth doubling."""
+    link = BusLink(BusConfig("can0", "virtual", f"vcan-{uuid.uuid4().hex}"),
+                   lambda config: FlakyVirtualBus(channel=config.channel), 0.02, 5.0)
+    message = can.Message(arbitration_id=1, data=bytes(8), is_extended_id=False)
+    FlakyVirtualBus.failing = True
+    try:
+        link.open(0.0)
+        for k in range(6):
+            link.service(100.0 * k)
+            link.send(message, 100.0 * k)
+        link.close()
+        link.open(1000.0)
+        link.send(message, 1000.0)
+        assert link.state is LinkState.BACKOFF
+        assert link.retry_at == pytest.approx(1000.02)
+    finally:
+        FlakyVirtualBus.failing = False
+        link.close()
