@@ -71,6 +71,11 @@ LATENCY_WINDOW = 1000
 #: that have not answered: long beside a reply's round trip (well under 1 ms at 1 Mbit/s),
 #: short enough for 25 attempts within the default ``probe_timeout`` of 0.5 s.
 HANDSHAKE_RETRY = 0.02
+#: Seconds a handshake first reads and drops what comes in, so that replies still on the
+#: way to earlier frames do not count as answers to it: a cycle's replies take about 5 ms
+#: to arrive from 24 actuators at 1 Mbit/s. It ends early once a read finds nothing for
+#: :data:`HANDSHAKE_QUIET`.
+HANDSHAKE_DRAIN, HANDSHAKE_QUIET = 0.02, 0.003
 
 
 class JointMode(str, Enum):
@@ -430,8 +435,8 @@ class Driver:
             if not self.enabled or self._resetting:
                 return
             now = self.clock() if now is None else now
+            self._service_links(now)
             for link in self.links.values():
-                link.service(now)
                 self._receive(link, now)
             for channel in self.channels:
                 self._track_replies(channel)
@@ -485,20 +490,23 @@ class Driver:
                    cancelled: Callable[[], bool] = lambda: False) -> list[Channel]:
         """Send ``frame`` to every actuator, and again every :data:`HANDSHAKE_RETRY` to
         those that have not replied, until all have, ``timeout`` is over or ``cancelled``
-        holds; the channels that never replied (recorded as :attr:`last_handshake`)."""
+        holds; the channels that never replied (recorded as :attr:`last_handshake`).
+        Before its first frame it drains what is still coming (:data:`HANDSHAKE_DRAIN`), and
+        it reopens a bus whose back-off has expired, as a cycle does."""
+        self._drain()
         with self._lock:
             start = self.clock()
-            for link in self.links.values():
-                self._receive(link, start)     # replies to earlier frames do not count
             for channel in self.channels:
                 channel.replied = False
             missing = list(self.channels)
+            self._service_links(start)
             self._send_to(missing, frame, start)
         deadline, resend_at = start + timeout, start + HANDSHAKE_RETRY
         while True:
             self._sleep(0.001)
             with self._lock:
                 now = self.clock()
+                self._service_links(now)
                 for link in self.links.values():
                     self._receive(link, now)
                 missing = [channel for channel in missing if not channel.replied]
@@ -509,6 +517,25 @@ class Driver:
                 if done:
                     self.last_handshake = (name, tuple(channel.label for channel in missing))
                     return missing
+
+    def _drain(self) -> None:
+        """Read and drop every frame that comes in until none has for
+        :data:`HANDSHAKE_QUIET`, for :data:`HANDSHAKE_DRAIN` at most (the lock taken per
+        read, so an E-stop is not held up)."""
+        start = quiet_since = self.clock()
+        while True:
+            with self._lock:
+                now = self.clock()
+                self._service_links(now)
+                if any([self._receive(link, now) for link in self.links.values()]):
+                    quiet_since = now
+            if now - quiet_since >= HANDSHAKE_QUIET or now - start >= HANDSHAKE_DRAIN:
+                return
+            self._sleep(0.001)
+
+    def _service_links(self, now: float) -> None:
+        for link in self.links.values():
+            link.service(now)
 
     def _send_all(self, frame: Callable[[Channel], can.Message]) -> list[Channel]:
         """Send every actuator its ``frame``; the channels whose frame was not sent."""
@@ -549,10 +576,13 @@ class Driver:
                    else f"down: {link.last_error}" for name, link in self.links.items()}
         return EstopReport(sent, missed, {name: reasons[name] for name in missed})
 
-    def _receive(self, link: BusLink, now: float) -> None:
+    def _receive(self, link: BusLink, now: float) -> int:
+        """Handle up to a cycle's share of waiting frames; how many there were."""
         limit = FRAMES_PER_ACTUATOR * len(self._by_id[link.name]) + FRAME_MARGIN
-        for msg in link.receive(now, limit):
+        frames = link.receive(now, limit)
+        for msg in frames:
             self._on_frame(link, msg, now)
+        return len(frames)
 
     def _on_frame(self, link: BusLink, msg: can.Message, now: float) -> None:
         try:

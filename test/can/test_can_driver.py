@@ -760,6 +760,31 @@ def test_estop_report_names_the_joints_a_bus_missed():
         "buffer space available)")
 
 
+def test_replies_still_on_the_way_do_not_confirm_a_handshake(rig):
+    """Replies to the E-stop's frames, 3 ms late, arrive once the reset has begun; they
+    must not count as confirming its enter motor mode, which one actuator never got."""
+    r = rig().start()
+    r.cycle(5)
+    for name in r.names:
+        r.emulator.actuator(name).faults.reply_delay = 0.003
+    r.driver.estop()
+    r.cycle(5)   # E-stop cycles: their replies in flight
+    deaf = r.names[0]
+    r.emulator.actuator(deaf).faults.drop_rate = 1.0
+    reset = r.driver.reset_estop(0.5)
+    assert not reset.released and reset.missing == (label(r, deaf),)
+    assert r.driver.estopped and not r.emulator.actuator(deaf).motor_mode
+
+
+def test_a_bus_down_while_disabled_is_reopened_by_the_next_enable(rig):
+    r = rig()
+    r.driver.open()
+    assert r.driver.probe(0.1) == []
+    r.emulator.emulators["can0"].bus_off(0.05)   # just before enable, over in 50 ms
+    assert r.driver.enable(0.5) == []
+    assert r.driver.links["can0"].state is LinkState.UP
+
+
 def test_a_reopened_bus_backs_off_from_the_start_again():
     """After six failed sends, cleanup and configure: the next failure waits
     backoff_initial again, not the sixth doubling."""
