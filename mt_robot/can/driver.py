@@ -56,8 +56,9 @@ from mt_robot.can.diagnostics import Status, actuator_status, driver_status, lin
 from mt_robot.can.link import BusLink, LinkState
 from mt_robot.can.protocol import (ActuatorCodec, Command, Feedback, MalformedFrame,
                                    codec_for)
+from mt_robot.common import checks
 from mt_robot.contract.description import Joint
-from mt_robot.contract.paramfile import ConfigError
+from mt_robot.contract.paramfile import ConfigError, SettingError
 
 #: The neutral command (``7F FF 7F F0 00 00 07 FF``), sent as the E-stop's zero gains.
 NEUTRAL = Command(0.0, 0.0, 0.0, 0.0, 0.0)
@@ -76,6 +77,30 @@ HANDSHAKE_RETRY = 0.02
 #: to arrive from 24 actuators at 1 Mbit/s. It ends early once a read finds nothing for
 #: :data:`HANDSHAKE_QUIET`.
 HANDSHAKE_DRAIN, HANDSHAKE_QUIET = 0.02, 0.003
+
+
+
+def check_reply_id(joints: Iterable[Joint], reply_id) -> int:
+    """``reply_id`` if it is an 11-bit CAN id that no actuator is addressed on, else
+    :class:`~mt_robot.contract.paramfile.SettingError`: an actuator takes every frame on
+    its own id as a command, so the others' replies on it would drive it."""
+    in_use = sorted({joint.actuator.motor_id for joint in joints})
+    return checks.Rule(
+        f"an 11-bit CAN id (0 to 2047) that is no actuator's motor id (in use: "
+        f"{_id_ranges(in_use)})",
+        lambda value: checks.is_integer(value) and 0 <= value <= 0x7FF
+        and value not in in_use).check("reply_id", reply_id, SettingError)
+
+
+def _id_ranges(ids: Sequence[int]) -> str:
+    """Sorted ids in short form: ``1-12, 20``."""
+    runs: list[list[int]] = []
+    for motor_id in ids:
+        if runs and motor_id == runs[-1][-1] + 1:
+            runs[-1].append(motor_id)
+        else:
+            runs.append([motor_id])
+    return ", ".join(f"{run[0]}-{run[-1]}" if len(run) > 1 else f"{run[0]}" for run in runs)
 
 
 class JointMode(str, Enum):
@@ -244,7 +269,9 @@ class Driver:
     ``buses`` gives the python-can configuration of every bus the joints use; ``opener``
     opens one (tests inject failing buses). ``clock`` and ``sleep`` are the time source and
     the wait used while probing, so tests can run on simulated time. Thread-safe: the cycle,
-    commands, E-stop and diagnostics may come from different threads.
+    commands, E-stop and diagnostics may come from different threads. A ``reply_id`` that
+    :func:`check_reply_id` refuses, or a joint on a bus ``buses`` lacks, raises
+    :class:`~mt_robot.contract.paramfile.ConfigError`.
     """
 
     def __init__(self, joints: Iterable[Joint], buses: Mapping[str, BusConfig],
@@ -253,6 +280,8 @@ class Driver:
                  clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep):
         settings.check()
+        joints = tuple(joints)
+        check_reply_id(joints, reply_id)
         self.settings = settings
         self.clock = clock
         self._sleep = sleep

@@ -564,6 +564,17 @@ def test_configuration_errors(rig, monkeypatch):
     assert isinstance(single.channels[0].codec, OtherFamily)
 
 
+
+@pytest.mark.parametrize("reply_id", [1, 6, 0x800, -1, 2.0, True])
+def test_a_reply_id_an_actuator_listens_on_or_not_11_bit_is_refused(rig, reply_id):
+    """Replies on an actuator's own id would reach it as commands."""
+    r = rig()
+    with pytest.raises(ConfigError, match=re.escape(
+            f"reply_id = {reply_id!r} is not allowed; expected an 11-bit CAN id (0 to 2047) "
+            "that is no actuator's motor id (in use: 1-6)")):
+        Driver(r.robot.joints, r.configs, reply_id=reply_id)
+    assert Driver(r.robot.joints, r.configs, reply_id=7).channels[0].codec.reply_id == 7
+
 def test_command_to_frame_latency_is_measured(rig):
     r = rig().start()
     r.cycle(3, position=0.1)                       # each command waits one cycle

@@ -226,6 +226,9 @@ def test_configure_fails_naming_the_missing_actuator(composed, capfd):
      "buses.can0.interface = 'vcan' is not allowed; expected one of ["),
     (["-p", "buses.can0.options:=fast"],
      "buses.can0.options = 'fast' is not allowed; expected a YAML mapping"),
+    (["-p", "reply_id:=1"],
+     "reply_id = 1 is not allowed; expected an 11-bit CAN id (0 to 2047) that is no "
+     "actuator's motor id (in use: 1-"),
 ])
 def test_bad_start_up_values_give_one_line_and_exit_2(args, message, capfd):
     assert main(["--ros-args", *args]) == 2
