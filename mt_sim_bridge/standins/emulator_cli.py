@@ -17,8 +17,10 @@ import threading
 from pathlib import Path
 
 from mt_robot.can.bus import BusOpenError, bus_config, bus_names, open_bus
+from mt_robot.can.driver import check_reply_id
 from mt_sim_bridge.standins.emulator import RobotEmulator
-from mt_robot.contract.description import load_robot
+from mt_robot.common.argtypes import from_rule
+from mt_robot.contract.description import MAX_MODULES, MIN_MODULES, N_MODULES, load_robot
 from mt_robot.contract.paramfile import ConfigError, node_parameters
 from mt_robot.contract.paths import config_file
 
@@ -29,8 +31,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=NAME, description=__doc__.splitlines()[0])
     parser.add_argument("--params", type=Path, default=None,
                         help="params file (default: the installed config/matter_transport.yaml)")
-    parser.add_argument("--n-modules", type=int, default=None,
-                        help="override n_modules of the params file")
+    parser.add_argument("--n-modules", type=from_rule(N_MODULES, int), default=None,
+                        metavar="N", help="override n_modules of the params file "
+                        f"({MIN_MODULES}..{MAX_MODULES})")
     parser.add_argument("--reply-length", type=int, choices=(6, 8), default=8,
                         help="reply bytes: 8 with temperature and error code (default), 6")
     parser.add_argument("--plant", choices=("servo", "world"), default="servo",
@@ -54,13 +57,14 @@ def main(argv: list[str] | None = None) -> int:
     buses, plant = {}, None
     try:
         values = node_parameters(params, "can_driver_node")
-        robot = load_robot(args.n_modules or values.get("n_modules", 6),
-                           values.get("robot_config") or None)
+        n_modules = values.get("n_modules", 6) if args.n_modules is None else args.n_modules
+        robot = load_robot(n_modules, values.get("robot_config") or None)
+        reply_id = check_reply_id(robot.joints, values.get("reply_id", 0))
         plant = open_plant(args.plant, params, robot)
         for name in bus_names(robot.joints):
             buses[name] = open_bus(bus_config(name, values.get("buses", {}).get(name, {})))
         emulator = RobotEmulator(robot.joints, buses, plant=plant,
-                                 reply_id=values.get("reply_id", 0),
+                                 reply_id=reply_id,
                                  reply_length=args.reply_length)
     except (ConfigError, BusOpenError) as err:
         print(f"{NAME}: {err}", file=sys.stderr)

@@ -298,7 +298,11 @@ def test_servo_plant_is_stable_at_the_largest_gains():
 @pytest.mark.parametrize("section, message", [
     ("sim_bridge_node:\n  ros__parameters:\n    rugosity: 2.5\n", "rugosity"),
     ("can_driver_node:\n  ros__parameters:\n    buses:\n      can0: {interface: nonesuch}\n",
-     "nonesuch")])
+     "nonesuch"),
+    ("can_driver_node:\n  ros__parameters:\n    reply_id: 3\n",
+     "reply_id = 3 is not allowed; expected an 11-bit CAN id (0 to 2047) that is no "
+     "actuator's motor id (in use: 1-6)"),
+    ("can_driver_node:\n  ros__parameters:\n    reply_id: 4096\n", "reply_id = 4096")])
 def test_emulator_cli_names_a_bad_setting_and_exits_2(tmp_path, capsys, section, message):
     from mt_sim_bridge.standins import emulator_cli
     params = tmp_path / "params.yaml"
@@ -306,3 +310,13 @@ def test_emulator_cli_names_a_bad_setting_and_exits_2(tmp_path, capsys, section,
     assert emulator_cli.main(["--params", str(params), "--plant", "world"]) == 2
     error = capsys.readouterr().err
     assert error.startswith("actuator_emulator: ") and message in error
+
+
+def test_emulator_cli_refuses_a_module_count_it_cannot_build(capsys):
+    """--n-modules 0 was taken as "not given" and the file's count used."""
+    from mt_sim_bridge.standins import emulator_cli
+    with pytest.raises(SystemExit) as exit_info:
+        emulator_cli.main(["--n-modules", "0"])
+    assert exit_info.value.code == 2
+    assert ("argument --n-modules: '0' is not allowed; expected an integer from 1 to 16"
+            in capsys.readouterr().err)
