@@ -71,8 +71,8 @@ def driver_parameters(robot: RobotDescription) -> tuple[ParamSpec, ...]:
                   "failed bus", "s", 0.001, 60.0),
         ParamSpec("probe_timeout", 0.5, "how long a handshake (configure, activate, E-stop "
                   "reset) retries and waits for every actuator's reply", "s", 0.01, 10.0),
-        ParamSpec("reply_id", 0, "arbitration id the actuators reply on (master id)", "",
-                  0, 0x7FF, read_only=True),
+        ParamSpec("reply_id", 0, "arbitration id the actuators reply on (master id); no "
+                  "actuator's motor id", "", 0, 0x7FF, read_only=True),
         ParamSpec("diagnostics_period", 1.0, "time between diagnostics messages", "s",
                   0.05, 60.0, read_only=True),
         ParamSpec("autostart", False, "configure and activate at start-up (without a "
