@@ -5,7 +5,9 @@ launch system: every node gets the same params file, its output is shown with a
 ``[node]`` prefix (as ``ros2 launch`` does) and saved to ``<log dir>/<node>.log``; Ctrl-C
 and SIGTERM are forwarded; when any node ends, the others are stopped in reverse start
 order (the recorder last, so it sees everything) and the exit code says whether every node
-ended cleanly (2 when a node refused its configuration).
+ended cleanly (2 when a node refused its configuration). Output bring-up cannot write
+(``... | head``, a closed terminal) turns the echo off and nothing else: the nodes run on,
+logged.
 
 Before anything starts, the params file is checked against the nodes of the stack: a
 section for no node of the stack, a key a node does not declare, or a ``/**`` key none of
@@ -28,6 +30,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TextIO
 
 import yaml
 
@@ -277,7 +280,7 @@ class Supervisor:
 
     def run(self) -> int:
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        print(f"bringup: logs in {self.log_dir}", flush=True)
+        self._print(f"bringup: logs in {self.log_dir}")
         previous = {sig: signal.signal(sig, self._on_signal)
                     for sig in (signal.SIGINT, signal.SIGTERM)}
         try:
@@ -301,17 +304,38 @@ class Supervisor:
                                    start_new_session=True)
         self.processes.append((launch.name, process))
         threading.Thread(target=self._pump, args=(launch.name, process), daemon=True).start()
-        print(f"bringup: started {launch.name} (pid {process.pid})", flush=True)
+        self._print(f"bringup: started {launch.name} (pid {process.pid})")
 
     def _pump(self, name: str, process: subprocess.Popen) -> None:
+        """Write the node's output to its log and echo it; the log first, so that a failing
+        echo cannot cost a line of it."""
         with open(self.log_dir / f"{name}.log", "wb") as log:
             for line in process.stdout:
                 log.write(line)
                 log.flush()
                 if self.echo:
-                    with self._print_lock:
-                        sys.stdout.write(f"[{name}] {line.decode(errors='replace')}")
-                        sys.stdout.flush()
+                    self._print(f"[{name}] {line.decode(errors='replace')}", end="")
+
+    def _print(self, text: str, stream: TextIO | None = None, end: str = "\n") -> None:
+        """Write ``text`` to ``stream`` (stdout by default). A stream that fails must neither
+        end the supervision (the nodes would be left running) nor a node's log writer: a
+        broken stream is pointed at devnull, and a failing stdout turns the echo off."""
+        stream = stream or sys.stdout
+        with self._print_lock:
+            try:
+                stream.write(text + end)
+                stream.flush()
+                return
+            except OSError as err:   # the reader went away (`| head`), the terminal closed
+                _discard(stream)
+                failure = err
+            except ValueError as err:   # a character the stream's encoding lacks
+                failure = err
+            note = stream is sys.stdout and self.echo
+            self.echo = self.echo and stream is not sys.stdout
+        if note:
+            self._print(f"bringup: stopped echoing node output ({failure!r}); the logs in "
+                        f"{self.log_dir} have it all", sys.stderr)
 
     def _wait_for_first_exit(self) -> tuple[str, int] | None:
         """Block until a node exits (returns its name and code) or a signal arrives (None)."""
@@ -333,17 +357,28 @@ class Supervisor:
         """Print how the run ended; the exit code: 0 clean, 2 a node refused its
         configuration (its own line says why), 1 another failure."""
         if first is not None:
-            print(f"bringup: {first[0]} exited with code {first[1]}; stopped the others",
-                  flush=True)
+            self._print(f"bringup: {first[0]} exited with code {first[1]}; stopped the others")
         stopped_by_us = {name for name, _ in self.processes} - {first[0] if first else None}
         failed = {name: code for name, code in codes.items()
                   if code not in (STOPPED_CODES if name in stopped_by_us else (0,))}
         for name, code in failed.items():
-            print(f"bringup: {name} failed with code {code}; see {self.log_dir}/{name}.log",
-                  file=sys.stderr, flush=True)
+            self._print(f"bringup: {name} failed with code {code}; see {self.log_dir}/{name}.log",
+                        sys.stderr)
         if not failed:
             return 0
         return 2 if 2 in failed.values() else 1
+
+
+def _discard(stream: TextIO) -> None:
+    """Point ``stream``'s file descriptor at devnull, so that what it still buffers for a
+    reader that went away (Python flushes stdout once more at exit) and what is written
+    later cannot fail again."""
+    try:
+        fd = stream.fileno()
+    except OSError:   # not a file (io.UnsupportedOperation): nothing of ours to redirect
+        return
+    with open(os.devnull, "wb") as devnull:
+        os.dup2(devnull.fileno(), fd)
 
 
 def stop_process(process: subprocess.Popen) -> int:

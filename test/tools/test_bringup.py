@@ -1,8 +1,12 @@
 """matter-transport bringup: separate processes from one params file, signals, exit codes."""
 import ast
+import io
 import os
 import re
 import signal
+import subprocess
+import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -12,12 +16,12 @@ from sensor_msgs.msg import JointState
 from mt_robot.ros import stack
 from mt_robot.tools import bringup as bringup_module
 from mt_robot.tools import cli
-from mt_robot.tools.bringup import (OVERRIDES_FILE, Supervisor, check_params_file, plan_launches,
-                                    prepare_log_dir, trial_duration)
+from mt_robot.tools.bringup import (OVERRIDES_FILE, NodeLaunch, Supervisor, check_params_file,
+                                    plan_launches, prepare_log_dir, trial_duration)
 from mt_robot.contract.description import load_robot
 from mt_robot.contract.paramfile import ConfigError
 from mt_robot.contract.paths import config_file
-from test_support.processes import NodeProcess
+from test_support.processes import BIN_DIR, NodeProcess
 from test_support.ros import wait_until
 
 
@@ -31,6 +35,28 @@ def alive(pid):
     except ProcessLookupError:
         return False
     return True
+
+
+def nodes_logging_to(log_dir: Path) -> list[int]:
+    """The running processes with ``ROS_LOG_DIR=log_dir``: the nodes bring-up started with
+    that log folder, found without its output (which a test may have cut off)."""
+    marker = f"ROS_LOG_DIR={log_dir}".encode()
+    pids = []
+    for environ in Path("/proc").glob("[0-9]*/environ"):
+        try:
+            if marker in environ.read_bytes().split(b"\0"):
+                pids.append(int(environ.parent.name))
+        except OSError:   # ended meanwhile
+            continue
+    return pids
+
+
+def kill_leftovers(pids) -> None:
+    """SIGKILL the nodes a failing bring-up left running: orphans would talk into the next
+    test run that draws this domain id."""
+    for pid in pids:
+        if alive(pid):
+            os.kill(pid, signal.SIGKILL)
 
 
 @pytest.mark.ros
@@ -230,6 +256,83 @@ def test_an_unwritable_bag_folder_stops_the_recorder_with_its_line(tmp_path):
     assert "recorder_node: parameter output = '/proc/x/bag' is not allowed; expected a " \
            "folder where the bag can be created" in output and "Traceback" not in output
     bringup.stop()
+
+
+@pytest.mark.ros
+def test_a_closed_stdout_neither_ends_the_trial_nor_orphans_its_nodes(tmp_path):
+    """``bringup --sim ... | head -1``: bring-up's stdout breaks after its first line. It
+    used to exit 1 at its next line and leave the nodes running; now it stops echoing (says
+    so on stderr) and supervises the trial to its end, its nodes stopped and fully logged."""
+    logs = tmp_path / "logs"
+    read_end, write_end = os.pipe()
+    with open(tmp_path / "stderr", "wb") as stderr:
+        bringup = subprocess.Popen(
+            [str(BIN_DIR / "matter-transport"), "bringup", "--sim", "--periods", "1",
+             "--n-modules", "2", "--log-dir", str(logs)], stdout=write_end, stderr=stderr)
+    os.close(write_end)
+    try:
+        with open(read_end, "rb") as head:   # head -1
+            assert head.readline() == f"bringup: logs in {logs}\n".encode()
+        assert bringup.wait(timeout=90) == 0, (tmp_path / "stderr").read_text()
+        assert nodes_logging_to(logs) == []
+    finally:
+        bringup.kill()
+        bringup.wait()
+        kill_leftovers(nodes_logging_to(logs))
+    err = (tmp_path / "stderr").read_text()
+    assert f"bringup: stopped echoing node output (BrokenPipeError(32, 'Broken pipe')); the " \
+           f"logs in {logs} have it all" in err
+    assert "Traceback" not in err and "Exception ignored" not in err, err
+    assert "gait started" in (logs / "gait_node.log").read_text()
+    assert "trial completed" in (logs / "sim_bridge_node.log").read_text()
+
+
+class _EchoFails(io.StringIO):
+    """A stdout that takes bring-up's own lines but fails on each echoed node line."""
+
+    def __init__(self, error: Exception):
+        super().__init__()
+        self.error = error
+        self.echoes = 0
+
+    def write(self, text):
+        if text.startswith("["):
+            self.echoes += 1
+            raise self.error
+        return super().write(text)
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("error", [
+    BrokenPipeError(32, "Broken pipe"),
+    UnicodeEncodeError("ascii", "\ufffd", 0, 1, "ordinal not in range(128)")],
+    ids=["broken pipe", "unencodable"])
+def test_a_failing_echo_turns_the_echo_off_and_the_log_stays_whole(tmp_path, monkeypatch,
+                                                                   error):
+    """A failing echo of a node's line used to end the thread that writes the node's log:
+    the log stopped there and a node with more to say than its stdout pipe holds blocked.
+    Now the first failure turns the echo off and the log gets every line."""
+    lines = 20000   # about 200 kB: more than a pipe holds (64 kB)
+    script = f"for i in range({lines}): print('line', i)"
+    monkeypatch.setattr(bringup_module, "node_command",
+                        lambda name: [sys.executable, "-c", script])
+    stdout, stderr = _EchoFails(error), io.StringIO()
+    monkeypatch.setattr(sys, "stdout", stdout)
+    monkeypatch.setattr(sys, "stderr", stderr)
+    supervisor = Supervisor([NodeLaunch("talker")], tmp_path)
+    # a blocked node would never end: stop the run as Ctrl-C would
+    watchdog = threading.Timer(10, supervisor._stop_requested.set)
+    watchdog.start()
+    try:
+        assert supervisor.run() == 0
+    finally:
+        watchdog.cancel()
+    assert "bringup: talker exited with code 0" in stdout.getvalue()
+    log = tmp_path / "talker.log"
+    wait_until(lambda: log.read_text().count("\n") == lines, 10, "every line in the log")
+    assert stdout.echoes == 1
+    assert stderr.getvalue() == f"bringup: stopped echoing node output ({error!r}); the logs " \
+                                f"in {tmp_path} have it all\n"
 
 
 class _Ended:
