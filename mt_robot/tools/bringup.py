@@ -2,12 +2,12 @@
 
 The Python counterpart of ``ros2 launch matter_transport ...`` for machines without the
 launch system: every node gets the same params file, its output is shown with a
-``[node]`` prefix (as ``ros2 launch`` does) and saved to ``<log dir>/<node>.log``; Ctrl-C
-and SIGTERM are forwarded; when any node ends, the others are stopped in reverse start
-order (the recorder last, so it sees everything) and the exit code says whether every node
-ended cleanly (2 when a node refused its configuration). Output bring-up cannot write
-(``... | head``, a closed terminal) turns the echo off and nothing else: the nodes run on,
-logged.
+``[node]`` prefix (as ``ros2 launch`` does) and saved to ``<log dir>/<node>.log``; Ctrl-C,
+SIGTERM and SIGHUP (the terminal closed) are forwarded; when any node ends, the others are
+stopped in reverse start order (the recorder last, so it sees everything) and the exit code
+says whether every node ended cleanly (2 when a node refused its configuration). Output bring-up
+cannot write (``... | head``, a closed terminal) turns the echo off and nothing else: the
+nodes run on, logged.
 
 Before anything starts, the params file is checked against the nodes of the stack: a
 section for no node of the stack, a key a node does not declare, or a ``/**`` key none of
@@ -50,6 +50,9 @@ STOP_TIMEOUT = 10.0
 OVERRIDES_FILE = "bringup_overrides.yaml"
 #: Exit codes of nodes bring-up stopped itself: a clean stop, not a failure.
 STOPPED_CODES = (0, -signal.SIGINT, -signal.SIGTERM)
+#: The signals that stop every node: Ctrl-C, ``kill``, and the terminal closing (SIGHUP; the
+#: nodes, in sessions of their own, do not get it and would be left running).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 @dataclass
@@ -281,8 +284,7 @@ class Supervisor:
     def run(self) -> int:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self._print(f"bringup: logs in {self.log_dir}")
-        previous = {sig: signal.signal(sig, self._on_signal)
-                    for sig in (signal.SIGINT, signal.SIGTERM)}
+        previous = {sig: signal.signal(sig, self._on_signal) for sig in STOP_SIGNALS}
         try:
             for launch in self.launches:
                 self._start(launch)

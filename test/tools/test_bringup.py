@@ -60,8 +60,10 @@ def kill_leftovers(pids) -> None:
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
 def test_bringup_runs_the_gait_and_stops_cleanly(ros_node, tmp_path, sig):
+    """Ctrl-C, kill and a closed terminal (SIGHUP, which used to kill bring-up alone: the
+    nodes, in sessions of their own, ran on) stop every node."""
     commands = ros_node.collect("joint_commands", JointState)
     bringup = NodeProcess("matter-transport", "bringup", "--n-modules", "3",
                           "--log-dir", str(tmp_path))
@@ -69,8 +71,11 @@ def test_bringup_runs_the_gait_and_stops_cleanly(ros_node, tmp_path, sig):
     assert list(commands[-1][1].name) == load_robot(3).joint_names
     pids = started_pids(bringup.output())
     assert set(pids) == {"gait_node"}
-    assert bringup.stop(sig, timeout=30) == 0, bringup.output()
-    assert not any(alive(pid) for pid in pids.values())
+    try:
+        assert bringup.stop(sig, timeout=30) == 0, bringup.output()
+        assert not any(alive(pid) for pid in pids.values())
+    finally:
+        kill_leftovers(pids.values())
     assert f"logs in {tmp_path}" in bringup.output()
     assert "gait started" in (tmp_path / "gait_node.log").read_text()
 
