@@ -5,9 +5,9 @@ launch system: every node gets the same params file, its output is shown with a
 ``[node]`` prefix (as ``ros2 launch`` does) and saved to ``<log dir>/<node>.log``; Ctrl-C,
 SIGTERM and SIGHUP (the terminal closed) are forwarded; when any node ends, the others are
 stopped in reverse start order (the recorder last, so it sees everything) and the exit code
-says whether every node ended cleanly (2 when a node refused its configuration). Output bring-up
-cannot write (``... | head``, a closed terminal) turns the echo off and nothing else: the
-nodes run on, logged.
+says whether every node ended cleanly (2 when a node refused its configuration). A node that
+cannot be started stops the ones started before it. Output bring-up cannot write (``... |
+head``, a closed terminal) turns the echo off and nothing else: the nodes run on, logged.
 
 Before anything starts, the params file is checked against the nodes of the stack: a
 section for no node of the stack, a key a node does not declare, or a ``/**`` key none of
@@ -282,21 +282,35 @@ class Supervisor:
         self._print_lock = threading.Lock()
 
     def run(self) -> int:
+        """Start the nodes, wait for one to end or a stop signal, stop them all and return
+        the exit code; whatever goes wrong on the way, no node is left running."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self._print(f"bringup: logs in {self.log_dir}")
         previous = {sig: signal.signal(sig, self._on_signal) for sig in STOP_SIGNALS}
         try:
-            for launch in self.launches:
-                self._start(launch)
-            first = self._wait_for_first_exit()
-            codes = self._stop_all()
+            failure = self._start_all()
+            first = None if failure else self._wait_for_first_exit()
         finally:
+            codes = self._stop_all()
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
+        if failure:
+            self._print(failure + (f"; stopped {', '.join(codes)}" if codes else ""), sys.stderr)
+            return 1
         return self._report(first, codes)
 
     def _on_signal(self, signum, _frame) -> None:
         self._stop_requested.set()
+
+    def _start_all(self) -> str | None:
+        """Start the nodes in order; the error line if one cannot be started (run stops
+        those started before it)."""
+        for launch in self.launches:
+            try:
+                self._start(launch)
+            except Exception as err:   # any: a half-started stack must not be left running
+                return f"bringup: could not start {launch.name} ({err or type(err).__name__})"
+        return None
 
     def _start(self, launch: NodeLaunch) -> None:
         env = {**os.environ, "ROS_LOG_DIR": str(self.log_dir), "PYTHONUNBUFFERED": "1"}

@@ -340,6 +340,31 @@ def test_a_failing_echo_turns_the_echo_off_and_the_log_stays_whole(tmp_path, mon
                                 f"in {tmp_path} have it all\n"
 
 
+@pytest.mark.ros
+@pytest.mark.parametrize("command, reason", [
+    (None, "matter_transport has no executable 'broken'"),
+    (["/nonexistent/broken"], "[Errno 2] No such file or directory: '/nonexistent/broken'")],
+    ids=["no executable", "Popen raises"])
+def test_a_node_that_cannot_be_started_stops_the_ones_before_it(tmp_path, monkeypatch,
+                                                                command, reason):
+    """node_command or Popen raising for a later node used to end bring-up with a traceback,
+    the earlier nodes left running; now they are stopped and one line says why."""
+    sleeper = [sys.executable, "-c", "import time; time.sleep(60)"]
+    real = bringup_module.node_command
+    monkeypatch.setattr(bringup_module, "node_command",
+                        lambda name: sleeper if name == "sleeper" else command or real(name))
+    stderr = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", stderr)
+    supervisor = Supervisor([NodeLaunch("sleeper"), NodeLaunch("broken")], tmp_path)
+    try:
+        assert supervisor.run() == 1
+        [(name, process)] = supervisor.processes
+        assert name == "sleeper" and process.poll() is not None
+    finally:
+        kill_leftovers(process.pid for _, process in supervisor.processes)
+    assert stderr.getvalue() == f"bringup: could not start broken ({reason}); stopped sleeper\n"
+
+
 class _Ended:
     def __init__(self, code):
         self.returncode = code
