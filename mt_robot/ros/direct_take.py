@@ -8,13 +8,24 @@ its ``/clock``. Such a subscription is created with ``callback_group=TakenByOwne
 executor runs it, its callback is :func:`no_callback`), its owner takes messages with
 :func:`take_serialized` and blocks until one arrives with a :class:`MessageWaiter`, an rcl
 wait set as ``rclpy.wait_for_message`` uses.
+
+A service can be served the same way, by a :class:`ServiceThread` of its own, when it must
+not wait for the executor: the driver's E-stop is answered while a lifecycle transition or
+an E-stop reset waits up to ``probe_timeout`` in a handshake in the executor's thread. (A
+MultiThreadedExecutor would do that too, but it cost the driver's 150 Hz cycle a third of
+its rate: 97-125 Hz with 150-320 skipped cycles in 6 s, against 146-150 Hz and 0-25
+single-threaded, with 30 actuators, ``bench can``'s node set-up.)
 """
 from __future__ import annotations
+
+import threading
+import traceback
 
 from rclpy.callback_groups import CallbackGroup
 from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.service import Service
 from rclpy.subscription import Subscription
 
 
@@ -66,3 +77,58 @@ class MessageWaiter:
 
     def destroy(self) -> None:
         self._wake.destroy()
+
+
+class ServiceThread:
+    """Serves ``service`` (created with ``callback_group=TakenByOwner()``) from a thread of
+    its own: each request is taken and answered as it arrives, whatever the executor is
+    doing. :meth:`stop` before the node is destroyed."""
+
+    #: Seconds between checks that the context is still up, should nobody call stop.
+    CONTEXT_CHECK = 0.5
+
+    def __init__(self, node: Node, service: Service):
+        self._node = node
+        self._service = service
+        self._wake = GuardCondition(None, None, context=node.context)
+        self._wait_set = _rclpy.WaitSet(0, 1, 0, 0, 1, 0, node.context.handle)
+        self._stopping = False
+        self._thread = threading.Thread(target=self._run, daemon=True,
+                                        name=f"service {service.service_name}")
+
+    def start(self) -> "ServiceThread":
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """End the thread (a request being answered is answered first)."""
+        self._stopping = True
+        self._wake.trigger()
+        self._thread.join()
+        self._wake.destroy()
+
+    def _run(self) -> None:
+        while not self._stopping and self._node.context.ok():
+            with self._service.handle, self._wake.handle:
+                self._wait_set.clear_entities()
+                self._wait_set.add_service(self._service.handle)
+                self._wait_set.add_guard_condition(self._wake.handle)
+                self._wait_set.wait(round(self.CONTEXT_CHECK * 1e9))
+            while not self._stopping and self._serve_one():
+                pass
+
+    def _serve_one(self) -> bool:
+        """Answer one waiting request; False if none was waiting."""
+        service = self._service
+        with service.handle:
+            request, header = service.handle.service_take_request(service.srv_type.Request)
+        if header is None:
+            return False
+        try:
+            response = service.callback(request, service.srv_type.Response())
+        except Exception:   # the service must outlive one failed request: logged, unanswered
+            self._node.get_logger().error(
+                f"{service.service_name}: request failed\n{traceback.format_exc()}")
+            return True
+        service.send_response(response, header)
+        return True
