@@ -5,7 +5,8 @@ do not answer); *activate* enters motor mode and starts the cycle thread; *deact
 sends a limp frame and exit-motor-mode to every actuator; *cleanup* and *shutdown* close
 the buses. While active it takes ``joint_commands``, publishes ``joint_states`` every cycle
 and ``diagnostics`` every ``diagnostics_period``; ``~/estop`` and ``~/reset_estop`` work in
-every state. docs/can.md documents every parameter, topic and service.
+every state, ``~/estop`` even while a transition or a reset waits in a handshake.
+docs/can.md documents every parameter, topic and service.
 """
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ from mt_robot.can.driver import Driver, DriverSettings, EstopLatched
 from mt_robot.can.runner import CycleRunner
 from mt_robot.contract.description import RobotDescription, load_robot
 from mt_robot.contract.parameters import ParamSpec
+from mt_robot.ros.direct_take import ServiceThread, TakenByOwner
 from mt_robot.ros.node_support import (StartupError, declare_parameters,
                                        robot_parameters, run_node)
 
@@ -125,7 +127,10 @@ class CanDriverNode(LifecycleNode):
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, "diagnostics", 10)
         self.create_subscription(JointState, "joint_commands", self._on_commands,
                                  COMMANDS_QOS)
-        self.create_service(Trigger, "~/estop", self._on_estop)
+        # Served by a thread of its own: configure, activate and reset_estop wait up to
+        # probe_timeout in a handshake in the executor's thread, and an E-stop must not.
+        self._estop_server = ServiceThread(self, self.create_service(
+            Trigger, "~/estop", self._on_estop, callback_group=TakenByOwner())).start()
         self.create_service(Trigger, "~/reset_estop", self._on_reset_estop)
         self.create_timer(values["diagnostics_period"], self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._check_parameters)
@@ -185,6 +190,7 @@ class CanDriverNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def destroy_node(self) -> None:
+        self._estop_server.stop()
         self._release()
         super().destroy_node()
 
