@@ -2,9 +2,10 @@
 
 The Python counterpart of ``ros2 launch matter_transport ...`` for machines without the
 launch system: every node gets the same params file, its output is shown with a
-``[node]`` prefix (as ``ros2 launch`` does) and saved to ``<log dir>/<node>.log``; Ctrl-C,
-SIGTERM and SIGHUP (the terminal closed) are forwarded; when any node ends, the others are
-stopped in reverse start order (the recorder last, so it sees everything) and the exit code
+``[node]`` prefix (as ``ros2 launch`` does) and saved to ``<log dir>/<node>.log``, to its
+last line (bring-up ends once every log has it, :data:`LOG_TIMEOUT` at most); Ctrl-C, SIGTERM
+and SIGHUP (the terminal closed) are forwarded; when any node ends, the others are stopped
+in reverse start order (the recorder last, so it sees everything) and the exit code
 says whether every node ended cleanly (2 when a node refused its configuration). A node that
 cannot be started stops the ones started before it. Output bring-up cannot write (``... |
 head``, a closed terminal) turns the echo off and nothing else: the nodes run on, logged.
@@ -46,6 +47,9 @@ from mt_robot.ros.stack import NODE_NAMES, node_parameter_names
 
 #: How long a node may take to stop after SIGINT before it gets SIGTERM, then SIGKILL.
 STOP_TIMEOUT = 10.0
+#: How long, once the nodes have stopped, bring-up waits in all for the rest of their output
+#: to reach the logs; bounded, as a node's grandchild may hold its stdout open.
+LOG_TIMEOUT = 5.0
 #: The params file bring-up writes into the log folder (its own settings).
 OVERRIDES_FILE = "bringup_overrides.yaml"
 #: Exit codes of nodes bring-up stopped itself: a clean stop, not a failure.
@@ -278,6 +282,7 @@ class Supervisor:
         self.log_dir = log_dir
         self.echo = echo
         self.processes: list[tuple[str, subprocess.Popen]] = []
+        self._pumps: list[threading.Thread] = []
         self._stop_requested = threading.Event()
         self._print_lock = threading.Lock()
 
@@ -292,6 +297,7 @@ class Supervisor:
             first = None if failure else self._wait_for_first_exit()
         finally:
             codes = self._stop_all()
+            self._finish_logs()
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
         if failure:
@@ -319,7 +325,9 @@ class Supervisor:
                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                    start_new_session=True)
         self.processes.append((launch.name, process))
-        threading.Thread(target=self._pump, args=(launch.name, process), daemon=True).start()
+        pump = threading.Thread(target=self._pump, args=(launch.name, process), daemon=True)
+        self._pumps.append(pump)
+        pump.start()
         self._print(f"bringup: started {launch.name} (pid {process.pid})")
 
     def _pump(self, name: str, process: subprocess.Popen) -> None:
@@ -368,6 +376,14 @@ class Supervisor:
         for name, process in reversed(self.processes):
             codes[name] = stop_process(process)
         return codes
+
+    def _finish_logs(self) -> None:
+        """Wait, :data:`LOG_TIMEOUT` at most, for every log writer to reach the end of its
+        node's output: a node's last lines (a traceback, its shutdown summary) may still be
+        in its pipe when it ends, and the daemon writers die with bring-up."""
+        deadline = time.monotonic() + LOG_TIMEOUT
+        for pump in self._pumps:
+            pump.join(max(0.0, deadline - time.monotonic()))
 
     def _report(self, first: tuple[str, int] | None, codes: dict[str, int]) -> int:
         """Print how the run ended; the exit code: 0 clean, 2 a node refused its

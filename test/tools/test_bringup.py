@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -338,6 +339,50 @@ def test_a_failing_echo_turns_the_echo_off_and_the_log_stays_whole(tmp_path, mon
     assert stdout.echoes == 1
     assert stderr.getvalue() == f"bringup: stopped echoing node output ({error!r}); the logs " \
                                 f"in {tmp_path} have it all\n"
+
+
+class _SlowTerminal(io.StringIO):
+    """A stdout that takes a millisecond for each echoed node line (a terminal over ssh)."""
+
+    def write(self, text):
+        if text.startswith("["):
+            time.sleep(0.001)
+        return super().write(text)
+
+
+@pytest.mark.ros
+def test_the_last_lines_of_a_node_reach_its_log_before_bringup_ends(tmp_path, monkeypatch):
+    """A node's last lines, still in its pipe when it ended (a traceback, its shutdown
+    summary), were lost: bring-up returned while its log writer, behind a slow terminal,
+    was still at the first of them. Now it waits for every log to reach the node's end."""
+    lines = 1000   # about 10 kB: all in the pipe when the node ends, a second to echo
+    script = f"for i in range({lines}): print('line', i)"
+    monkeypatch.setattr(bringup_module, "node_command",
+                        lambda name: [sys.executable, "-c", script])
+    stdout = _SlowTerminal()
+    monkeypatch.setattr(sys, "stdout", stdout)
+    assert Supervisor([NodeLaunch("talker")], tmp_path).run() == 0
+    assert (tmp_path / "talker.log").read_text().count("\n") == lines   # no waiting here
+    echoed = stdout.getvalue()
+    assert echoed.index(f"[talker] line {lines - 1}\n") < echoed.index("talker exited")
+
+
+@pytest.mark.ros
+def test_a_grandchild_holding_a_nodes_output_open_does_not_hold_bringup(tmp_path,
+                                                                        monkeypatch):
+    """Waiting for a log to end is bounded: a node's grandchild keeps its stdout open."""
+    grandchild = "import subprocess, sys; subprocess.Popen([sys.executable, '-c', " \
+                 "'import time; time.sleep(60)'])"
+    monkeypatch.setattr(bringup_module, "node_command",
+                        lambda name: [sys.executable, "-c", grandchild])
+    monkeypatch.setattr(bringup_module, "LOG_TIMEOUT", 0.5)
+    supervisor = Supervisor([NodeLaunch("spawner")], tmp_path)
+    start = time.monotonic()
+    try:
+        assert supervisor.run() == 0
+        assert time.monotonic() - start < 10
+    finally:   # the grandchild is in the node's process group (its session)
+        os.killpg(supervisor.processes[0][1].pid, signal.SIGKILL)
 
 
 @pytest.mark.ros
