@@ -7,8 +7,9 @@ last line (bring-up ends once every log has it, :data:`LOG_TIMEOUT` at most); Ct
 and SIGHUP (the terminal closed) are forwarded; when any node ends, the others are stopped
 in reverse start order (the recorder last, so it sees everything) and the exit code
 says whether every node ended cleanly (2 when a node refused its configuration). A node that
-cannot be started stops the ones started before it. Output bring-up cannot write (``... |
-head``, a closed terminal) turns the echo off and nothing else: the nodes run on, logged.
+cannot be started, or a stop signal while they start, stops the ones started before it and
+starts no further one. Output bring-up cannot write (``... | head``, a closed terminal) turns
+the echo off and nothing else: the nodes run on, logged.
 
 Before anything starts, the params file is checked against the nodes of the stack: a
 section for no node of the stack, a key a node does not declare, or a ``/**`` key none of
@@ -309,26 +310,29 @@ class Supervisor:
         self._stop_requested.set()
 
     def _start_all(self) -> str | None:
-        """Start the nodes in order; the error line if one cannot be started (run stops
-        those started before it)."""
+        """Start the nodes in order, none once a stop is requested (run stops those already
+        started); the error line if one cannot be started (run stops those started before
+        it)."""
         for launch in self.launches:
             try:
-                self._start(launch)
+                command = node_command(launch.name) + launch.ros_args
+                if self._stop_requested.is_set():   # after the lookup: a stop during it too
+                    return None
+                self._start(launch.name, command)
             except Exception as err:   # any: a half-started stack must not be left running
                 return f"bringup: could not start {launch.name} ({err or type(err).__name__})"
         return None
 
-    def _start(self, launch: NodeLaunch) -> None:
+    def _start(self, name: str, command: list[str]) -> None:
         env = {**os.environ, "ROS_LOG_DIR": str(self.log_dir), "PYTHONUNBUFFERED": "1"}
         # A session of its own: the terminal's Ctrl-C reaches only us, and we forward it.
-        process = subprocess.Popen(node_command(launch.name) + launch.ros_args, env=env,
-                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                   start_new_session=True)
-        self.processes.append((launch.name, process))
-        pump = threading.Thread(target=self._pump, args=(launch.name, process), daemon=True)
+        process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
+                                   stderr=subprocess.STDOUT, start_new_session=True)
+        self.processes.append((name, process))
+        pump = threading.Thread(target=self._pump, args=(name, process), daemon=True)
         self._pumps.append(pump)
         pump.start()
-        self._print(f"bringup: started {launch.name} (pid {process.pid})")
+        self._print(f"bringup: started {name} (pid {process.pid})")
 
     def _pump(self, name: str, process: subprocess.Popen) -> None:
         """Write the node's output to its log and echo it; the log first, so that a failing

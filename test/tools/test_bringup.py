@@ -410,6 +410,44 @@ def test_a_node_that_cannot_be_started_stops_the_ones_before_it(tmp_path, monkey
     assert stderr.getvalue() == f"bringup: could not start broken ({reason}); stopped sleeper\n"
 
 
+def stop_recorder(name: str, record: Path) -> list[str]:
+    """A node that says ``ready`` once its SIGINT handler is set, and on SIGINT appends its
+    name to ``record`` and ends cleanly."""
+    script = ("import signal, sys, time\n"
+              f"def stop(*_): open({str(record)!r}, 'a').write({name!r} + ' '); sys.exit(0)\n"
+              "signal.signal(signal.SIGINT, stop)\nprint('ready')\ntime.sleep(60)")
+    return [sys.executable, "-c", script]
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_a_stop_while_the_nodes_start_starts_no_further_node(tmp_path, monkeypatch, sig):
+    """Ctrl-C (kill, a closed terminal) while the third node was being started used to
+    start it (and any after it) before stopping them all; now no node starts after a stop
+    request, and those started are stopped, last started first."""
+    stops = tmp_path / "stops"
+
+    def ready(name: str) -> bool:
+        log = tmp_path / f"{name}.log"
+        return log.exists() and "ready" in log.read_text()
+
+    def command(name: str) -> list[str]:
+        if name == "third":   # the stop arrives while it is being started
+            for started in ("first", "second"):
+                wait_until(lambda: ready(started), 10, f"{started} ready")
+            signal.raise_signal(sig)
+        return stop_recorder(name, stops)
+    monkeypatch.setattr(bringup_module, "node_command", command)
+    supervisor = Supervisor([NodeLaunch(name) for name in ("first", "second", "third")],
+                            tmp_path)
+    try:
+        assert supervisor.run() == 0
+    finally:
+        kill_leftovers(process.pid for _, process in supervisor.processes)
+    assert [name for name, _ in supervisor.processes] == ["first", "second"]
+    assert stops.read_text().split() == ["second", "first"]
+
+
 class _Ended:
     def __init__(self, code):
         self.returncode = code
