@@ -27,13 +27,30 @@ class SettingError(ConfigError, NotAllowed):
     ``allowed``)."""
 
 
-def read_yaml(path: str | Path) -> Any:
-    """Parse a YAML file, turning I/O and syntax errors into :class:`ConfigError`."""
+class NotText(ValueError):
+    """A file's bytes are not UTF-8 text; the message says where the first bad byte is."""
+
+
+def read_text(path: str | Path) -> str:
+    """The text of a UTF-8 file: OSError if it cannot be read, :class:`NotText` if it is
+    not UTF-8 (``not UTF-8 text (byte 0xff at offset 8)``)."""
+    data = Path(path).read_bytes()
     try:
-        with open(path, encoding="utf-8") as stream:
-            return yaml.safe_load(stream)
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        # decoded whole, so the offset is the file's, not that of a buffered chunk
+        raise NotText(f"not UTF-8 text (byte 0x{data[err.start]:02x} at offset "
+                      f"{err.start})") from None
+
+
+def read_yaml(path: str | Path) -> Any:
+    """Parse a YAML file, turning I/O, encoding and syntax errors into :class:`ConfigError`."""
+    try:
+        return yaml.safe_load(read_text(path))
     except OSError as err:
         raise ConfigError(f"cannot read {path}: {err.strerror}") from err
+    except NotText as err:
+        raise ConfigError(f"{path} is {err}") from None
     except yaml.YAMLError as err:
         raise ConfigError(f"{path} is not valid YAML: {err}") from err
 
