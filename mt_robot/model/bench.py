@@ -5,15 +5,18 @@ Both simulate the same model (eq. 2 averaged over T bacs) in this process: the v
 default) and :func:`loop_simulate`, one trial, bac and leg at a time in plain Python, on a
 subset whose time is scaled to the full count. Each is timed ``--runs`` (alias
 ``--repeats``) times and the medians are compared. Targets: vectorized <= 2 s, and >= 50 x
-the loop.
+the loop. Sizes past the model's limits (:mod:`mt_robot.model.limits`) are refused with
+one line and exit code 2 before anything runs.
 """
 from __future__ import annotations
 
 import argparse
 import random
 import statistics
+import sys
 
 from mt_robot.common.benchmark import add_runs, against_target, median_timing, timed_runs
+from mt_robot.model import limits
 from mt_robot.model.cli import noise, positive_int
 from mt_robot.model.quantities import theory_mean_speed
 from mt_robot.model.transport import TransportModel, block_trials, check_inputs, simulate
@@ -29,7 +32,7 @@ def loop_simulate(model: TransportModel, b: float, n_legs: int, n_periods: int,
     Draws the same quantities as the vectorized model (a uniform u giving tau_u / tau by
     G's inverse, then c1 / tau uniform) from ``random.Random(seed)``.
     """
-    check_inputs(b, n_legs, n_periods, n_trials, seed)
+    check_inputs(b, n_legs, n_periods, n_trials, seed, kept_per_trial=1)
     draw, impulse = random.Random(seed).random, model.profile.impulse
     scale = 1.0 / (1.0 - b)
     speeds = []
@@ -61,7 +64,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="threads of the vectorized run (default 1, like the loop)")
 
 
+def check_sizes(args: argparse.Namespace) -> None:
+    """Raise SizeError, naming the options, if either run would pass a size limit."""
+    for name, trials in (("--trials", args.trials), ("--loop-trials", args.loop_trials)):
+        limits.check_sizes(("--n", "--t", name), args.n, args.t, trials)
+
+
 def run(args: argparse.Namespace) -> int:
+    try:
+        check_sizes(args)
+    except limits.SizeError as error:
+        print(f"matter-transport bench model: {error}", file=sys.stderr)
+        return 2
     model = TransportModel()
     block = block_trials(args.n, args.t)
     print(f"bench model: N = {args.n}, T = {args.t}, b = {args.b:g}; {args.trials} trials "

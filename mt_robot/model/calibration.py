@@ -7,8 +7,8 @@
   column (``f`` or ``force``), then one sample per row; blank lines and lines starting with
   ``#`` are skipped.
 
-Every problem raises :class:`ProfileFileError` (a ValueError) whose message starts with the
-file name and says what is wrong.
+Both are UTF-8 text. Every problem raises :class:`ProfileFileError` (a ValueError) whose
+message starts with the file name and says what is wrong.
 """
 from __future__ import annotations
 
@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from mt_robot.common.checks import POSITIVE
+from mt_robot.contract.paramfile import NotText, read_text
+from mt_robot.model.limits import DRAG, SPEED
 from mt_robot.model.profiles import TabulatedProfile
 
 PHASE_COLUMNS = ("t/tau", "phase")
@@ -39,9 +40,11 @@ def _profile(path: Path, phase, force) -> TabulatedProfile:
 
 def _read_text(path: Path) -> str:
     try:
-        return path.read_text()
+        return read_text(path)
     except OSError as error:
         raise ProfileFileError(f"{path}: cannot be read ({error.strerror or error})") from None
+    except NotText as error:
+        raise ProfileFileError(f"{path}: {error}") from None
 
 
 def load_calibration(path) -> tuple[TabulatedProfile, float, float]:
@@ -61,9 +64,9 @@ def load_calibration(path) -> tuple[TabulatedProfile, float, float]:
     if not (isinstance(thrust, dict) and "phase" in thrust and "force" in thrust):
         raise ProfileFileError(f"{path}: thrust must be a mapping with lists phase and force")
     constants = []
-    for key in ("gamma", "v_open"):
+    for key, rule in (("gamma", DRAG), ("v_open", SPEED)):
         try:
-            POSITIVE.check(key, data[key])
+            rule.check(key, data[key])
         except ValueError as error:
             raise ProfileFileError(f"{path}: {error}") from None
         constants.append(float(data[key]))

@@ -11,7 +11,8 @@ simulator's calibration YAML, which also sets gamma and v_open), ``--thrust-csv 
 the default raised parabola with ``--ripple A``; ``--gamma``, ``--v-open`` and ``--tau``
 override the constants. Invalid values are rejected with exit code 2 and one line naming
 the option, the value and what is allowed; so are sizes past the limits of
-:mod:`mt_robot.model.limits` (docs/model.md, "Limits"). Runs of more than
+:mod:`mt_robot.model.limits` (docs/model.md, "Limits"), and dimensional values outside its
+scale. Runs of more than
 ``PROGRESS_MIN_CONTACTS`` contacts show a progress bar on stderr.
 """
 from __future__ import annotations
@@ -21,7 +22,7 @@ import json
 import sys
 
 from mt_robot.common import checks
-from mt_robot.common.argtypes import from_rule, positive_number
+from mt_robot.common.argtypes import from_rule
 from mt_robot.model import limits
 from mt_robot.model.calibration import ProfileFileError, load_calibration, load_thrust_csv
 from mt_robot.model.profiles import RaisedParabola
@@ -36,6 +37,10 @@ seed_int = from_rule(checks.SEED, int)
 noise = from_rule(checks.NOISE)
 probability = from_rule(checks.PROBABILITY)
 ripple = from_rule(checks.UNIT_INTERVAL)
+drag = from_rule(limits.DRAG)
+duration = from_rule(limits.DURATION)
+speed = from_rule(limits.SPEED)
+length = from_rule(limits.LENGTH)
 
 
 def add_model_options(parser: argparse.ArgumentParser) -> None:
@@ -48,12 +53,12 @@ def add_model_options(parser: argparse.ArgumentParser) -> None:
     source.add_argument("--ripple", type=ripple, default=None,
                         help="ripple a of the default raised-parabola thrust, in [0, 1] "
                              "(default 0.5; 0 = constant thrust)")
-    parser.add_argument("--gamma", type=positive_number, default=None,
+    parser.add_argument("--gamma", type=drag, default=None,
                         help="drag coefficient, N s/m (default 1, or the calibration's)")
-    parser.add_argument("--v-open", type=positive_number, default=None,
+    parser.add_argument("--v-open", type=speed, default=None,
                         help="nominal speed, m/s (default C_s = mean f / gamma, "
                              "or the calibration's)")
-    parser.add_argument("--tau", type=positive_number, default=1.0,
+    parser.add_argument("--tau", type=duration, default=1.0,
                         help="bac duration, s (default 1)")
 
 
@@ -73,8 +78,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     simulate.add_argument("--json", action="store_true", help="print JSON")
     add_run_options(simulate, 100_000)
     plan = sub.add_parser("plan", help="minimal leg pairs for a transport, and the bound")
-    plan.add_argument("--distance", type=positive_number, required=True, help="D, m")
-    plan.add_argument("--tolerance", type=positive_number, required=True, help="epsilon, m")
+    plan.add_argument("--distance", type=length, required=True, help="D, m")
+    plan.add_argument("--tolerance", type=length, required=True, help="epsilon, m")
     plan.add_argument("--p0", type=probability, required=True,
                       help="required probability of success, in (0, 1)")
     plan.add_argument("--b", type=noise, required=True, help="terrain noise b in [0, 1)")
@@ -112,14 +117,10 @@ def run(args: argparse.Namespace) -> int:
         option = "--calibration" if args.calibration else "--thrust-csv"
         print(f"matter-transport model: {option}: {error}", file=sys.stderr)
         return 2
-    try:
-        return COMMANDS[args.model_command](model, args)
-    except ValueError as error:  # a size limit one of fig3's panels passes
-        return _refuse(args.model_command, f"--trials {args.trials} is too large for one of "
-                                           f"its panels: {error}")
+    return COMMANDS[args.model_command](model, args)
 
 
-def _refuse(command: str, error: ValueError | str) -> int:
+def _refuse(command: str, error: limits.SizeError) -> int:
     print(f"matter-transport model {command}: {error}", file=sys.stderr)
     return 2
 
@@ -161,7 +162,7 @@ def run_simulate(model: TransportModel, args: argparse.Namespace) -> int:
     from mt_robot.model.transport import simulate
     try:
         limits.check_sizes(("--n", "--t", "--trials"), args.n, args.t, args.trials)
-    except ValueError as error:
+    except limits.SizeError as error:
         return _refuse("simulate", error)
     bar = progress_bar(args.trials, args.n * args.t * args.trials, "simulate")
     try:
@@ -193,10 +194,10 @@ def run_plan(model: TransportModel, args: argparse.Namespace) -> int:
     from mt_robot.model.quantities import periods_for, plan
     periods = periods_for(model, args.distance)
     try:
-        limits.LEG_PAIRS.check("--max-legs", args.max_legs)
+        limits.check_legs("--max-legs", args.max_legs)
         limits.check_sizes(("N", f"T (the bacs of --distance {args.distance:g})",
                             "--trials"), 1, periods, args.trials, None)
-    except ValueError as error:
+    except limits.SizeError as error:
         return _refuse("plan", error)
     progress = SearchProgress(periods, args.trials)
     try:
@@ -228,9 +229,13 @@ def run_plan(model: TransportModel, args: argparse.Namespace) -> int:
 
 def run_fig3(model: TransportModel, args: argparse.Namespace) -> int:
     from mt_robot.model.figures import Fig3Settings, write_fig3
+    settings = Fig3Settings(b=args.b, seed=args.seed, trials=args.trials)
     try:
-        paths = write_fig3(args.out, model, Fig3Settings(b=args.b, seed=args.seed,
-                                                         trials=args.trials))
+        settings.check_runs("--trials")
+    except limits.SizeError as error:
+        return _refuse("fig3", error)
+    try:
+        paths = write_fig3(args.out, model, settings)
     except OSError as error:
         print(f"matter-transport model fig3: --out: {args.out}: cannot be written "
               f"({error.strerror or error})", file=sys.stderr)

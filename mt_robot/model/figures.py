@@ -26,10 +26,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from mt_robot.model import quantities  # noqa: E402
+from mt_robot.model.limits import SizeError, check_sizes  # noqa: E402
 from mt_robot.model.transport import TransportModel, simulate  # noqa: E402
 
 DPI = 100
 SIZE = (5.2, 3.7)
+#: How many times ``Fig3Settings.trials`` each panel's runs simulate.
+TRIAL_FACTORS = {"E": 10, "F": 1, "G": 5, "H": 2, "mean": 5}
 
 
 @dataclass(frozen=True)
@@ -47,6 +50,28 @@ class Fig3Settings:
     p0_h: float = 0.9
     b_grid_h: tuple[float, ...] = tuple(np.round(np.arange(0.05, 0.951, 0.05), 2))
     max_legs_mean: int = 16
+
+    def panel_trials(self, panel: str) -> int:
+        """The trials of each run of ``panel``: ``trials`` times its factor."""
+        return TRIAL_FACTORS[panel] * self.trials
+
+    def check_runs(self, trials_name: str = "trials") -> None:
+        """Raise SizeError if the largest run of a panel would pass a size limit, so that a
+        refusal comes before any panel is written; the message names the panel and its
+        trials as a multiple of ``trials_name``."""
+        runs = {"E": (max(self.legs_e), 1, 1),
+                "F": (max(self.legs_f), self.max_periods_f, self.max_periods_f),
+                "G": (self.max_legs_g, 1, None),   # D = one stride: T = 1
+                "H": (1, 1, None),   # the search caps N at the limits, from N = 1
+                "mean": (self.max_legs_mean, 1, 1)}
+        for panel, (legs, periods, kept) in runs.items():
+            factor = TRIAL_FACTORS[panel]
+            trials = trials_name if factor == 1 else f"{factor} x {trials_name}"
+            try:
+                check_sizes(("N", "T", trials), legs, periods, self.panel_trials(panel), kept)
+            except SizeError as error:
+                raise SizeError(f"panel {panel}: {error.names}", error.shown,
+                                error.allowed) from None
 
 
 def write_csv(path: Path, header: list[str], rows: list[list]) -> None:
@@ -71,7 +96,8 @@ def panel_e(model: TransportModel, s: Fig3Settings, out: Path) -> list[Path]:
     rows, fig = [], plt.figure(figsize=SIZE)
     ax = fig.gca()
     for i, n in enumerate(s.legs_e):
-        ratio = quantities.normalized_speeds(model, s.b, n, 1, 10 * s.trials, s.seed + i)
+        ratio = quantities.normalized_speeds(model, s.b, n, 1, s.panel_trials("E"),
+                                             s.seed + i)
         zero = float(np.mean(ratio == 0.0))
         density, _ = np.histogram(ratio[ratio > 0.0], bins=edges)
         density = density / (len(ratio) * np.diff(edges))
@@ -94,8 +120,8 @@ def panel_f(model: TransportModel, s: Fig3Settings, out: Path) -> list[Path]:
     rows, fig = [], plt.figure(figsize=SIZE)
     ax = fig.gca()
     for i, n in enumerate(s.legs_f):
-        d = quantities.displacement_intervals(model, s.b, n, s.max_periods_f, s.trials,
-                                              s.seed + i)
+        d = quantities.displacement_intervals(model, s.b, n, s.max_periods_f,
+                                              s.panel_trials("F"), s.seed + i)
         band = ax.fill_between(d["periods"], d["low"], d["high"], alpha=0.25,
                                label=f"N = {n}: 90 % interval")
         color = band.get_facecolor()[0][:3]
@@ -124,7 +150,8 @@ def panel_g(model: TransportModel, s: Fig3Settings, out: Path) -> list[Path]:
     ax = fig.gca()
     for eps in s.tolerances:
         p, se = quantities.success_probabilities(model, s.b, s.max_legs_g, model.stride,
-                                                 eps * model.stride, 5 * s.trials, s.seed)
+                                                 eps * model.stride, s.panel_trials("G"),
+                                                 s.seed)
         ax.errorbar(legs, p, yerr=2 * se, fmt="o", ms=3, label=f"Monte Carlo, eps = {eps:g}")
         rows += [[eps, int(n), pn, sn, th] for n, pn, sn, th in zip(legs, p, se, theory)]
     ax.plot(legs, theory, "k-", lw=1, label="theory (1 - b^N)^(kD)")
@@ -146,8 +173,8 @@ def panel_h(model: TransportModel, s: Fig3Settings, out: Path) -> list[Path]:
     for eps in s.tolerances:
         tolerance = eps * model.stride
         premise = quantities.bound_premise(model, model.stride, tolerance)
-        found = [quantities.minimal_legs(model, b, model.stride, tolerance, s.p0_h, 2 * s.trials,
-                                         s.seed) for b in grid]
+        found = [quantities.minimal_legs(model, b, model.stride, tolerance, s.p0_h,
+                                         s.panel_trials("H"), s.seed) for b in grid]
         legs = np.array([np.nan if m.legs is None else m.legs for m in found], dtype=float)
         low = np.array([np.nan if m.low is None else m.low for m in found], dtype=float)
         high = np.array([np.nan if m.high is None else m.high for m in found], dtype=float)
@@ -177,7 +204,7 @@ def panel_mean(model: TransportModel, s: Fig3Settings, out: Path) -> list[Path]:
     legs = np.arange(1, s.max_legs_mean + 1)
     rows = []
     for n in legs:
-        v = simulate(model, s.b, int(n), 1, 5 * s.trials, s.seed + int(n))
+        v = simulate(model, s.b, int(n), 1, s.panel_trials("mean"), s.seed + int(n))
         se = v.std(ddof=1) / np.sqrt(len(v))
         rows.append([int(n), float(v.mean()), float(se),
                      quantities.theory_mean_speed(model, s.b, int(n))])
@@ -201,9 +228,11 @@ PANELS = {"E": panel_e, "F": panel_f, "G": panel_g, "H": panel_h, "mean": panel_
 
 def write_fig3(out_dir, model: TransportModel | None = None,
                settings: Fig3Settings | None = None) -> list[Path]:
-    """Write every panel's PNG and CSV into ``out_dir`` (created); return the paths."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    """Write every panel's PNG and CSV into ``out_dir`` (created); return the paths. Sizes
+    past the limits raise SizeError before anything is written."""
     model = TransportModel() if model is None else model
     settings = Fig3Settings() if settings is None else settings
+    settings.check_runs()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     return [path for panel in PANELS.values() for path in panel(model, settings, out)]

@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mt_robot.common.checks import POSITIVE, UNIT_INTERVAL
+from mt_robot.common.checks import UNIT_INTERVAL
+from mt_robot.model.limits import THRUST, THRUST_SAMPLE
 from mt_robot.model.workspace import Workspace
 
 
@@ -41,7 +42,7 @@ class RaisedParabola:
     ripple: float = 0.5
 
     def __post_init__(self) -> None:
-        POSITIVE.check("mean_force", self.mean_force)
+        THRUST.check("mean_force", self.mean_force)
         UNIT_INTERVAL.check("ripple", self.ripple)
 
     @property
@@ -196,7 +197,8 @@ class TabulatedProfile:
 
 
 def check_samples(phase: np.ndarray, force: np.ndarray) -> None:
-    """Raise ValueError unless (phase, force) describe a usable periodic thrust profile."""
+    """Raise ValueError unless (phase, force) describe a usable periodic thrust profile,
+    with forces and mean thrust within the scale of :mod:`mt_robot.model.limits`."""
     if phase.ndim != 1 or force.ndim != 1 or len(phase) != len(force):
         raise ValueError(f"phase and force must be 1-D lists of the same length, got "
                          f"{phase.shape} and {force.shape}")
@@ -206,6 +208,9 @@ def check_samples(phase: np.ndarray, force: np.ndarray) -> None:
         raise ValueError("phase and force must be finite numbers")
     if phase[0] < 0.0 or phase[-1] >= 1.0 or np.any(np.diff(phase) <= 0.0):
         raise ValueError("phase (t/tau) must be strictly increasing within [0, 1)")
+    for i, value in enumerate(force):
+        THRUST_SAMPLE.check(f"force[{i}]", float(value))
     mean = np.trapezoid(np.append(force, force[0]), np.append(phase, phase[0] + 1.0))
     if not mean > 0.0:
         raise ValueError(f"the mean thrust over a bac must be positive, got {mean:.6g} N")
+    THRUST.check("the mean thrust over a bac", float(mean))

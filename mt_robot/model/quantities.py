@@ -22,7 +22,7 @@ from typing import Callable
 import numpy as np
 
 from mt_robot.common.checks import NOISE, POSITIVE, POSITIVE_INT, PROBABILITY
-from mt_robot.model.limits import MAX_RUN_CONTACTS, MAX_TRIAL_CONTACTS
+from mt_robot.model.limits import LENGTH, MAX_RUN_CONTACTS, MAX_TRIAL_CONTACTS
 from mt_robot.model.transport import TransportModel, map_blocks, simulate, simulate_bacs
 
 
@@ -75,7 +75,7 @@ def displacement_intervals(model: TransportModel, b: float, n_legs: int, max_per
 
 def periods_for(model: TransportModel, distance: float) -> int:
     """T = round(k D), at least 1: the whole bacs the nominal gait needs to cover D."""
-    POSITIVE.check("distance", distance)
+    LENGTH.check("distance", distance)
     return max(1, round(model.k * distance))
 
 
@@ -93,7 +93,7 @@ def success_probabilities(model: TransportModel, b: float, max_legs: int, distan
     run estimates every N (each estimate exact in distribution; they share trials).
     ``progress`` is called with the trials of each finished block.
     """
-    POSITIVE.check("tolerance", tolerance)
+    LENGTH.check("tolerance", tolerance)
     n_periods = periods_for(model, distance)
 
     def successes(speeds: np.ndarray) -> np.ndarray:
@@ -197,7 +197,7 @@ def bound_premise(model: TransportModel, distance: float, tolerance: float) -> B
     |D-hat - D| <= |T tau v_open - D| + T tau max|f / gamma - v_open| (the worst error). When
     that is below epsilon and T <= k D, P(success) >= (1 - b^N)^T >= (1 - b^N)^(k D).
     """
-    POSITIVE.check("tolerance", tolerance)
+    LENGTH.check("tolerance", tolerance)
     periods = periods_for(model, distance)
     spread = max(model.profile.maximum / model.gamma - model.v_open,
                  model.v_open - model.profile.minimum / model.gamma, 0.0)

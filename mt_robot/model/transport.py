@@ -30,7 +30,7 @@ from typing import Callable, Iterator
 import numpy as np
 
 from mt_robot.common.checks import NOISE, POSITIVE, POSITIVE_INT, SEED
-from mt_robot.model.limits import check_sizes
+from mt_robot.model.limits import DRAG, DURATION, SPEED, check_sizes
 from mt_robot.model.profiles import RaisedParabola
 from mt_robot.model.workspace import Workspace
 
@@ -45,7 +45,8 @@ class TransportModel:
     ``profile`` is the thrust f over a bac (see :mod:`mt_robot.model.profiles`), ``gamma`` the
     drag coefficient (N s / m), ``tau`` the bac duration (s). ``v_open`` (m/s) is the speed
     the robot is meant to walk at; it defaults to the model's own nominal speed
-    C_s = mean(f) / gamma and may instead come from the simulator's calibration.
+    C_s = mean(f) / gamma and may instead come from the simulator's calibration. Given
+    constants lie within the scale of :mod:`mt_robot.model.limits`.
     """
 
     profile: object = field(default_factory=RaisedParabola)
@@ -54,11 +55,13 @@ class TransportModel:
     v_open: float | None = None
 
     def __post_init__(self) -> None:
-        POSITIVE.check("gamma", self.gamma)
-        POSITIVE.check("tau", self.tau)
+        DRAG.check("gamma", self.gamma)
+        DURATION.check("tau", self.tau)
         if self.v_open is None:
-            object.__setattr__(self, "v_open", self.c_s)
-        POSITIVE.check("v_open", self.v_open)
+            # C_s is checked too: a profile need not be one of mt_robot.model.profiles
+            object.__setattr__(self, "v_open", POSITIVE.check("v_open", self.c_s))
+        else:
+            SPEED.check("v_open", self.v_open)
 
     @property
     def c_s(self) -> float:
@@ -112,8 +115,8 @@ def draw_contacts(rng: np.random.Generator, b: float, shape: tuple[int, ...],
                   work: Workspace | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Draw (c1 / tau, tau_u / tau) for contacts of the given shape, as float32.
 
-    tau_u / tau is G's inverse applied to a uniform u: 0 when u < b (contact lost), else
-    (u - b) / (1 - b), uniform on [0, 1). c1 / tau is uniform on [0, 1). Both uniforms take
+    tau_u / tau is G's inverse applied to a uniform u: 0 when u <= b (contact lost), else
+    (u - b) / (1 - b), uniform on (0, 1). c1 / tau is uniform on [0, 1). Both uniforms take
     the top 23 bits of one 32-bit word of the generator's stream (half a 64-bit draw each):
     the words become the mantissa of a float32 in [1, 2), minus 1.
     """
@@ -125,6 +128,8 @@ def draw_contacts(rng: np.random.Generator, b: float, shape: tuple[int, ...],
     uniforms = words.view(np.float32)
     uniforms -= 1.0
     duration, start = uniforms[:size].reshape(shape), uniforms[size:].reshape(shape)
+    # Lost when u <= b: G(0) = b, so G's inverse inf {x : G(x) >= u} is 0 for every u <= b
+    # (and (u - b) / (1 - b) is 0 at u = b too); P(u <= b) = b for a uniform u.
     duration -= b
     # max(u - b, 0) as (d + |d|) / 2: numpy's maximum against a scalar is several times
     # slower than these vectorized passes

@@ -72,6 +72,22 @@ def test_contacts_follow_G_and_start_uniformly():
     assert stats.kstest(start, "uniform").pvalue > 1e-3
 
 
+class Words:
+    """A stand-in generator whose stream is the given 32-bit words (two per 64-bit draw)."""
+
+    def __init__(self, words):
+        raw = np.array(words, dtype=np.uint32).view(np.uint64)
+        self.bit_generator = type("Stream", (), {"random_raw": lambda _, size: raw[:size]})()
+
+
+def test_a_contact_is_lost_when_u_is_at_most_b():
+    # u = m / 2^23 for a word m << 9: just below b = 1/2, at it, one step above
+    steps = [(1 << 22) - 1, 1 << 22, (1 << 22) + 1]
+    words = [m << 9 for m in steps] + [0, 0, 0]  # durations' words, then the starts'
+    _, duration = draw_contacts(Words(words), 0.5, (3,))
+    assert duration.tolist() == [0.0, 0.0, 2.0 ** -22]  # (u - b) / (1 - b) above b
+
+
 def test_contact_sums_and_bac_speeds_follow_eq_2_on_the_same_draws():
     profile, gamma = ASYMMETRIC, 2.5
     start, duration = draw_contacts(np.random.default_rng(1), 0.8, (5, 7, 3))
@@ -180,9 +196,15 @@ def test_simulate_rejects_invalid_inputs(kwargs, message):
 
 @pytest.mark.parametrize("build,message", [
     (lambda: TransportModel(gamma=0.0),
-     r"gamma = 0.0 is not allowed; expected a finite number > 0"),
+     r"gamma = 0.0 is not allowed; expected a number from 1e-30 to 1e\+30 N s/m"),
     (lambda: TransportModel(tau=-1.0), r"tau = -1.0 is not allowed"),
+    (lambda: TransportModel(tau=1e-200),
+     r"tau = 1e-200 is not allowed; expected a number from 1e-30 to 1e\+30 s"),
     (lambda: TransportModel(v_open=float("inf")), r"v_open = inf is not allowed"),
+    (lambda: TransportModel(v_open=1e300),
+     r"v_open = 1e\+300 is not allowed; expected a number from 1e-30 to 1e\+30 m/s"),
+    (lambda: RaisedParabola(mean_force=1e31),
+     r"mean_force = 1e\+31 is not allowed; expected a number from 1e-30 to 1e\+30 N"),
     (lambda: RaisedParabola(ripple=1.5),
      r"ripple = 1.5 is not allowed; expected a number from 0 to 1"),
     (lambda: RaisedParabola(mean_force=0.0), r"mean_force = 0.0 is not allowed"),

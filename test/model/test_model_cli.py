@@ -13,6 +13,7 @@ from mt_robot.model import bench, cli
 from mt_robot.model.calibration import ProfileFileError, load_calibration, load_thrust_csv
 from mt_robot.model.profiles import TabulatedProfile
 from mt_robot.model.transport import TransportModel, simulate
+from mt_robot.tools.cli import main
 
 CALIBRATION = """\
 thrust:
@@ -129,6 +130,12 @@ def test_load_calibration_returns_profile_gamma_v_open(calibration):
      "v_open = 'fast' is not allowed"),
     ("[1, 2", "not valid YAML"),
     ("- 1\n- 2\n", "expected a mapping"),
+    ("thrust: {phase: [0, 0.5], force: [1, 1]}\ngamma: 1.0e-300\nv_open: 1\n",
+     "gamma = 1e-300 is not allowed; expected a number from 1e-30 to 1e+30 N s/m"),
+    ("thrust: {phase: [0, 0.5], force: [1, 1]}\ngamma: 1\nv_open: 1.0e+300\n",
+     "v_open = 1e+300 is not allowed; expected a number from 1e-30 to 1e+30 m/s"),
+    ("thrust: {phase: [0, 0.5], force: [1.0e+308, 1]}\ngamma: 1\nv_open: 1\n",
+     "force[0] = 1e+308 is not allowed; expected a number from -1e+30 to 1e+30 N"),
 ])
 def test_unusable_calibration_files_are_rejected(tmp_path, capsys, text, message):
     path = tmp_path / "bad.yaml"
@@ -149,6 +156,10 @@ def test_unusable_calibration_files_are_rejected(tmp_path, capsys, text, message
     ("t/tau,value\n0,1\n", "no column named f or force"),
     ("t/tau,f\n0,x\n", "every row needs numbers"),
     ("t/tau,f\n0.5,1\n0.2,1\n", "strictly increasing"),
+    ("t/tau,f\n0,1e308\n0.5,1\n", "force[0] = 1e+308 is not allowed; expected a number "
+                                   "from -1e+30 to 1e+30 N"),
+    ("t/tau,f\n0,1e-300\n0.5,1e-300\n", "the mean thrust over a bac = 1e-300 is not "
+                                         "allowed; expected a number from 1e-30 to 1e+30 N"),
 ])
 def test_unusable_thrust_csv_files_are_rejected(tmp_path, capsys, text, message):
     path = tmp_path / "bad.csv"
@@ -175,6 +186,15 @@ def test_a_missing_file_is_rejected(tmp_path, capsys):
     assert "cannot be read" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("option", ["--calibration", "--thrust-csv"])
+def test_a_file_that_is_not_utf8_text_is_rejected_with_one_line(tmp_path, capsys, option):
+    path = tmp_path / "latin-1.txt"
+    path.write_bytes("# thrust in \u00b5N\n".encode("latin-1"))  # the micro sign is 0xb5
+    assert main(["model", *SIMULATE, option, str(path)]) == 2
+    assert capsys.readouterr().err == (f"matter-transport model: {option}: {path}: not UTF-8 "
+                                       f"text (byte 0xb5 at offset 12)\n")
+
+
 SIMULATE = ["simulate", "--n", "2", "--t", "2", "--b", "0.5"]
 PLAN = ["plan", "--distance", "1", "--tolerance", "0.5", "--p0", "0.9", "--b", "0.5"]
 
@@ -195,14 +215,15 @@ def replace(argv, option, value):
     (replace(SIMULATE, "--b", "half"), "--b", "half", "a number in [0, 1)"),
     (SIMULATE + ["--trials", "0"], "--trials", "0", "an integer >= 1"),
     (SIMULATE + ["--seed", "-3"], "--seed", "-3", "an integer >= 0"),
-    (SIMULATE + ["--gamma", "0"], "--gamma", "0", "a finite number > 0"),
-    (SIMULATE + ["--v-open", "-1"], "--v-open", "-1", "a finite number > 0"),
-    (SIMULATE + ["--tau", "inf"], "--tau", "inf", "a finite number > 0"),
+    (SIMULATE + ["--gamma", "0"], "--gamma", "0", "a number from 1e-30 to 1e+30 N s/m"),
+    (SIMULATE + ["--v-open", "-1"], "--v-open", "-1", "a number from 1e-30 to 1e+30 m/s"),
+    (SIMULATE + ["--tau", "inf"], "--tau", "inf", "a number from 1e-30 to 1e+30 s"),
     (SIMULATE + ["--ripple", "1.5"], "--ripple", "1.5", "a number from 0 to 1"),
     (replace(PLAN, "--p0", "1"), "--p0", "1", "a number in (0, 1)"),
     (replace(PLAN, "--p0", "0"), "--p0", "0", "a number in (0, 1)"),
-    (replace(PLAN, "--distance", "0"), "--distance", "0", "a finite number > 0"),
-    (replace(PLAN, "--tolerance", "-0.5"), "--tolerance", "-0.5", "a finite number > 0"),
+    (replace(PLAN, "--distance", "0"), "--distance", "0", "a number from 1e-30 to 1e+30 m"),
+    (replace(PLAN, "--tolerance", "-0.5"), "--tolerance", "-0.5",
+     "a number from 1e-30 to 1e+30 m"),
     (replace(PLAN, "--b", "1.5"), "--b", "1.5", "a number in [0, 1)"),
     (PLAN + ["--max-legs", "0"], "--max-legs", "0", "an integer >= 1"),
     (["fig3", "--out", "x", "--b", "2"], "--b", "2", "a number in [0, 1)"),
@@ -214,6 +235,25 @@ def test_every_invalid_option_is_rejected_with_its_message(capsys, argv, option,
     assert exit_.value.code == 2
     last = capsys.readouterr().err.strip().splitlines()[-1]
     assert last.endswith(f"argument {option}: '{value}' is not allowed; expected {allowed}")
+
+
+@pytest.mark.parametrize("argv, option, value, allowed", [
+    (replace(PLAN, "--distance", "1e308"), "--distance", "1e308", "1e+30 m"),
+    (PLAN + ["--v-open", "1e-200", "--tau", "1e-200"], "--v-open", "1e-200", "1e+30 m/s"),
+    (PLAN + ["--tau", "1e-200"], "--tau", "1e-200", "1e+30 s"),
+    (SIMULATE + ["--gamma", "1e-310"], "--gamma", "1e-310", "1e+30 N s/m"),
+    (replace(PLAN, "--tolerance", "1e31"), "--tolerance", "1e31", "1e+30 m"),
+])
+def test_values_past_the_models_scale_are_refused_with_one_line(capsys, argv, option, value,
+                                                                allowed):
+    with pytest.raises(SystemExit) as exit_:
+        main(["model", *argv])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert err.splitlines()[-1] == (f"matter-transport model {argv[0]}: error: argument "
+                                    f"{option}: '{value}' is not allowed; expected a number "
+                                    f"from 1e-30 to {allowed}")
+    assert "Traceback" not in err
 
 
 def test_calibration_and_thrust_csv_are_exclusive(capsys):
@@ -235,6 +275,23 @@ def test_loop_reference_simulates_the_same_model():
     fast = simulate(model, 0.5, 2, 3, 30_000, seed=1)
     assert stats.ks_2samp(loop, fast).pvalue > 1e-3
     assert abs(np.mean(loop == 0) - 0.25 ** 3) < 0.005
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--n", "5000"], "--n = 5000 is not allowed; expected an integer from 1 to 4096"),
+    (["--trials", "100000000"],
+     "--trials = 100000000 is not allowed; expected at most 10,000,000 values kept by one run"),
+    (["--t", "1000000000"], "--n x --t = 16 x 1000000000 is not allowed; expected at most "
+                            "4,194,304 contacts in one trial"),
+    (["--trials", "100", "--loop-trials", "100000000"], "--loop-trials = 100000000 is not "
+                                                        "allowed; expected at most 10,000,000 "
+                                                        "values kept by one run"),
+])
+def test_bench_refuses_sizes_past_the_limits_with_one_line(capsys, argv, message):
+    assert main(["bench", "model", *argv]) == 2
+    captured = capsys.readouterr()
+    assert captured.err == f"matter-transport bench model: {message}\n"
+    assert captured.out == ""
 
 
 def test_bench_prints_both_times_and_the_ratio(capsys):
@@ -299,6 +356,25 @@ def test_the_search_stops_at_the_size_limits(monkeypatch):
 def test_fig3_past_the_limits_is_refused_with_one_line(tmp_path, capsys):
     assert run(["fig3", "--out", str(tmp_path / "fig3"), "--trials", "1000000000"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("matter-transport model fig3: --trials 1000000000 is too large for "
-                          "one of its panels: n_trials = 10000000000 is not allowed")
-    assert err.count("\n") == 1
+    assert err == ("matter-transport model fig3: panel E: 10 x --trials = 10000000000 is not "
+                   "allowed; expected at most 10,000,000 values kept by one run\n")
+
+
+def test_fig3_refuses_a_size_of_any_panel_before_it_writes_one(tmp_path, capsys):
+    # small enough for panel E (10 x --trials values), too large for F (--trials x 30 bacs)
+    out = tmp_path / "fig3"
+    assert run(["fig3", "--out", str(out), "--trials", "333334"]) == 2
+    captured = capsys.readouterr()
+    assert captured.err == ("matter-transport model fig3: panel F: --trials x T = 10000020 is "
+                            "not allowed; expected at most 10,000,000 values kept by one run\n")
+    assert captured.out == "" and not out.exists()
+
+
+def test_fig3_does_not_pass_off_a_failing_panel_as_a_refusal(tmp_path, monkeypatch):
+    from mt_robot.model import figures
+
+    def broken(model, settings, out):
+        raise ValueError("a bug in panel G")
+    monkeypatch.setitem(figures.PANELS, "G", broken)
+    with pytest.raises(ValueError, match="a bug in panel G"):
+        run(["fig3", "--out", str(tmp_path / "fig3"), "--trials", "10"])

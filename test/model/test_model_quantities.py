@@ -129,7 +129,8 @@ def test_plan_reports_when_the_search_range_is_too_small():
     (lambda: legs_bound(0.0, 0.5, 1.0), r"p0 = 0.0 is not allowed"),
     (lambda: legs_bound(0.9, 1.0, 1.0), r"b = 1.0 is not allowed"),
     (lambda: plan(DEFAULT, 0.0, 0.5, 0.9, 0.5), r"distance = 0.0 is not allowed; expected a "
-                                                 r"finite number > 0"),
+                                                 r"number from 1e-30 to 1e\+30 m"),
+    (lambda: plan(DEFAULT, 1e308, 0.5, 0.9, 0.5), r"distance = 1e\+308 is not allowed"),
     (lambda: plan(DEFAULT, 1.0, -0.5, 0.9, 0.5), r"tolerance = -0.5 is not allowed"),
     (lambda: plan(DEFAULT, 1.0, 0.5, 1.5, 0.5), r"p0 = 1.5 is not allowed"),
     (lambda: plan(DEFAULT, 1.0, 0.5, 0.9, 1.5), r"b = 1.5 is not allowed"),
