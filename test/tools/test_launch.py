@@ -29,9 +29,11 @@ SIM = "matter_transport_sim.launch.py"
 
 
 def launch(install, launch_file: str, *arguments: str, cwd=None) -> NodeProcess:
-    """``ros2 launch matter_transport <launch_file> <arguments>`` as a child process."""
+    """``ros2 launch matter_transport <launch_file> <arguments>`` as a child process, its
+    output unbuffered: a launch killed after a stop timeout still shows which of its
+    processes it was waiting for."""
     return NodeProcess(str(ROS2), "launch", PACKAGE, launch_file, *arguments,
-                       env=install_env(install), cwd=cwd)
+                       env={**install_env(install), "PYTHONUNBUFFERED": "1"}, cwd=cwd)
 
 
 def stamp(message: JointState) -> float:
