@@ -206,8 +206,9 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None = 
 
     With ``main_loop`` the executor spins in a background thread while the main thread runs
     ``main_loop(node)`` (the bridge's physics loop); the node stops when it returns. A
-    publication that fails because Ctrl-C / SIGTERM shut the context down meanwhile
-    ("publisher's context is invalid") is a clean stop too."""
+    publication (or, while the node is being built, a publisher's creation) that fails
+    because Ctrl-C / SIGTERM shut the context down meanwhile ("context is invalid") is a
+    clean stop too."""
     from rclpy._rclpy_pybind11 import RCLError
     node = None
     spinner = None
@@ -230,8 +231,9 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None = 
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RCLError:
-        if node is None or node.context.ok():   # not a shutdown: a failure
-            raise
+        # a signal while the node was still being built shut the default context down
+        if (node.context if node is not None else rclpy.get_default_context()).ok():
+            raise   # not a shutdown: a failure
     finally:
         if node is not None:
             node.destroy_node()

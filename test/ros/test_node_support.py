@@ -312,3 +312,39 @@ def test_a_shutdown_that_rclpys_signal_handler_won_is_a_clean_stop():
     process = NodeProcess(sys.executable, "-c", RACED_SHUTDOWN_NODE)
     assert process.wait(timeout=30) == 0, process.output()
     assert "Traceback" not in process.output(), process.output()
+
+
+#: A node still being built when the signal comes: its constructor waits for the context
+#: to shut down, then creates a publisher, which rcl refuses ("context is invalid").
+SLOW_START_NODE = """
+import sys, time
+import rclpy
+from rclpy.node import Node
+from std_msgs.msg import String
+from mt_robot.ros.node_support import run_node
+
+class SlowStart(Node):
+    def __init__(self):
+        super().__init__("slow_start")
+        print("constructing", flush=True)
+        while rclpy.ok():
+            time.sleep(0.01)
+        self.create_publisher(String, "late", 10)
+
+sys.exit(run_node("slow_start", SlowStart))
+"""
+
+
+@pytest.mark.parametrize("signal_name", ["SIGINT", "SIGTERM"])
+def test_a_signal_while_the_node_is_built_is_a_clean_stop(signal_name):
+    """Ctrl-C or SIGTERM before the node's constructor has returned (a bridge building its
+    world, stopped at once by a test that saw the node in the graph): exit code 0 and no
+    traceback, not rcl's 'context is invalid' and exit code 1."""
+    import signal
+    import sys
+
+    from test_support.ros import wait_until
+    with NodeProcess(sys.executable, "-c", SLOW_START_NODE) as process:
+        wait_until(lambda: "constructing" in process.output(), 30, "the constructor")
+        assert process.stop(getattr(signal, signal_name), timeout=20) == 0, process.output()
+        assert "Traceback" not in process.output(), process.output()
