@@ -19,7 +19,10 @@ class NodeProcess:
     """One executable (``gait_node``, ``matter-transport`` ...) run as a child process;
     a bare name is one of the virtual environment's, a path is used as it is.
 
-    Output goes to a temporary log file so a test can show it when something fails.
+    Output goes to a temporary log file so a test can show it when something fails. It runs
+    in a session of its own, so that when it has to be killed its children go too: a
+    ``ros2 launch`` killed alone left its two nodes running, a third of a core between
+    them, through every later test and CI run on the machine.
     """
 
     def __init__(self, executable: str, *args: str, env: dict[str, str] | None = None,
@@ -30,7 +33,7 @@ class NodeProcess:
         command = executable if os.sep in executable else str(BIN_DIR / executable)
         self.process = subprocess.Popen(
             [command, *args], stdout=self._log, stderr=subprocess.STDOUT,
-            env={**os.environ, **(env or {})}, cwd=cwd)
+            env={**os.environ, **(env or {})}, cwd=cwd, start_new_session=True)
         RUNNING.append(self)
 
     def output(self) -> str:
@@ -44,7 +47,8 @@ class NodeProcess:
         return self.process.wait(timeout=timeout)
 
     def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
-        """Send ``sig`` (Ctrl-C by default) and return the exit code; kill after ``timeout``."""
+        """Send ``sig`` (Ctrl-C by default) and return the exit code; after ``timeout``,
+        kill it and whatever of its session is left."""
         if self in RUNNING:
             RUNNING.remove(self)
         if self.process.poll() is None:
@@ -52,7 +56,7 @@ class NodeProcess:
             try:
                 self.process.wait(timeout=timeout)
             except subprocess.TimeoutExpired:
-                self.process.kill()
+                os.killpg(self.process.pid, signal.SIGKILL)
                 self.process.wait()
         self._log.close()
         return self.process.returncode
