@@ -1,7 +1,8 @@
 """Test configuration: keep DDS on this machine and give every test run its own domain.
 
 Both variables are set here, at import time, before any test module imports rclpy, and are
-inherited by every node process a test starts.
+inherited by every node process a test starts; so is SIGINT's default action, whatever the
+test run itself inherited.
 
 The ``ros`` marker (pytest.ini) marks the tests that start processes or DDS participants,
 so ``pytest -m "not ros"`` runs the pure ones alone. A test without the marker that starts
@@ -11,6 +12,7 @@ import contextlib
 import fcntl
 import multiprocessing.process
 import os
+import signal
 import subprocess
 import tempfile
 
@@ -34,6 +36,14 @@ def _claim_domain_id() -> int:
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ["ROS_DOMAIN_ID"] = str(_claim_domain_id())
+
+# Tests stop the processes they start with Ctrl-C (SIGINT), as a terminal would. A test run
+# started in the background of a non-interactive shell (`make test &` in a script) inherits
+# SIGINT ignored, and passes that on to every process it starts: `ros2 launch` then never
+# saw the Ctrl-C (three CI runs started so failed the robot launch test). A Python handler
+# here is reset to the default in every child at exec, so the children hear SIGINT again.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 import pytest  # noqa: E402
 
