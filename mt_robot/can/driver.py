@@ -342,8 +342,13 @@ class Driver:
         the handshake."""
         if self.estopped:
             raise EstopLatched("E-stop is latched; call reset_estop first")
-        missing = self._handshake("enter motor mode", self._enter_frame, timeout,
-                                  cancelled=lambda: self.estopped)
+        try:
+            missing = self._handshake("enter motor mode", self._enter_frame, timeout,
+                                      cancelled=lambda: self.estopped)
+        except BaseException:   # Ctrl-C mid-handshake: some actuators may be in motor mode
+            with self._lock:
+                self._send_all(self._exit_frame)
+            raise
         with self._lock:
             if missing or self.estopped:
                 self._send_all(self._exit_frame)
@@ -521,13 +526,18 @@ class Driver:
         those that have not replied, until all have, ``timeout`` is over or ``cancelled``
         holds; the channels that never replied (recorded as :attr:`last_handshake`).
         Before its first frame it drains what is still coming (:data:`HANDSHAKE_DRAIN`), and
-        it reopens a bus whose back-off has expired, as a cycle does."""
-        self._drain()
+        it reopens a bus whose back-off has expired, as a cycle does. Cancelled before that
+        first frame (an E-stop, served by another thread, during the drain), it sends none:
+        every channel is returned as missing."""
+        self._drain(cancelled)
         with self._lock:
             start = self.clock()
             for channel in self.channels:
                 channel.replied = False
             missing = list(self.channels)
+            if cancelled():
+                self.last_handshake = (name, tuple(channel.label for channel in missing))
+                return missing
             self._service_links(start)
             self._send_to(missing, frame, start)
         deadline, resend_at = start + timeout, start + HANDSHAKE_RETRY
@@ -547,10 +557,10 @@ class Driver:
                     self.last_handshake = (name, tuple(channel.label for channel in missing))
                     return missing
 
-    def _drain(self) -> None:
+    def _drain(self, cancelled: Callable[[], bool]) -> None:
         """Read and drop every frame that comes in until none has for
-        :data:`HANDSHAKE_QUIET`, for :data:`HANDSHAKE_DRAIN` at most (the lock taken per
-        read, so an E-stop is not held up)."""
+        :data:`HANDSHAKE_QUIET`, for :data:`HANDSHAKE_DRAIN` at most or until ``cancelled``
+        holds (the lock taken per read, so an E-stop is not held up)."""
         start = quiet_since = self.clock()
         while True:
             with self._lock:
@@ -558,7 +568,8 @@ class Driver:
                 self._service_links(now)
                 if any([self._receive(link, now) for link in self.links.values()]):
                     quiet_since = now
-            if now - quiet_since >= HANDSHAKE_QUIET or now - start >= HANDSHAKE_DRAIN:
+            if (now - quiet_since >= HANDSHAKE_QUIET or now - start >= HANDSHAKE_DRAIN
+                    or cancelled()):
                 return
             self._sleep(0.001)
 

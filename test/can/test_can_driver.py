@@ -719,12 +719,23 @@ def test_estop_that_reached_every_actuator_says_so(rig):
                                 f"all {len(r.names)} actuators (bus can0: all {len(r.names)})")
 
 
-def estop_at_first_wait(r: Rig) -> None:
-    """The E-stop is pressed while the driver first waits for handshake replies."""
+def estop_during_the_drain(r: Rig) -> None:
+    """The E-stop is pressed at the handshake's first wait: in its drain, before its first
+    frame (as the node's E-stop thread may)."""
     def press():
         r.time.pollers.remove(press)
         r.driver.estop()
     r.time.pollers.append(press)
+
+
+def estop_once_entering(r: Rig) -> None:
+    """The E-stop is pressed at the first wait after an actuator entered motor mode: the
+    handshake's first frames are out, and it waits for the replies."""
+    def press():
+        if any(r.emulator.actuator(name).motor_mode for name in r.names):
+            r.time.pollers.remove(press)
+            r.driver.estop()
+    r.time.pollers.append(press)   # after the emulator's own poll: it has seen the frames
 
 
 def test_an_estop_during_the_reset_keeps_it_latched(rig):
@@ -732,7 +743,7 @@ def test_an_estop_during_the_reset_keeps_it_latched(rig):
     r.driver.estop()
     r.cycle(2)
     r.sent()
-    estop_at_first_wait(r)
+    estop_once_entering(r)
     reset = r.driver.reset_estop(0.5)
     assert reset.was_latched and not reset.released and reset.missing == ()
     assert reset.message(0.5) == "E-stop still latched: a new E-stop came during the reset"
@@ -745,8 +756,49 @@ def test_an_estop_during_the_reset_keeps_it_latched(rig):
 def test_an_estop_during_enable_refuses_it(rig):
     r = rig()
     r.driver.open()
-    estop_at_first_wait(r)
+    estop_once_entering(r)
     with pytest.raises(EstopLatched, match="while entering motor mode"):
+        r.driver.enable(0.5)
+    r.emulator.poll()
+    assert not r.driver.enabled
+    assert not any(r.emulator.actuator(name).motor_mode for name in r.names)
+
+
+@pytest.mark.parametrize("handshake", ["enable", "reset"])
+def test_an_estop_before_the_handshakes_first_frame_sends_no_enter_frame(rig, handshake):
+    """The E-stop's thread may press while enable or reset_estop drains old replies: no
+    enter motor mode may follow the E-stop's exit frames (they did, 6 ms of motor mode)."""
+    r = rig()
+    r.driver.open()
+    if handshake == "reset":
+        r.driver.enable(0.1)
+        r.driver.estop()
+        r.cycle(2)
+    r.sent()
+    estop_during_the_drain(r)
+    if handshake == "enable":
+        with pytest.raises(EstopLatched, match="while entering motor mode"):
+            r.driver.enable(0.5)
+    else:
+        assert not r.driver.reset_estop(0.5).released
+    r.emulator.poll()
+    assert handshake_frames(r, ENTER) == {} and r.driver.estopped
+    assert not any(r.emulator.actuator(name).motor_mode for name in r.names)
+
+
+def test_an_enable_interrupted_mid_handshake_sends_every_actuator_exit(rig):
+    """Ctrl-C (KeyboardInterrupt) while enable waits for replies: the actuators that took
+    the enter frame are sent exit motor mode before it propagates (they stayed in it: the
+    driver was not enabled yet, so disable() at shutdown did nothing)."""
+    r = rig()
+    r.driver.open()
+    r.emulator.actuator(r.names[0]).faults.silent = True   # the handshake keeps waiting
+    def interrupt():
+        if any(r.emulator.actuator(name).motor_mode for name in r.names):
+            r.time.pollers.remove(interrupt)
+            raise KeyboardInterrupt
+    r.time.pollers.append(interrupt)
+    with pytest.raises(KeyboardInterrupt):
         r.driver.enable(0.5)
     r.emulator.poll()
     assert not r.driver.enabled
