@@ -82,10 +82,9 @@ class MessageWaiter:
 class ServiceThread:
     """Serves ``service`` (created with ``callback_group=TakenByOwner()``) from a thread of
     its own: each request is taken and answered as it arrives, whatever the executor is
-    doing. :meth:`stop` before the node is destroyed."""
-
-    #: Seconds between checks that the context is still up, should nobody call stop.
-    CONTEXT_CHECK = 0.5
+    doing, and until :meth:`stop`, even after the context has shut down (a node stopped by
+    SIGTERM in the middle of a handshake still answers its E-stop while it winds down).
+    :meth:`stop` before the node is destroyed."""
 
     def __init__(self, node: Node, service: Service):
         self._node = node
@@ -101,19 +100,23 @@ class ServiceThread:
         return self
 
     def stop(self) -> None:
-        """End the thread (a request being answered is answered first)."""
+        """End the thread (a request being answered is answered first); once is enough,
+        and a thread never started is only let go."""
+        if self._stopping:
+            return
         self._stopping = True
         self._wake.trigger()
-        self._thread.join()
+        if self._thread.is_alive():
+            self._thread.join()
         self._wake.destroy()
 
     def _run(self) -> None:
-        while not self._stopping and self._node.context.ok():
+        while not self._stopping:
             with self._service.handle, self._wake.handle:
                 self._wait_set.clear_entities()
                 self._wait_set.add_service(self._service.handle)
                 self._wait_set.add_guard_condition(self._wake.handle)
-                self._wait_set.wait(round(self.CONTEXT_CHECK * 1e9))
+                self._wait_set.wait(-1)   # until a request or stop()
             while not self._stopping and self._serve_one():
                 pass
 

@@ -1,6 +1,7 @@
 """ServiceThread: a service answered by a thread of its own, with no executor spinning its
 node at all, over DDS to a client in another context; a request that fails is logged and
-the next one still answered; stop ends the thread (it joins)."""
+the next one still answered, and so is one after the context has shut down; stop ends the
+thread (it joins), and a second stop does nothing."""
 import pytest
 import rclpy
 from rclpy.context import Context
@@ -33,7 +34,13 @@ def test_a_service_thread_answers_without_an_executor_and_survives_a_failed_requ
         response = ros_node.call(Trigger, "/served_by_its_thread/ask", Trigger.Request())
         assert response.success and response.message == "answer 2" and calls == [0, 1]
         assert "/served_by_its_thread/ask: request failed" in capfd.readouterr().err
+        # shut down (SIGTERM): a node winding down still answers until stop()
+        rclpy.shutdown(context=context)
+        response = ros_node.call(Trigger, "/served_by_its_thread/ask", Trigger.Request())
+        assert response.message == "answer 3"
     finally:
         server.stop()
+        server.stop()   # once is enough
         node.destroy_node()
-        rclpy.shutdown(context=context)
+        if context.ok():
+            rclpy.shutdown(context=context)
