@@ -130,13 +130,14 @@ class CanDriverNode(LifecycleNode):
         # Served by a thread of its own: configure, activate and reset_estop wait up to
         # probe_timeout in a handshake in the executor's thread, and an E-stop must not.
         self._estop_server = ServiceThread(self, self.create_service(
-            Trigger, "~/estop", self._on_estop, callback_group=TakenByOwner())).start()
+            Trigger, "~/estop", self._on_estop, callback_group=TakenByOwner()))
         self.create_service(Trigger, "~/reset_estop", self._on_reset_estop)
         self.create_timer(values["diagnostics_period"], self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         if values["autostart"]:
             self._autostart_timer = self.create_timer(0.0, self._autostart)
+        self._estop_server.start()   # last: a constructor that fails leaves no thread
 
     # -- lifecycle -----------------------------------------------------------------------
 
@@ -190,9 +191,11 @@ class CanDriverNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def destroy_node(self) -> None:
-        self._estop_server.stop()
-        self._release()
-        super().destroy_node()
+        try:
+            self._release()   # the E-stop still served meanwhile
+        finally:
+            self._estop_server.stop()
+            super().destroy_node()
 
     # -- callbacks -----------------------------------------------------------------------
 
