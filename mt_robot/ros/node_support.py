@@ -213,27 +213,28 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None = 
     node = None
     spinner = None
     try:
-        init_ros(args)
-        node = make_node()
-        refuse_unknown_parameters(node)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        if main_loop is None:
-            executor.spin()
-        else:
-            spinner = threading.Thread(target=_spin_until_shutdown, args=(executor,),
-                                       daemon=True)
-            spinner.start()
-            main_loop(node)
+        try:
+            init_ros(args)
+            node = make_node()
+            refuse_unknown_parameters(node)
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            if main_loop is None:
+                executor.spin()
+            else:
+                spinner = threading.Thread(target=_spin_until_shutdown, args=(executor,),
+                                           daemon=True)
+                spinner.start()
+                main_loop(node)
+        except RCLError:
+            # a signal while the node was still being built shut the default context down
+            if (node.context if node is not None else rclpy.get_default_context()).ok():
+                raise   # not a shutdown: a failure
     except (StartupError, ConfigError) as err:
         print(f"{name}: {err}", file=sys.stderr)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        # a signal while the node was still being built shut the default context down
-        if (node.context if node is not None else rclpy.get_default_context()).ok():
-            raise   # not a shutdown: a failure
+        pass   # also a Ctrl-C's KeyboardInterrupt arriving in the RCLError handler above
     finally:
         if node is not None:
             node.destroy_node()

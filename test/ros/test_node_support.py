@@ -348,3 +348,46 @@ def test_a_signal_while_the_node_is_built_is_a_clean_stop(signal_name):
         wait_until(lambda: "constructing" in process.output(), 30, "the constructor")
         assert process.stop(getattr(signal, signal_name), timeout=20) == 0, process.output()
         assert "Traceback" not in process.output(), process.output()
+
+
+#: The KeyboardInterrupt of a Ctrl-C arriving while run_node handles the RCLError of the
+#: shutdown that Ctrl-C started (rcl refused a call inside the node's constructor): made
+#: exact by raising it from the handler's first call, rclpy.get_default_context.
+INTERRUPTED_HANDLER_NODE = """
+import sys
+import rclpy
+from rclpy.node import Node
+from std_msgs.msg import String
+from mt_robot.ros.node_support import run_node
+
+armed = False
+default_context = rclpy.get_default_context
+
+def interrupting():
+    global armed
+    if armed:
+        armed = False
+        raise KeyboardInterrupt
+    return default_context()
+
+class Interrupted(Node):
+    def __init__(self):
+        global armed
+        super().__init__("interrupted")
+        rclpy.shutdown()   # as rclpy's signal handler does at Ctrl-C
+        armed = True
+        self.create_publisher(String, "late", 10)   # RCLError: context is invalid
+
+rclpy.get_default_context = interrupting
+sys.exit(run_node("interrupted", Interrupted))
+"""
+
+
+def test_a_ctrl_c_arriving_while_run_node_handles_the_shutdown_is_a_clean_stop():
+    """A SIGINT during an rcl call of the constructor: the call fails (context invalid) and
+    the pending KeyboardInterrupt lands in run_node's handler of that failure (10 of 20
+    tries with a real Ctrl-C): exit code 0 and no traceback."""
+    import sys
+    process = NodeProcess(sys.executable, "-c", INTERRUPTED_HANDLER_NODE)
+    assert process.wait(timeout=30) == 0, process.output()
+    assert "Traceback" not in process.output(), process.output()
