@@ -268,7 +268,10 @@ class Driver:
 
     ``buses`` gives the python-can configuration of every bus the joints use; ``opener``
     opens one (tests inject failing buses). ``clock`` and ``sleep`` are the time source and
-    the wait used while probing, so tests can run on simulated time. Thread-safe: the cycle,
+    the wait used while probing, so tests can run on simulated time. ``stopping`` says the
+    process is shutting down: a handshake then ends at once, as if no actuator had replied
+    (enable and reset_estop send exit motor mode), rather than run to its timeout while a
+    supervisor's SIGKILL may come. Thread-safe: the cycle,
     commands, E-stop and diagnostics may come from different threads. A ``reply_id`` that
     :func:`check_reply_id` refuses, or a joint on a bus ``buses`` lacks, raises
     :class:`~mt_robot.contract.paramfile.ConfigError`.
@@ -278,13 +281,15 @@ class Driver:
                  settings: DriverSettings = DriverSettings(),
                  opener: Callable[[BusConfig], can.BusABC] = open_bus, reply_id: int = 0,
                  clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep):
+                 sleep: Callable[[float], None] = time.sleep,
+                 stopping: Callable[[], bool] = lambda: False):
         settings.check()
         joints = tuple(joints)
         check_reply_id(joints, reply_id)
         self.settings = settings
         self.clock = clock
         self._sleep = sleep
+        self._stopping = stopping
         self._lock = threading.RLock()
         self.links: dict[str, BusLink] = {}
         self.channels: list[Channel] = []
@@ -528,14 +533,17 @@ class Driver:
         Before its first frame it drains what is still coming (:data:`HANDSHAKE_DRAIN`), and
         it reopens a bus whose back-off has expired, as a cycle does. Cancelled before that
         first frame (an E-stop, served by another thread, during the drain), it sends none:
-        every channel is returned as missing."""
-        self._drain(cancelled)
+        every channel is returned as missing. The driver's ``stopping`` cancels it too."""
+        def over() -> bool:
+            return cancelled() or self._stopping()
+
+        self._drain(over)
         with self._lock:
             start = self.clock()
             for channel in self.channels:
                 channel.replied = False
             missing = list(self.channels)
-            if cancelled():
+            if over():
                 self.last_handshake = (name, tuple(channel.label for channel in missing))
                 return missing
             self._service_links(start)
@@ -549,7 +557,7 @@ class Driver:
                 for link in self.links.values():
                     self._receive(link, now)
                 missing = [channel for channel in missing if not channel.replied]
-                done = not missing or now >= deadline or cancelled()
+                done = not missing or now >= deadline or over()
                 if not done and now >= resend_at:
                     self._send_to(missing, frame, now)
                     resend_at = now + HANDSHAKE_RETRY

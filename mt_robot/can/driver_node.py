@@ -118,8 +118,11 @@ class CanDriverNode(LifecycleNode):
             settings.check()
         except ValueError as err:
             raise StartupError(f"parameter {err}") from None
+        # a handshake ends at SIGTERM (rclpy shuts the context down), not up to
+        # probe_timeout later: a supervisor may SIGKILL a node that takes that long
         self.driver = Driver(self.robot.joints, bus_configs(self.robot, values), settings,
-                             reply_id=values["reply_id"])
+                             reply_id=values["reply_id"],
+                             stopping=lambda: not self.context.ok())
         self.runner: CycleRunner | None = None
         self._probe_timeout = values["probe_timeout"]
 

@@ -32,7 +32,8 @@ class Rig:
     """Driver + emulated robot + one observer bus per channel, on simulated time."""
 
     def __init__(self, n_modules=2, robot_config=None, settings=DriverSettings(),
-                 opener=open_bus, positions=None, **emulator_options):
+                 opener=open_bus, positions=None, stopping=lambda: False,
+                 **emulator_options):
         self.robot = load_robot(n_modules, robot_config)
         self.names = self.robot.joint_names
         self.time = SimTime()
@@ -48,7 +49,7 @@ class Rig:
                           for bus, config in self.configs.items()}
         self.time.pollers.append(self.emulator.poll)
         self.driver = Driver(self.robot.joints, self.configs, settings, opener=opener,
-                             clock=self.time, sleep=self.time.sleep)
+                             clock=self.time, sleep=self.time.sleep, stopping=stopping)
         self.codecs = {joint.name: MitCodec(joint.actuator.motor) for joint in self.robot.joints}
 
     @property
@@ -868,3 +869,23 @@ def test_a_reopened_bus_backs_off_from_the_start_again():
     finally:
         FlakyVirtualBus.failing = False
         link.close()
+
+
+def test_a_handshake_ends_at_once_when_the_process_stops(rig):
+    """SIGTERM (the driver's ``stopping``) while enable waits for a deaf actuator: it ends
+    within a few ms, not at its 5 s timeout, and every actuator is sent exit motor mode."""
+    stopping = []
+    r = rig(stopping=lambda: bool(stopping))
+    r.driver.open()
+    r.emulator.actuator(r.names[0]).faults.silent = True
+    def stop():
+        if any(r.emulator.actuator(name).motor_mode for name in r.names):
+            r.time.pollers.remove(stop)
+            stopping.append(r.time.now)
+    r.time.pollers.append(stop)
+    start = r.time.now
+    assert r.driver.enable(5.0) == [label(r, r.names[0])]
+    assert r.time.now - stopping[0] < 0.01 and r.time.now - start < 0.1
+    r.emulator.poll()
+    assert not r.driver.enabled
+    assert not any(r.emulator.actuator(name).motor_mode for name in r.names)
