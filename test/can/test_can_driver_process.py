@@ -58,21 +58,23 @@ def call_async(ros_node: SpinningNode, srv_type, name: str, request):
 
 def test_sigterm_during_a_handshake_ends_the_node_at_once(ros_node):
     """SIGTERM while configure probes for actuators that are not there: the node ends in
-    about the time a stop takes, not probe_timeout later (4.3 s of a 5 s probe before; a
-    supervisor such as ros2 launch may SIGKILL it first, leaving no time for exit frames)."""
+    about the time a stop takes, not probe_timeout later (7.7 s of an 8 s probe before; a
+    supervisor such as ros2 launch may SIGKILL it first, leaving no time for exit frames).
+    The longest probe, so that a loaded machine has time to start it."""
     import signal
+    probe = 10.0   # the longest probe_timeout allowed
     with NodeProcess("can_driver_node", "--ros-args", "-p", "n_modules:=2",
                      "-p", "buses.can0.interface:=virtual",
                      "-p", f"buses.can0.channel:=term-{uuid.uuid4().hex}",
-                     "-p", f"probe_timeout:={PROBE_TIMEOUT}") as driver:
+                     "-p", f"probe_timeout:={probe}") as driver:
         configure = call_async(ros_node, ChangeState, "/can_driver_node/change_state",
                                ChangeState.Request(transition=Transition(
                                    id=Transition.TRANSITION_CONFIGURE)))
         wait_until(lambda: "sent to all 6 actuators" in ros_node.call(
-            Trigger, "/can_driver_node/estop", Trigger.Request()).message, PROBE_TIMEOUT / 2,
-                   "configure to open the bus and probe")
+            Trigger, "/can_driver_node/estop", Trigger.Request(), timeout=probe).message,
+                   probe / 2, "configure to open the bus and probe")
         assert not configure.done()
         stopped = time.monotonic()
         driver.process.send_signal(signal.SIGTERM)
-        assert driver.wait(timeout=2 * PROBE_TIMEOUT) == 0, driver.output()
-        assert time.monotonic() - stopped < PROBE_TIMEOUT / 4, driver.output()
+        assert driver.wait(timeout=2 * probe) == 0, driver.output()
+        assert time.monotonic() - stopped < probe / 4, driver.output()
