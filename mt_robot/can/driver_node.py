@@ -110,6 +110,13 @@ class CanDriverNode(LifecycleNode):
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
+        try:
+            self._set_up()
+        except BaseException:   # a refused start-up leaves nothing of the node in the graph
+            self._destroy_lifecycle_node()
+            raise
+
+    def _set_up(self) -> None:
         robot_values = declare_parameters(self, ROBOT_PARAMETERS)
         self.robot = load_robot(robot_values["n_modules"], robot_values["robot_config"] or None)
         values = declare_parameters(self, driver_parameters(self.robot))
@@ -198,7 +205,16 @@ class CanDriverNode(LifecycleNode):
             self._release()   # the E-stop still served meanwhile
         finally:
             self._estop_server.stop()
-            super().destroy_node()
+            self._destroy_lifecycle_node()
+
+    def _destroy_lifecycle_node(self) -> None:
+        """Destroy the node and its lifecycle state machine. rclpy's (jazzy) LifecycleNode
+        leaves the state machine, which holds the node's handle: a destroyed driver stayed
+        in the graph, its services and topics with it, as long as the object lived (still
+        there 25 s later in a composed process), and a client could take the stale
+        change_state for a restarted driver's and send its request there, to be lost."""
+        super().destroy_node()
+        self._state_machine.destroy_when_not_in_use()
 
     # -- callbacks -----------------------------------------------------------------------
 

@@ -1,6 +1,7 @@
 """can_driver_node composed in one process with the actuator emulator on python-can
 ``virtual``, checked through an independent rclpy node over DDS: lifecycle transitions,
 joint_commands in, joint_states and diagnostics out, E-stop services, parameters."""
+import time
 import uuid
 
 import can
@@ -261,3 +262,31 @@ def test_estop_replies_say_what_was_sent_and_what_was_confirmed(composed, ros_no
                                        f"{yaw.motor_id})")
     assert composed.node.driver.estopped
     wait_until(lambda: not any(composed.motor_modes()), 5, "every actuator at rest")
+
+
+def in_graph(ros_node) -> bool:
+    return ("can_driver_node", "/") in ros_node.node.get_node_names_and_namespaces()
+
+
+def test_a_destroyed_driver_leaves_the_graph(ros_node):
+    """Destroyed (its process going on), the driver is gone from the graph with its
+    services: rclpy's LifecycleNode alone kept it there as long as the object lived, and a
+    client could send a restarted driver's change_state request to the stale one."""
+    driver = ComposedDriver()
+    try:
+        wait_until(lambda: in_graph(ros_node), 20, "can_driver_node in the graph")
+    finally:
+        driver.close()
+    wait_until(lambda: not in_graph(ros_node), 10, "can_driver_node to leave the graph")
+    assert driver.node is driver.ros.nodes[0]   # the object lives on
+
+
+def test_a_refused_start_up_leaves_no_node_in_the_graph(ros_node):
+    """A parameter refused once the node exists (the reply id, checked by the driver)
+    leaves nothing of it in the graph, though main() runs in this process."""
+    assert main(["--ros-args", "-p", "reply_id:=1"]) == 2
+    wait_until(lambda: not in_graph(ros_node), 10, "the refused node to leave the graph")
+    deadline = time.monotonic() + 5.0   # the observer has met the node by then, if it lives
+    while time.monotonic() < deadline:
+        assert not in_graph(ros_node)
+        time.sleep(0.1)
