@@ -34,7 +34,8 @@ from mt_robot.bag.msgdefs import message_class
 from mt_robot.bag.reader import BagReader
 from mt_robot.common.argtypes import integer
 from mt_robot.common.benchmark import (Timing, add_runs, against_target, keep_ros_local,
-                                       median, median_rate, reference_lines, timed)
+                                       median, median_rate, median_ratio, reference_lines,
+                                       timed)
 
 TARGET_RATIO = 0.7
 #: Issue 14: mcap's reader replaces the hand-made one unless it costs more than 10 %.
@@ -129,13 +130,6 @@ def cut_copy(bag: Path, folder: Path) -> Path:
     return folder
 
 
-def paired_ratio(slower, faster) -> float:
-    """The median over runs of one run's CPU time over the other's: the two are timed back
-    to back in each run, so a spell of load from other work on this shared machine hits
-    both (wall-time ratios of the same runs swung from 1.05 to 1.24)."""
-    return median(a.cpu / b.cpu for a, b in zip(slower, faster))
-
-
 def reader_line(ratio: float, hand_made: float, mcap: float, same: bool) -> str:
     """The target line of the reader decision: the ratio of the analysis CPU times beside
     1.1, and which reader the verdict keeps."""
@@ -177,7 +171,10 @@ def run(args: argparse.Namespace) -> int:
                          median_rate(count, timings["raw"]), TARGET_RATIO))
     print(f"same messages from mcap's reader and the hand-made reader: "
           f"{'yes' if same else 'NO'} ({facts})")
-    print(reader_line(paired_ratio(timings["mcap"], timings["hand-made"]),
+    # CPU times, timed back to back in each run: a spell of load from other work on this
+    # shared machine hits both (wall-time ratios of the same runs swung from 1.05 to 1.24)
+    print(reader_line(median_ratio((t.cpu for t in timings["mcap"]),
+                                   (t.cpu for t in timings["hand-made"])),
                       median(t.cpu for t in timings["hand-made"]),
                       median(t.cpu for t in timings["mcap"]), same))
     return 0 if same else 1

@@ -5,6 +5,7 @@ each measurement and quotes medians (README.md, "Benchmarks"). What that takes, 
 
 * :func:`timed` and :func:`timed_runs`: wall and CPU seconds of a call, repeated;
 * :func:`median`, :func:`median_timing`, :func:`median_rate`: medians over the runs;
+* :func:`median_ratio`: a figure against its reference, both measured in each run;
 * :func:`against_target`: the one line that puts a figure beside its target with the
   verdict, ``<figure>: <value> <unit> (<note>; target >= <target> <unit>): met|missed``;
 * :func:`reference_lines`: a measured rate beside its reference's, with their ratio;
@@ -69,6 +70,20 @@ def median_timing(timings: Iterable[Timing]) -> Timing:
 def median_rate(count: float, timings: Iterable[Timing]) -> float:
     """The median over the runs of ``count`` per wall second (each run did ``count``)."""
     return median(count / t.wall for t in timings)
+
+
+def median_ratio(figures: Iterable[float], references: Iterable[float]) -> float:
+    """The median over the runs of each run's figure over its reference (in run order).
+
+    Both are measured in the same run, so a change of the machine's speed between runs
+    hits both; the ratio of their separate medians can set one run's figure against
+    another's reference (with the VM's speed changing 1.8-fold between the runs of
+    ``bench experiment``, raw stepping / trial read 1.47 that way, 0.90 run by run)."""
+    figures, references = list(figures), list(references)
+    if len(figures) != len(references):
+        raise ValueError(f"{len(figures)} figures for {len(references)} references: "
+                         "each run measures both")
+    return median(f / r for f, r in zip(figures, references))
 
 
 def against_target(figure: str, value: float, target: float, *, at_most: bool = False,

@@ -61,6 +61,20 @@ def test_median_rate_is_the_median_of_the_runs_rates():
     assert benchmark.median_rate(100, timings) == 75.0
 
 
+def test_median_ratio_takes_each_runs_ratio_so_a_change_of_speed_between_runs_cancels():
+    # raw stepping and trial of five runs: two slow, one in which the machine sped up
+    # between the two, two fast; each run's raw / trial is 0.9 but the one that straddles
+    raw = [0.459, 0.459, 0.459, 0.261, 0.261]
+    trial = [0.51, 0.51, 0.29, 0.29, 0.29]
+    assert benchmark.median_ratio(raw, trial) == pytest.approx(0.9)
+    assert benchmark.median(raw) / benchmark.median(trial) > 1.5   # what separate medians say
+
+
+def test_median_ratio_needs_a_reference_for_every_figure():
+    with pytest.raises(ValueError, match="3 figures for 2 references: each run measures both"):
+        benchmark.median_ratio([1.0, 2.0, 3.0], iter([1.0, 2.0]))
+
+
 @pytest.mark.parametrize("value, shown, verdict", [
     (0.75, "0.75", "met"), (0.9, "0.90", "met"), (0.7, "0.70", "missed"),
     (0.7499, "0.7499", "missed")])   # not "0.75 (target >= 0.75): missed"
