@@ -3,7 +3,9 @@ jobs, same run.
 
 On a fixed small sweep (:data:`BENCH_TRIALS` trials of N = 3 on R_g = 0.17, seeds 0..7,
 the stack's default gait, :data:`PERIODS` gait periods after the start ramp, no early
-arrival) it measures, with medians over ``--runs``:
+arrival) it measures, over ``--runs`` runs (each ratio the median of the runs' own ratios,
+:func:`~mt_robot.common.benchmark.median_ratio`: the VM's speed changes between runs, by
+1.8-fold within one bench here):
 
 * **trial against raw**, for N = 3 and 8: one in-process trial as a sweep runs it
   (simulation in the lock-step order of the nodes, its bag, the analysis, the row), and
@@ -12,8 +14,9 @@ arrival) it measures, with medians over ``--runs``:
   final head position is checked against the trial's odometry (the same trajectory). The
   simulation alone (without the analysis) is shown too. Wall and CPU seconds of this
   process. Target: raw / trial >= 0.9.
-* **jobs**: the sweep's trials on the local executor with 1 and with 2 worker processes;
-  trials per minute with the machine's cores, and the speed-up of 2 jobs over 1.
+* **jobs**: the sweep's trials on the local executor with 1 and with 2 worker processes,
+  one after the other in each run; trials per minute with the machine's cores, and the
+  speed-up of 2 jobs over 1.
   Target: >= 1.7. The workers fork from a fork server that the first sweep starts and
   the later ones find running (:func:`~mt_sim_bridge.experiment.executors.worker_context`),
   so what a sweep costs beyond its trials is mostly the workers' forks and their first
@@ -34,7 +37,8 @@ import os
 import tempfile
 from dataclasses import replace
 
-from mt_robot.common.benchmark import add_runs, against_target, median, median_timing, timed
+from mt_robot.common.benchmark import (add_runs, against_target, median, median_ratio,
+                                       median_timing, timed)
 
 BENCH_TRIALS = 8
 SIZES = (3, 8)   # the single trial against raw stepping: fig4's lightest and heaviest robot
@@ -58,14 +62,15 @@ def run(args: argparse.Namespace) -> int:
             single = [trial_against_raw(trial, os.path.join(tmp, f"N{n}-{k}"))
                       for k in range(args.runs)]
             print_single(n, single)
-        walls = {}
-        for jobs in sorted({1, 2, os.cpu_count() or 1}):
-            walls[jobs] = median(
-                sweep_wall(trials, jobs, os.path.join(tmp, f"jobs{jobs}-{k}"))
-                for k in range(args.runs))
-            print(f"{jobs} job(s): {len(trials)} trials in {walls[jobs]:.2f} s = "
-                  f"{60 * len(trials) / walls[jobs]:.1f} trials per minute", flush=True)
-        speedup = walls[1] / walls[2]
+        walls = {jobs: [] for jobs in sorted({1, 2, os.cpu_count() or 1})}
+        for k in range(args.runs):
+            for jobs, runs in walls.items():
+                runs.append(sweep_wall(trials, jobs, os.path.join(tmp, f"jobs{jobs}-{k}")))
+        for jobs, runs in walls.items():
+            wall = median(runs)
+            print(f"{jobs} job(s): {len(trials)} trials in {wall:.2f} s = "
+                  f"{60 * len(trials) / wall:.1f} trials per minute", flush=True)
+        speedup = median_ratio(walls[1], walls[2])
         print(against_target("speed-up of 2 jobs over 1", speedup, TARGET_SPEEDUP), flush=True)
     ceiling = median(parallel_wall(1) / parallel_wall(2) for _ in range(args.runs))
     print(f"this machine's ceiling, a busy loop on 2 workers over 1: {ceiling:.2f} (the "
@@ -74,14 +79,17 @@ def run(args: argparse.Namespace) -> int:
 
 
 def print_single(n: int, runs) -> None:
-    """The medians of one trial against raw stepping, and the ratio beside its target."""
+    """The medians of the trial and of raw stepping, and the median of the runs' raw / trial
+    beside its target."""
     job, simulation, raw = (median_timing(r[k] for r in runs) for k in range(3))
     same = all(r[3] for r in runs)
     print(f"N = {n}, R_g = 0.17, {PERIODS} periods: trial {job.wall:.3f} s ({job.cpu:.3f} CPU "
           f"s; simulation and bag alone {simulation.wall:.3f} s) | raw stepping {raw.wall:.3f} "
           f"s ({raw.cpu:.3f} CPU s) | same trajectory: {'yes' if same else 'NO'}", flush=True)
-    print(against_target(f"N = {n} raw / trial", raw.wall / job.wall, TARGET_RAW_RATIO,
-                         note=f"per CPU s {raw.cpu / job.cpu:.2f}"), flush=True)
+    wall = median_ratio((r[2].wall for r in runs), (r[0].wall for r in runs))
+    cpu = median_ratio((r[2].cpu for r in runs), (r[0].cpu for r in runs))
+    print(against_target(f"N = {n} raw / trial", wall, TARGET_RAW_RATIO,
+                         note=f"per CPU s {cpu:.2f}"), flush=True)
 
 
 def bench_trials():
