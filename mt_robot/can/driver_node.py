@@ -209,10 +209,11 @@ class CanDriverNode(LifecycleNode):
 
     def _destroy_lifecycle_node(self) -> None:
         """Destroy the node and its lifecycle state machine. rclpy's (jazzy) LifecycleNode
-        leaves the state machine, which holds the node's handle: a destroyed driver stayed
-        in the graph, its services and topics with it, as long as the object lived (still
-        there 25 s later in a composed process), and a client could take the stale
-        change_state for a restarted driver's and send its request there, to be lost."""
+        leaves the state machine, which holds the node's handle: a destroyed driver's name
+        and lifecycle services (change_state, get_state, ...) stayed in the graph as long
+        as the object lived (still there 25 s later in a composed process), and a client
+        could take the stale change_state for a restarted driver's and send its request
+        there, to be lost."""
         super().destroy_node()
         self._state_machine.destroy_when_not_in_use()
 

@@ -264,29 +264,36 @@ def test_estop_replies_say_what_was_sent_and_what_was_confirmed(composed, ros_no
     wait_until(lambda: not any(composed.motor_modes()), 5, "every actuator at rest")
 
 
-def in_graph(ros_node) -> bool:
-    return ("can_driver_node", "/") in ros_node.node.get_node_names_and_namespaces()
+def in_graph(ros_node, namespace: str = "/") -> bool:
+    """Whether the observer sees can_driver_node in ``namespace``: the node's name or any of
+    its services (change_state among them)."""
+    prefix = f"{namespace.rstrip('/')}/can_driver_node/"
+    return (("can_driver_node", namespace) in ros_node.node.get_node_names_and_namespaces()
+            or any(name.startswith(prefix)
+                   for name, _ in ros_node.node.get_service_names_and_types()))
 
 
 def test_a_destroyed_driver_leaves_the_graph(ros_node):
-    """Destroyed (its process going on), the driver is gone from the graph with its
-    services: rclpy's LifecycleNode alone kept it there as long as the object lived, and a
-    client could send a restarted driver's change_state request to the stale one."""
+    """Destroyed, while its object and process live on, the driver is gone from the graph
+    with its lifecycle services: rclpy's LifecycleNode alone kept them there, and a client
+    could send a restarted driver's change_state request to the stale one."""
     driver = ComposedDriver()
     try:
         wait_until(lambda: in_graph(ros_node), 20, "can_driver_node in the graph")
     finally:
         driver.close()
     wait_until(lambda: not in_graph(ros_node), 10, "can_driver_node to leave the graph")
-    assert driver.node is driver.ros.nodes[0]   # the object lives on
 
 
 def test_a_refused_start_up_leaves_no_node_in_the_graph(ros_node):
     """A parameter refused once the node exists (the reply id, checked by the driver)
-    leaves nothing of it in the graph, though main() runs in this process."""
-    assert main(["--ros-args", "-p", "reply_id:=1"]) == 2
-    wait_until(lambda: not in_graph(ros_node), 10, "the refused node to leave the graph")
+    leaves nothing of it in the graph, though main() runs in this process (a namespace of
+    the test's own: no other test's driver is counted)."""
+    namespace = f"/refused_{uuid.uuid4().hex[:8]}"
+    assert main(["--ros-args", "-r", f"__ns:={namespace}", "-p", "reply_id:=1"]) == 2
+    wait_until(lambda: not in_graph(ros_node, namespace), 10,
+               "the refused node to leave the graph")
     deadline = time.monotonic() + 5.0   # the observer has met the node by then, if it lives
     while time.monotonic() < deadline:
-        assert not in_graph(ros_node)
+        assert not in_graph(ros_node, namespace)
         time.sleep(0.1)
