@@ -15,10 +15,10 @@ arrival) it measures, over ``--runs`` runs (each ratio the median of the runs' o
   simulation alone (without the analysis) is shown too. Wall and CPU seconds of this
   process. Target: raw / trial >= 0.9.
 * **jobs**: the sweep's trials on the local executor with 1 and with 2 worker processes,
-  one after the other in each run; trials per minute with the machine's cores, and the
-  speed-up of 2 jobs over 1.
-  Target: >= 1.7. The workers fork from a fork server that the first sweep starts and
-  the later ones find running (:func:`~mt_sim_bridge.experiment.executors.worker_context`),
+  one after the other in each run, each first in turn; trials per minute with the machine's
+  cores, and the speed-up of 2 jobs over 1.
+  Target: >= 1.7. The workers fork from a fork server, started before the first sweep,
+  that every sweep finds running (:func:`~mt_sim_bridge.experiment.executors.worker_context`),
   so what a sweep costs beyond its trials is mostly the workers' forks and their first
   trial's warm-up. Beside it, what this machine gives two processes at that moment: the
   same number of tasks of a fixed pure-Python loop (:func:`busy_loop`) on the local
@@ -63,9 +63,12 @@ def run(args: argparse.Namespace) -> int:
                       for k in range(args.runs)]
             print_single(n, single)
         walls = {jobs: [] for jobs in sorted({1, 2, os.cpu_count() or 1})}
+        start_fork_server()
         for k in range(args.runs):
-            for jobs, runs in walls.items():
-                runs.append(sweep_wall(trials, jobs, os.path.join(tmp, f"jobs{jobs}-{k}")))
+            # each first in turn: the second finds the machine as the first left it
+            for jobs in sorted(walls, reverse=k % 2 == 1):
+                folder = os.path.join(tmp, f"jobs{jobs}-{k}")
+                walls[jobs].append(sweep_wall(trials, jobs, folder))
         for jobs, runs in walls.items():
             wall = median(runs)
             print(f"{jobs} job(s): {len(trials)} trials in {wall:.2f} s = "
@@ -153,6 +156,17 @@ def sweep_wall(trials, jobs: int, out: str) -> float:
         finally:
             executor.close()
     return timed(sweep)[0].wall
+
+
+def start_fork_server() -> None:
+    """Start the workers' fork server now (the first worker of this process starts it), so
+    that no timed sweep pays for it."""
+    from mt_sim_bridge.experiment.executors import LocalExecutor
+    executor = LocalExecutor(1, task=busy_loop)
+    try:
+        list(executor.run([(0,)]))
+    finally:
+        executor.close()
 
 
 def parallel_wall(jobs: int) -> float:
