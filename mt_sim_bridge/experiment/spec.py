@@ -273,7 +273,9 @@ def _integer(key: str, value: Any, low: int, high: int) -> int:
 
 
 def _number(key: str, value: Any, low: float, high: float, low_open: bool = False) -> float:
-    return float(_check(key, value, checks.number(low, high, open_low=low_open)))
+    # + 0.0 turns -0.0 (which passes ">= 0") into 0.0: R_g = -0.0 would otherwise be a
+    # trial id of its own beside R0, and its terrain a uniform draw from 0 to -0
+    return float(_check(key, value, checks.number(low, high, open_low=low_open))) + 0.0
 
 
 def _check(key: str, value: Any, rule: checks.Rule) -> Any:

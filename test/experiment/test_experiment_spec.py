@@ -157,3 +157,14 @@ def test_spec_error_for_yaml_that_does_not_parse(tmp_path):
     path.write_text("n_modules: [3\n")
     with pytest.raises(SpecError, match="not valid YAML"):
         load_spec(str(path))
+
+
+def test_negative_zero_is_zero():
+    """-0.0 passes ">= 0"; kept, R_g = -0.0 was a trial id of its own (R-0) and every trial
+    on it failed (the terrain's uniform draw from 0 to -0)."""
+    spec = parse_spec({"n_modules": [3], "rugosity": [-0.0]})
+    assert spec.rugosity == (0.0,) and str(spec.rugosity[0]) == "0.0"
+    assert [t.trial_id for t in trials_of(spec)] == ["default-N3-R0-s0"]
+    assert "-0" not in spec.canonical()
+    with pytest.raises(SpecError, match=r"rugosity\[0\] and rugosity\[1\] \(0.0 and 0.0\)"):
+        parse_spec({"n_modules": [3], "rugosity": [0, -0.0]})
