@@ -124,13 +124,26 @@ def load_spec(source: str) -> Spec:
         except OSError as err:
             raise SpecError(f"{where}: cannot be read ({err.strerror or err})") from None
     try:
-        document = yaml.safe_load(text)
+        return parse_spec(yaml.load(text, Loader=_UniqueKeyLoader))
     except yaml.YAMLError as err:
         raise SpecError(f"{where}: not valid YAML: {' '.join(str(err).split())}") from None
-    try:
-        return parse_spec(document)
     except SpecError as err:
         raise SpecError(f"{where}: {err}") from None
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing a key given twice in one mapping (PyYAML keeps the
+    last silently: a spec with ``n_modules`` twice would run only the second list)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if isinstance(key, str) and key in seen:
+                raise SpecError(f"line {key_node.start_mark.line + 1}: key {key!r} is given "
+                                "twice in one mapping; give each key once")
+            seen.add(key)
+        return super().construct_mapping(node, deep)
 
 
 def parse_spec(document: Any) -> Spec:

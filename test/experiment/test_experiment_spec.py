@@ -159,6 +159,20 @@ def test_spec_error_for_yaml_that_does_not_parse(tmp_path):
         load_spec(str(path))
 
 
+def test_a_key_given_twice_is_refused_naming_it_and_its_line(tmp_path, capsys):
+    """PyYAML keeps the last of two equal keys: the spec would run only the second list."""
+    path = tmp_path / "spec.yaml"
+    path.write_text("n_modules: [3, 4]\nrugosity: [0]\nn_modules: [5]\n")
+    assert main(["experiment", "run", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"experiment run: {path}: line 3: key 'n_modules' is given twice in one "
+                   "mapping; give each key once")
+    path.write_text("n_modules: [3]\nrugosity: [0]\ngaits:\n  fast: {period: 1, period: 3}\n")
+    with pytest.raises(SpecError, match="line 4: key 'period' is given twice"):
+        load_spec(str(path))
+    assert not (tmp_path / "out").exists()
+
+
 def test_negative_zero_is_zero():
     """-0.0 passes ">= 0"; kept, R_g = -0.0 was a trial id of its own (R-0) and every trial
     on it failed (the terrain's uniform draw from 0 to -0)."""
