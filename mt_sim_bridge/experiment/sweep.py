@@ -12,7 +12,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from mt_robot.contract.paramfile import ConfigError
+from mt_robot.common import checks
+from mt_robot.contract.paramfile import ConfigError, SettingError
 from mt_sim_bridge.experiment.results import ResultsDir, v_open_key
 from mt_sim_bridge.experiment.spec import Spec
 from mt_sim_bridge.experiment.trial import TrialSpec, build_stack
@@ -42,11 +43,12 @@ def references_of(spec: Spec) -> list[TrialSpec]:
 
 
 def check_stacks(spec: Spec) -> None:
-    """Build the stack of every (gait, N) once, so a gait the robot cannot follow, or one
-    whose trials would run longer than :data:`MAX_TRIAL_SIM_TIME`, is refused before
-    anything runs; raises ConfigError naming it."""
+    """Build the stack of every (gait, N) once, so a gait the robot cannot follow, one
+    whose trials would run longer than :data:`MAX_TRIAL_SIM_TIME`, or a distance beyond
+    the terrain is refused before anything runs; raises ConfigError naming it."""
     for trial in references_of(spec):
-        gait = build_stack(trial).gait
+        stack = build_stack(trial)
+        gait = stack.gait
         for key in ("reference_periods", "period_cap"):
             periods = getattr(spec, key)
             seconds = gait.ramp_time + periods * gait.period
@@ -57,6 +59,17 @@ def check_stacks(spec: Spec) -> None:
                     f"{periods} periods of {gait.period:g} s), at most "
                     f"{MAX_TRIAL_SIM_TIME:g} s allowed (a trial keeps what it records in "
                     "memory for its analysis)")
+    _check_distances(spec.distances, stack.config.load_terrain().spec.extent[1])
+
+
+def _check_distances(distances: tuple[float, ...], terrain_end: float) -> None:
+    """Every D short of ``terrain_end`` (the terrain's x_max, m): the head starts at the
+    origin, and a trial to a D past the terrain could only end ``left_terrain``."""
+    rule = checks.number(0.0, terrain_end, open_low=True, open_high=True, unit="m",
+                         high_name="terrain_extent's x_max").explained(
+        "the robot starts at x = 0 heading +x and leaves the terrain past its end")
+    for k, distance in enumerate(distances):
+        rule.check(f"distances[{k}]", distance, SettingError)
 
 
 @dataclass

@@ -182,3 +182,17 @@ def test_negative_zero_is_zero():
     assert "-0" not in spec.canonical()
     with pytest.raises(SpecError, match=r"rugosity\[0\] and rugosity\[1\] \(0.0 and 0.0\)"):
         parse_spec({"n_modules": [3], "rugosity": [0, -0.0]})
+
+
+def test_a_distance_beyond_the_terrain_is_refused_before_anything_runs(tmp_path, capsys):
+    """The terrain ends at x = 4.8 m (the params file's terrain_extent) and the robot starts
+    at the origin: a trial to D = 6 m could only end left_terrain."""
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump({**MINIMAL, "distances": [0.6, 6.0]}))
+    assert main(["experiment", "run", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == ("experiment run: distances[1] = 6.0 is not allowed; expected a number in "
+                   "(0.0, terrain_extent's x_max (4.8)) m (the robot starts at x = 0 heading +x "
+                   "and leaves the terrain past its end)")
+    assert not (tmp_path / "out").exists()
+    assert check_stacks(parse_spec({**MINIMAL, "distances": [0.6, 4.7]})) is None
