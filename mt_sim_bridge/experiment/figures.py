@@ -90,11 +90,12 @@ def _time_row(source: str, key: tuple[str, float, int], distance: float,
     gait, rugosity, n = key
     return [source, gait, rugosity, n, distance, times.n, times.reached]\
         + [_q(q.value) for q in (times.median, times.q25, times.q75, times.mean, times.sd)]\
-        + [int(times.median.censored)]
+        + [int(q.censored) for q in (times.median, times.q25, times.q75, times.mean, times.sd)]
 
 
 TIME_HEADER = ["source", "gait", "rugosity", "N", "D", "trials", "reached", "median", "q25",
-               "q75", "mean", "sd", "median_is_lower_bound"]
+               "q75", "mean", "sd", "median_is_lower_bound", "q25_is_lower_bound",
+               "q75_is_lower_bound", "mean_is_lower_bound", "sd_is_censored"]
 
 
 def fig4c(results: report.Results, predictions: Predictions, out: Path) -> list[Path]:

@@ -489,7 +489,8 @@ def markdown_table(header: list[str], rows: list[list[str]]) -> str:
 
 TIME_COLUMNS = ["gait", "rugosity", "N", "trials", "reached", "stalled", "rolled_over",
                 "left_terrain", "mean", "sd", "median", "q25", "q75", "iqr",
-                "mean_is_lower_bound", "median_is_lower_bound"]
+                "mean_is_lower_bound", "median_is_lower_bound", "sd_is_censored",
+                "q25_is_lower_bound", "q75_is_lower_bound", "iqr_is_lower_bound"]
 
 
 def time_rows(results: Results, distance: float) -> list[list]:
@@ -500,7 +501,7 @@ def time_rows(results: Results, distance: float) -> list[list]:
         rows.append([gait, rugosity, n, t.n, t.reached] + [t.outcomes.get(o, 0)
                                                            for o in OUTCOMES[1:]]
                     + [q.value for q in (t.mean, t.sd, t.median, t.q25, t.q75, t.iqr)]
-                    + [int(t.mean.censored), int(t.median.censored)])
+                    + [int(q.censored) for q in (t.mean, t.median, t.sd, t.q25, t.q75, t.iqr)])
     return rows
 
 

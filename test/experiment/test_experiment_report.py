@@ -359,3 +359,27 @@ def test_equal_times_have_no_spread():
 def test_one_trial_has_no_sd():
     times = report.transport_times([12.5], [40.0])
     assert (times.n, times.mean.value, times.sd.value, times.sd.text()) == (1, 12.5, None, "–")
+
+
+def test_every_censored_statistic_is_flagged_in_the_csvs(results_dir):
+    """default, R_g 0.3, N = 2 to 0.2 m: 7, 9 reached, the rolled-over trial censored at its
+    12 periods, the stalled one reached 0.2 m at 15: sorted 7, 9, 12 (censored), 15. q25
+    (between 7 and 9) is exact; the median, q75, the IQR and the mean can rise, and the sd
+    is the censored sample's. summary.md marks each with ≥; so must the CSVs."""
+    report_cli.run(parse([str(results_dir), "--no-model", "--distance", "0.2"]))
+    out = results_dir / "report"
+    times = next(r for r in read_csv(out / "transport_times.csv")
+                 if (r["gait"], r["rugosity"], r["N"]) == ("default", "0.3", "2"))
+    assert (float(times["q25"]), float(times["median"]), float(times["q75"])) == \
+        pytest.approx((8.5, 10.5, 12.75))
+    assert {k: times[k] for k in times if k.endswith(("_lower_bound", "_censored"))} == {
+        "mean_is_lower_bound": "1", "median_is_lower_bound": "1", "sd_is_censored": "1",
+        "q25_is_lower_bound": "0", "q75_is_lower_bound": "1", "iqr_is_lower_bound": "1"}
+    box = next(r for r in read_csv(out / "fig4e.csv")
+               if (r["gait"], r["rugosity"], r["N"]) == ("default", "0.3", "2"))
+    assert {k: box[k] for k in box if k.endswith(("_lower_bound", "_censored"))} == {
+        "median_is_lower_bound": "1", "q25_is_lower_bound": "0", "q75_is_lower_bound": "1",
+        "mean_is_lower_bound": "1", "sd_is_censored": "1"}
+    plain = next(r for r in read_csv(out / "fig4c.csv")
+                 if (r["rugosity"], r["N"], r["D"]) == ("0.1", "2", "0.2"))
+    assert [plain[k] for k in plain if k.endswith(("_lower_bound", "_censored"))] == ["0"] * 5
