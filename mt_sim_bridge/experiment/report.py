@@ -23,11 +23,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from mt_robot.analysis import stats
 from mt_sim_bridge.experiment.results import JSONL_FILE, SPEC_FILE, V_OPEN_FILE, read_rows
-from mt_sim_bridge.experiment.spec import distance_label
+from mt_sim_bridge.experiment.spec import SpecError, distance_label, load_spec
 from mt_sim_bridge.sim.outcome import LEFT_TERRAIN, REACHED, ROLLED_OVER, STALLED
 
 #: The outcomes in the order the tables show them.
@@ -142,16 +141,22 @@ def load_results(folder) -> Results:
         raise ResultsError(f"{path}: no such file (is {folder} the --out folder of "
                            f"`matter-transport experiment run`?)")
     try:
-        documents = {d.get("trial_id"): d for d in read_rows(folder)}
+        rows = read_rows(folder)
     except json.JSONDecodeError as error:
         raise ResultsError(f"{path}: a line is not JSON ({error.msg})") from None
+    except (UnicodeDecodeError, OSError) as error:
+        raise ResultsError(_unreadable(path, error)) from None
+    line = next((k for k, row in enumerate(rows, 1) if not isinstance(row, dict)), None)
+    if line is not None:
+        raise ResultsError(f"{path}: line {line} is not a JSON object of a trial's fields")
+    documents = {d.get("trial_id"): d for d in rows}
     if not documents:
         raise ResultsError(f"{path}: no finished trial yet")
     hashes = sorted({str(d.get("spec_hash")) for d in documents.values()})
     if len(hashes) > 1:
         raise ResultsError(f"{path}: holds trials of {len(hashes)} specs "
                            f"({', '.join(hashes)}); report one spec per folder")
-    spec = _read_yaml(folder / SPEC_FILE)
+    spec = _read_spec(folder / SPEC_FILE)
     distances = tuple(sorted(float(d) for d in spec.get("distances") or
                              next(iter(documents.values())).get("periods_to") or ()))
     trials = [_trial(d, distances, path) for d in documents.values()]
@@ -159,26 +164,43 @@ def load_results(folder) -> Results:
     if odd:
         raise ResultsError(f"{path}: unknown outcome(s) {', '.join(odd)}; expected one of "
                            f"{', '.join(OUTCOMES)}")
-    return Results(folder, trials, distances, _read_json(folder / V_OPEN_FILE), spec)
+    return Results(folder, trials, distances, _read_v_open(folder / V_OPEN_FILE), spec)
 
 
-def _read_json(path: Path) -> dict:
+def _read_v_open(path: Path) -> dict:
+    """v_open.json: an object of ``gait/N`` entries, each an object ({} when there is
+    none)."""
     if not path.exists():
         return {}
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        document = json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as error:
         raise ResultsError(f"{path}: not valid JSON ({error.msg})") from None
+    except (UnicodeDecodeError, OSError) as error:
+        raise ResultsError(_unreadable(path, error)) from None
+    if not isinstance(document, dict) or \
+            not all(isinstance(entry, dict) for entry in document.values()):
+        raise ResultsError(f"{path}: expected a JSON object of gait/N entries, each an object "
+                           "of the reference's figures")
+    return document
 
 
-def _read_yaml(path: Path) -> dict:
+def _read_spec(path: Path) -> dict:
+    """spec.yaml, the spec in force, checked as ``experiment run`` checks a spec ({} when
+    there is none: the trials' own fields then say what was run)."""
     if not path.exists():
         return {}
     try:
-        document = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except yaml.YAMLError as error:
-        raise ResultsError(f"{path}: not valid YAML ({' '.join(str(error).split())})") from None
-    return document if isinstance(document, dict) else {}
+        return load_spec(str(path)).as_dict()
+    except SpecError as error:
+        raise ResultsError(str(error)) from None
+
+
+def _unreadable(path: Path, error: Exception) -> str:
+    if isinstance(error, UnicodeDecodeError):
+        return f"{path}: not UTF-8 text (byte {error.start})"
+    return f"{path}: cannot be read ({getattr(error, 'strerror', None) or error})"
+
 
 
 # ---------------------------------------------------------------- censored statistics

@@ -383,3 +383,32 @@ def test_every_censored_statistic_is_flagged_in_the_csvs(results_dir):
     plain = next(r for r in read_csv(out / "fig4c.csv")
                  if (r["rugosity"], r["N"], r["D"]) == ("0.1", "2", "0.2"))
     assert [plain[k] for k in plain if k.endswith(("_lower_bound", "_censored"))] == ["0"] * 5
+
+
+@pytest.mark.parametrize("damage, message", [
+    (lambda f: (f / "trials.jsonl").write_bytes(b'{"trial_id": "\xff"}\n'),
+     "trials.jsonl: not UTF-8 text (byte 14)"),
+    (lambda f: ((f / "trials.jsonl").unlink(), (f / "trials.jsonl").mkdir()),
+     "trials.jsonl: cannot be read (Is a directory)"),
+    (lambda f: (f / "trials.jsonl").write_text(
+        (f / "trials.jsonl").read_text() + "[1]\n"), "trials.jsonl: line 20 is not a JSON "
+                                                    "object of a trial's fields"),
+    (lambda f: (f / "v_open.json").write_text("[1, 2]"),
+     "v_open.json: expected a JSON object of gait/N entries"),
+    (lambda f: (f / "v_open.json").write_text('{"default/2": 0.14}'),
+     "v_open.json: expected a JSON object of gait/N entries"),
+    (lambda f: (f / "v_open.json").write_bytes(b"\xfe{}"), "v_open.json: not UTF-8 text (byte 0)"),
+    (lambda f: (f / "spec.yaml").write_bytes(b"name: \xff\n"), "spec.yaml: not UTF-8 text"),
+    (lambda f: (f / "spec.yaml").write_text(yaml.safe_dump({**SPEC, "distances": ["abc"]})),
+     "spec.yaml: distances[0] = 'abc' is not allowed"),
+    (lambda f: (f / "spec.yaml").write_text(yaml.safe_dump({**SPEC, "distances": 0.6})),
+     "spec.yaml: distances = 0.6 is not allowed; expected a non-empty list"),
+])
+def test_unreadable_or_malformed_files_exit_2_with_one_line(results_dir, capsys, damage,
+                                                             message):
+    """Files a user edited or a disk damaged: one line naming the file, no traceback."""
+    damage(results_dir)
+    assert report_cli.run(parse([str(results_dir), "--no-model"])) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err
+    assert not (results_dir / "report").exists()
