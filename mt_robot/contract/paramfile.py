@@ -69,10 +69,23 @@ def node_parameters(path: str | Path, node_name: str = "") -> dict[str, Any]:
         pattern = str(section).lstrip("/") or "**"
         if not fnmatch.fnmatchcase(node_name.lstrip("/"), pattern.replace("**", "*")):
             continue
-        if not isinstance(body, Mapping) or "ros__parameters" not in body:
-            raise ConfigError(f"{path}: section '{section}' has no 'ros__parameters' mapping")
-        _deep_merge(merged, body["ros__parameters"] or {})
+        _deep_merge(merged, section_parameters(path, section, body))
     return merged
+
+
+#: What a section's ``ros__parameters`` may be: a mapping, or nothing (no parameters).
+PARAMETERS_MAPPING = Rule("a mapping of parameter names to values",
+                          lambda value: value is None or isinstance(value, Mapping))
+
+
+def section_parameters(path: str | Path, section: Any, body: Any) -> Mapping[str, Any]:
+    """The nested ``ros__parameters`` of one section of params file ``path`` (empty if
+    null); :class:`ConfigError` naming the file and section if the section has none or
+    they are not a mapping (a list would otherwise fail deep in the merging code)."""
+    if not isinstance(body, Mapping) or "ros__parameters" not in body:
+        raise ConfigError(f"{path}: section '{section}' has no 'ros__parameters' mapping")
+    return PARAMETERS_MAPPING.check(f"{path}: section '{section}': ros__parameters",
+                                    body["ros__parameters"], SettingError) or {}
 
 
 #: Section keys (without slashes) that apply to every node.
@@ -96,9 +109,7 @@ def params_sections(path: str | Path) -> dict[str, dict[str, Any]]:
         raise ConfigError(f"{path}: expected a mapping of node names to ros__parameters")
     sections = {}
     for section, body in document.items():
-        if not isinstance(body, Mapping) or "ros__parameters" not in body:
-            raise ConfigError(f"{path}: section '{section}' has no 'ros__parameters' mapping")
-        sections[str(section)] = flatten(body["ros__parameters"] or {})
+        sections[str(section)] = flatten(section_parameters(path, section, body))
     return sections
 
 

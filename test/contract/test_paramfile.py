@@ -1,7 +1,7 @@
 """Params files: what reading one refuses, through the library and a command that reads one."""
 import pytest
 
-from mt_robot.contract.paramfile import ConfigError, node_parameters
+from mt_robot.contract.paramfile import ConfigError, node_parameters, params_sections
 from mt_robot.tools.cli import main
 
 
@@ -13,3 +13,31 @@ def test_a_params_file_that_is_not_utf8_text_is_refused_with_one_line(tmp_path, 
     assert main(["bringup", "--sim", "--params", str(path)]) == 2
     assert capsys.readouterr().err == (f"bringup: {path} is not UTF-8 text (byte 0xb5 at "
                                        f"offset 12)\n")
+
+
+@pytest.mark.parametrize("command", [["bringup", "--sim", "--periods", "1"],
+                                     ["sim", "calibrate", "--output", "unwritten.yaml"]])
+def test_ros_parameters_that_are_not_a_mapping_are_refused_with_one_line(tmp_path, capsys,
+                                                                         monkeypatch, command):
+    """``ros__parameters: [1]`` used to fail with AttributeError ('list' object has no
+    attribute 'items') in every command reading the file; now one line names the file and
+    the section, exit code 2."""
+    path = tmp_path / "list.yaml"
+    path.write_text("gait_node:\n  ros__parameters: [1]\n")
+    message = (f"{path}: section 'gait_node': ros__parameters = [1] is not allowed; "
+               f"expected a mapping of parameter names to values")
+    for read in (lambda: node_parameters(path, "gait_node"), lambda: params_sections(path)):
+        with pytest.raises(ConfigError) as info:
+            read()
+        assert str(info.value) == message
+    monkeypatch.chdir(tmp_path)   # where calibrate would write unwritten.yaml
+    assert main([*command, "--params", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.endswith(f"{message}\n") and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "unwritten.yaml").exists()
+
+
+def test_null_ros_parameters_are_an_empty_section(tmp_path):
+    path = tmp_path / "empty.yaml"
+    path.write_text("gait_node:\n  ros__parameters:\n")
+    assert node_parameters(path, "gait_node") == {}
