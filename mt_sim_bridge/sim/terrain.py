@@ -68,6 +68,10 @@ class TerrainSpec:
         # Normalise sequences (from JSON or ROS parameters) to tuples of floats.
         object.__setattr__(self, "extent", tuple(float(v) for v in self.extent))
         object.__setattr__(self, "pad", tuple(float(v) for v in self.pad))
+        # R_g = -0.0 passes ">= 0" but is flat ground: as +0.0 it draws the same heights,
+        # where rng.uniform(+0.0, -0.0) and rng.normal(0.0, -0.0) refuse their ranges
+        if checks.is_number(self.rugosity) and self.rugosity == 0:
+            object.__setattr__(self, "rugosity", 0.0)
 
     def validate(self) -> "TerrainSpec":
         """Return ``self`` or raise :class:`SettingError` naming the field, value and rule."""

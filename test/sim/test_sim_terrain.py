@@ -1,10 +1,12 @@
 """Block terrain: statistics, start pad, determinism, save/load, validation."""
 import json
+import math
 
 import numpy as np
 import pytest
 
 from mt_robot.contract.paramfile import ConfigError
+from mt_sim_bridge.sim.config import config_from_values
 from mt_sim_bridge.sim.terrain import SettingError, Terrain, TerrainSpec
 
 LARGE = dict(extent=(-2.0, 20.0, -5.0, 5.0), pad=(-1.0, 0.1, -0.2, 0.2))
@@ -84,6 +86,20 @@ def test_load_rejects_bad_files(tmp_path):
     bad.write_text(json.dumps(document))
     with pytest.raises(ConfigError, match="shape"):
         Terrain.load(bad)
+
+
+@pytest.mark.parametrize("distribution", ["uniform", "normal"])
+def test_negative_zero_rugosity_is_flat_ground(distribution):
+    """R_g = -0.0 passes the ">= 0" check; it used to reach rng.uniform(0.0, -0.0), which
+    refused its range (ValueError: high - low < 0). It is flat ground, R_g = 0, exactly."""
+    flat = Terrain.generate(TerrainSpec(rugosity=0.0, distribution=distribution, seed=5))
+    for spec in (TerrainSpec(rugosity=-0.0, distribution=distribution, seed=5),
+                 config_from_values({"rugosity": -0.0, "terrain_seed": 5,
+                                     "terrain_distribution": distribution}).terrain):
+        terrain = Terrain.generate(spec)
+        assert terrain == flat and terrain.heights.tobytes() == flat.heights.tobytes()
+        assert math.copysign(1.0, terrain.spec.rugosity) == 1.0   # shown and saved as 0.0
+        assert json.loads(terrain.to_json())["spec"]["rugosity"] == 0.0
 
 
 @pytest.mark.parametrize("field, value, message", [
