@@ -32,7 +32,7 @@ import numpy as np
 
 from mt_robot.common import checks
 from mt_robot.common.checks import Rule
-from mt_robot.contract.paramfile import ConfigError, SettingError
+from mt_robot.contract.paramfile import ConfigError, NotText, SettingError, read_text
 
 DISTRIBUTIONS = ("uniform", "normal")
 FILE_FORMAT = "matter_transport.terrain"
@@ -208,9 +208,11 @@ class Terrain:
     def load(cls, path: str | Path) -> "Terrain":
         """Read a terrain written by :meth:`save`."""
         try:
-            text = Path(path).read_text(encoding="utf-8")
+            text = read_text(path)
         except OSError as err:
             raise ConfigError(f"terrain_file: cannot read {path}: {err.strerror}") from err
+        except NotText as err:
+            raise ConfigError(f"terrain_file: {path} is {err}") from None
         return cls.from_json(text, f"terrain_file {path}")
 
     def __eq__(self, other: object) -> bool:

@@ -88,6 +88,20 @@ def test_load_rejects_bad_files(tmp_path):
         Terrain.load(bad)
 
 
+def test_a_terrain_file_that_is_not_utf8_text_is_refused_with_one_line(tmp_path):
+    """A binary terrain_file used to end the bridge with a UnicodeDecodeError traceback
+    (exit 1); now it is refused like any unreadable file, which the bridge turns into its
+    one line and exit code 2."""
+    binary = tmp_path / "terrain.png"
+    binary.write_bytes(b"\x89PNG\r\n\x1a\n")
+    message = f"terrain_file: {binary} is not UTF-8 text (byte 0x89 at offset 0)"
+    for load in (lambda: Terrain.load(binary),
+                 lambda: config_from_values({"terrain_file": str(binary)}).load_terrain()):
+        with pytest.raises(ConfigError) as info:
+            load()
+        assert str(info.value) == message
+
+
 @pytest.mark.parametrize("distribution", ["uniform", "normal"])
 def test_negative_zero_rugosity_is_flat_ground(distribution):
     """R_g = -0.0 passes the ">= 0" check; it used to reach rng.uniform(0.0, -0.0), which
