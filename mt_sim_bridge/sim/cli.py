@@ -21,10 +21,15 @@ from dataclasses import fields, replace
 from pathlib import Path
 
 from mt_robot.common.argtypes import integer
-from mt_robot.common.checks import not_allowed
-from mt_robot.contract.paramfile import ConfigError
+from mt_robot.contract.paramfile import ConfigError, SettingError
+from mt_sim_bridge.sim.config import SETTING, read_params_file
+from mt_sim_bridge.sim.terrain import Terrain
 
 DEFAULT_CALIBRATION = "sim_calibration.yaml"
+#: Each ``sim terrain`` override (a TerrainSpec field) -> the bridge parameter it overrides,
+#: whose range it is held to: the terrain written is one the bridge would build.
+TERRAIN_OVERRIDES = {"rugosity": "rugosity", "seed": "terrain_seed",
+                     "distribution": "terrain_distribution"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -47,9 +52,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         description="Generate the terrain of the params file's sim_bridge_node section "
                     "(with the overrides given) and save it as JSON.")
     _params_option(terrain)
-    terrain.add_argument("--rugosity", type=float, help="override rugosity R_g")
-    terrain.add_argument("--seed", type=int, help="override terrain_seed")
-    terrain.add_argument("--distribution", help="override terrain_distribution")
+    for field, kind, metavar in (("rugosity", float, "R"), ("seed", int, "S"),
+                                 ("distribution", str, "D")):
+        setting = SETTING[TERRAIN_OVERRIDES[field]]
+        terrain.add_argument(f"--{field}", type=kind, metavar=metavar,
+                             help=f"override {setting.name} ({setting.allowed()})")
     terrain.add_argument("--output", type=Path, required=True, help="terrain file to write")
     terrain.set_defaults(run=run_terrain)
 
@@ -63,7 +70,6 @@ def run_calibrate(args: argparse.Namespace) -> int:
     from mt_robot.contract.description import load_robot
     from mt_robot.contract.paramfile import node_parameters
     from mt_sim_bridge.sim.calibrate import calibrate
-    from mt_sim_bridge.sim.config import read_params_file
     try:
         n_modules, robot_config, config = read_params_file(args.params)
         robot = load_robot(args.n_modules or n_modules, robot_config or None)
@@ -90,19 +96,15 @@ def run_calibrate(args: argparse.Namespace) -> int:
 
 
 def run_terrain(args: argparse.Namespace) -> int:
-    from mt_sim_bridge.sim.config import read_params_file
-    from mt_sim_bridge.sim.terrain import SettingError, Terrain
-    overrides = {"rugosity": args.rugosity, "seed": args.seed,
-                 "distribution": args.distribution}
+    overrides = {field: getattr(args, field) for field in TERRAIN_OVERRIDES
+                 if getattr(args, field) is not None}
     try:
+        for field, value in overrides.items():
+            SETTING[TERRAIN_OVERRIDES[field]].rule().check(f"--{field}", value, SettingError)
         _, _, config = read_params_file(args.params)
-        spec = replace(config.terrain, **{k: v for k, v in overrides.items() if v is not None})
+        spec = replace(config.terrain, **overrides)
         terrain = Terrain.generate(spec)
         terrain.save(args.output)
-    except SettingError as err:
-        if overrides.get(err.name) is None:
-            return _fail(err)
-        return _fail(f"--{not_allowed(err.name, err.value, err.allowed)}")
     except ConfigError as err:
         return _fail(err)
     except OSError as err:

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from mt_robot.contract.paramfile import ConfigError
-from mt_sim_bridge.sim.config import config_from_values
+from mt_robot.tools.cli import main
+from mt_sim_bridge.sim.config import SETTING, config_from_values
 from mt_sim_bridge.sim.terrain import SettingError, Terrain, TerrainSpec
 
 LARGE = dict(extent=(-2.0, 20.0, -5.0, 5.0), pad=(-1.0, 0.1, -0.2, 0.2))
@@ -88,6 +89,7 @@ def test_load_rejects_bad_files(tmp_path):
         Terrain.load(bad)
 
 
+
 def test_a_terrain_file_that_is_not_utf8_text_is_refused_with_one_line(tmp_path):
     """A binary terrain_file used to end the bridge with a UnicodeDecodeError traceback
     (exit 1); now it is refused like any unreadable file, which the bridge turns into its
@@ -160,3 +162,36 @@ def test_heights_scale_with_the_block_size(block_size):
     assert terrain.measured_rugosity() == pytest.approx(0.17, rel=0.05)
     assert np.std(terrain.heights[~terrain.pad_mask]) == pytest.approx(0.17 * block_size,
                                                                        rel=0.05)
+
+
+@pytest.mark.parametrize("option, value, shown, parameter", [
+    ("--rugosity", "100", "100.0", "rugosity"),
+    ("--rugosity", "-0.5", "-0.5", "rugosity"),
+    ("--seed", "99999999999999999999999999", "99999999999999999999999999", "terrain_seed"),
+    ("--seed", "-1", "-1", "terrain_seed"),
+])
+def test_sim_terrain_overrides_are_held_to_the_bridges_ranges(tmp_path, capsys, option,
+                                                             value, shown, parameter):
+    """`sim terrain --rugosity 100` (or a seed past 2**31 - 1) used to write a terrain the
+    bridge would refuse as a parameter; now the option is refused, in the bridge's words."""
+    output = tmp_path / "terrain.json"
+    assert main(["sim", "terrain", "--output", str(output), option, value]) == 2
+    assert capsys.readouterr().err == (f"sim: {option} = {shown} is not allowed; expected "
+                                       f"{SETTING[parameter].allowed()}\n")
+    assert not output.exists()
+
+
+def test_sim_terrain_help_states_the_override_ranges(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["sim", "terrain", "--help"])
+    assert exit_info.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())   # argparse wraps the lines
+    assert "--rugosity R override rugosity (a number from 0.0 to 2.0)" in text
+    assert "--seed S override terrain_seed (an integer from 0 to 2147483647)" in text
+
+
+def test_sim_terrain_with_negative_zero_rugosity_writes_flat_ground(tmp_path, capsys):
+    output = tmp_path / "terrain.json"
+    assert main(["sim", "terrain", "--output", str(output), "--rugosity", "-0.0"]) == 0
+    assert "R_g 0 " in capsys.readouterr().out
+    assert not Terrain.load(output).heights.any()
