@@ -16,7 +16,8 @@ import sys
 COMMANDS = {
     "bringup": ("mt_robot.tools.bringup", "start the stack's nodes as separate processes"),
     "model": ("mt_robot.model.cli", "the matter-transport model: simulate, plan, Figure 3"),
-    "sim": ("mt_sim_bridge.sim.cli", "simulator tools: calibrate the thrust, drag and v_open"),
+    "sim": ("mt_sim_bridge.sim.cli",
+            "simulator tools: calibrate (thrust, drag and v_open), terrain (to a file)"),
     "bag": ("mt_robot.bag.cli", "inspect and recover recorded MCAP bags"),
     "analyze": ("mt_robot.analysis.cli", "extract the bacs of a bag and compare with the model"),
     "experiment": {
