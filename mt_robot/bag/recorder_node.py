@@ -35,7 +35,7 @@ from mt_robot.common.checks import not_allowed
 from mt_robot.bag.qos import QosProfile, QosTime
 from mt_robot.bag.selection import TopicSelection
 from mt_robot.bag.topic import installed_topic
-from mt_robot.bag.writer import CHUNK_SIZE, BagWriter
+from mt_robot.bag.writer import CHUNK_SIZE, NEW_BAG_FOLDER, BagWriter
 from mt_robot.contract.parameters import ParamSpec
 from mt_robot.ros.node_support import (StartupError, declare_parameters,
                                        refuse_unknown_parameters, run_node)
@@ -136,9 +136,9 @@ class RecorderNode(Node):
         except ValueError as err:
             raise StartupError(str(err)) from None
         output = Path(values["output"]) if values["output"] else default_output()
-        if output.exists():
-            raise StartupError("parameter " + not_allowed(
-                "output", str(output), "a bag folder that does not exist yet"))
+        if not NEW_BAG_FOLDER.test(output):
+            raise StartupError("parameter " + not_allowed("output", str(output),
+                                                          NEW_BAG_FOLDER.allowed))
         self._depth = values["queue_depth"]
         self._sim_time = self.get_parameter("use_sim_time").value
         try:

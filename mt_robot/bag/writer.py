@@ -52,10 +52,16 @@ from mt_robot.bag import metadata as bag_metadata
 from mt_robot.bag.lock import BagLock
 from mt_robot.bag.qos import QosProfile, dump_profiles
 from mt_robot.bag.topic import Topic
+from mt_robot.common.checks import Rule
 
 PROFILE = "ros2"
 LIBRARY = "matter_transport mt_robot.bag"
 CHUNK_SIZE = 1024 * 1024
+#: Where the recorder may start a bag: a folder not there yet (one there may hold another
+#: run's bag). recorder_node checks its ``output`` with it, bring-up its ``--record``
+#: before any node starts.
+NEW_BAG_FOLDER = Rule("a bag folder that does not exist yet",
+                      lambda path: not Path(path).exists())
 # a Message record's opcode, length, channel id, sequence, log and publish time
 _MESSAGE_HEADER = struct.Struct("<BQHIQQ")
 _MESSAGE_HEADER_ROW = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel_id", "<u2"),

@@ -36,8 +36,9 @@ from typing import TextIO
 
 import yaml
 
+from mt_robot.bag.writer import NEW_BAG_FOLDER
 from mt_robot.common import checks
-from mt_robot.common.argtypes import from_rule, integer
+from mt_robot.common.argtypes import from_rule
 from mt_robot.contract.description import MAX_MODULES, MIN_MODULES, N_MODULES
 from mt_robot.contract.paramfile import (ConfigError, SettingError, is_shared_section,
                                          node_parameters, params_sections, read_yaml,
@@ -81,8 +82,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "and activated at start-up (autostart)")
     parser.add_argument("--record", type=Path, metavar="DIR",
                         help="also record every topic to the bag directory DIR")
-    parser.add_argument("--periods", type=integer(1), metavar="N",
-                        help="with --sim: end the trial after N gait periods of sim time")
+    periods = periods_rule()
+    parser.add_argument("--periods", type=from_rule(periods, int), metavar="N",
+                        help=f"with --sim: end the trial after N gait periods of sim "
+                             f"time: {periods.allowed}")
     parser.add_argument("--n-modules", type=from_rule(N_MODULES, int), metavar="N",
                         help=f"override n_modules for every node that loads the robot "
                              f"({MIN_MODULES}..{MAX_MODULES})")
@@ -126,6 +129,9 @@ def plan_launches(params: Path, sim: bool, record: Path | None, periods: int | N
             common += ["-r", f"/clock:={absolute}/clock"]
     launches = []
     if record is not None:
+        # the recorder's own rule for its output, checked before any node starts rather
+        # than by the recorder once the others run
+        NEW_BAG_FOLDER.check("--record", str(record), SettingError)
         launches.append(NodeLaunch("recorder_node", overrides={"output": str(record)}))
     if sim:
         bridge = NodeLaunch("sim_bridge_node")
@@ -245,13 +251,29 @@ def trial_duration(params: Path, periods: int) -> float:
     gait = node_parameters(params, "gait_node")
     specs = {spec.name: spec for spec in stack.node_parameters("gait_node")}
     period, ramp = (_gait_setting(params, gait, specs[name]) for name in ("period", "ramp_time"))
-    longest = next(spec.high for spec in stack.node_parameters("sim_bridge_node")
-                   if spec.name == "max_sim_time")
+    longest = longest_trial()
     duration = round(ramp + periods * period, 6)
     checks.integer(1, int((longest - ramp) // period)).explained(
         f"{periods} periods of {period} s after a {ramp} s ramp make {duration:g} s of sim "
         f"time; the longest trial is {longest:g} s").check("--periods", periods, SettingError)
     return duration
+
+
+def longest_trial() -> float:
+    """The bridge's longest trial in sim seconds: the top of sim_bridge_node's declared
+    ``max_sim_time`` range, read through the node table (mt_robot lies below the bridge's
+    package in the layout)."""
+    return next(spec.high for spec in stack.node_parameters("sim_bridge_node")
+                if spec.name == "max_sim_time")
+
+
+def periods_rule() -> checks.Rule:
+    """``--periods`` as the command line checks it: an integer >= 1. Its upper end depends on
+    the params file's gait timing, so :func:`trial_duration` checks that once the file is
+    read; the rule says where it comes from (the bridge's longest trial)."""
+    return checks.integer(1).explained(
+        f"at most as many as fit, after gait_node's ramp_time, in the bridge's longest "
+        f"trial: max_sim_time {longest_trial():g} s")
 
 
 def _gait_setting(params: Path, values: dict, spec) -> float:

@@ -245,6 +245,51 @@ def test_bad_settings_give_one_line_and_exit_2(capsys, args, message):
     assert bringup_fails(capsys, *args).startswith(message)
 
 
+class _NoStart:
+    """Stands in for :class:`Supervisor` where bring-up must refuse before starting a node."""
+
+    def __init__(self, launches, *_args, **_kwargs):
+        self.launches = launches
+
+    def run(self):
+        raise AssertionError(f"bring-up started {[launch.name for launch in self.launches]}")
+
+
+@pytest.mark.parametrize("existing", ["folder", "file"])
+def test_an_existing_record_path_is_refused_before_any_node_starts(tmp_path, capsys,
+                                                                  monkeypatch, existing):
+    """`bringup --sim --record EXISTING` used to start the bridge and gait_node, then the
+    recorder refused the path (exit 2); now bring-up refuses it first, as it does --log-dir,
+    in the recorder's words."""
+    monkeypatch.setattr(bringup_module, "Supervisor", _NoStart)
+    bag = tmp_path / "bag"
+    bag.mkdir() if existing == "folder" else bag.write_text("")
+    assert bringup_fails(capsys, "--sim", "--record", str(bag), "--log-dir",
+                         str(tmp_path / "logs")) == (
+        f"bringup: --record = '{bag}' is not allowed; expected a bag folder that does not "
+        f"exist yet")
+    assert not (tmp_path / "logs").exists()
+
+
+PERIODS_ALLOWED = ("an integer >= 1 (at most as many as fit, after gait_node's ramp_time, in "
+                   "the bridge's longest trial: max_sim_time 1e+06 s)")
+
+
+def test_periods_the_parser_refuses_are_told_the_upper_limit(capsys):
+    """`--periods 1e9` was told "expected an integer >= 1", though no more than 499999 periods
+    (with the stack's params file) fit in the bridge's longest trial."""
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["bringup", "--sim", "--periods", "1e9"])
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err.splitlines()[-1] == (
+        f"matter-transport bringup: error: argument --periods: '1e9' is not allowed; "
+        f"expected {PERIODS_ALLOWED}")
+    with pytest.raises(SystemExit):
+        cli.main(["bringup", "--help"])
+    assert f"gait periods of sim time: {PERIODS_ALLOWED}" in " ".join(
+        capsys.readouterr().out.split())   # argparse wraps the lines
+
+
 def test_too_many_modules_are_refused_by_the_parser(capsys):
     with pytest.raises(SystemExit) as exit_info:
         cli.main(["bringup", "--n-modules", "17"])
