@@ -136,13 +136,35 @@ def resolve_bag(path: str | Path) -> tuple[Path, Path, dict | None]:
 
 
 def _read_metadata(directory: Path) -> dict | None:
+    """The mapping in ``directory``'s metadata.yaml (None without one), checked."""
+    path = directory / bag_metadata.FILE_NAME
     try:
-        return bag_metadata.read_metadata_yaml(directory)
+        meta = bag_metadata.read_metadata_yaml(directory)
+    except UnicodeDecodeError as err:   # a ValueError whose text names no file
+        raise BagError(f"{path} is not UTF-8 text: byte 0x{err.object[err.start]:02x} at "
+                       f"offset {err.start} ({err.reason})") from None
     except (ValueError, OSError) as err:
         raise BagError(str(err)) from None
-    except yaml.YAMLError as err:
-        raise BagError(f"{directory / bag_metadata.FILE_NAME} is not valid YAML: "
-                       f"{err}") from None
+    except yaml.YAMLError as err:   # its text spans lines: where, the line, a caret
+        raise BagError(f"{path} is not valid YAML: {' '.join(str(err).split())}") from None
+    if meta is not None:
+        _check_metadata(path, meta)
+    return meta
+
+
+def _check_metadata(path: Path, meta: dict) -> None:
+    """Raise :class:`BagError` naming the field and its value when a field the bag
+    commands read (``relative_file_paths``, ``ros_distro``) has a type rosbag2 never
+    writes; absent or null fields are left to the code that reads them."""
+    files = meta.get("relative_file_paths")
+    if files is not None and not (isinstance(files, list)
+                                  and all(isinstance(name, str) and name for name in files)):
+        raise BagError(f"{path}: relative_file_paths = {files!r} is not allowed; expected a "
+                       "list of file names")
+    distro = meta.get("ros_distro")
+    if distro is not None and not isinstance(distro, str):
+        raise BagError(f"{path}: ros_distro = {distro!r} is not allowed; expected a name "
+                       "such as 'jazzy'")
 
 
 class BagReader:
