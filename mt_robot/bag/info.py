@@ -87,17 +87,29 @@ def format_info(info: BagInfo) -> str:
                      f"Serialization Format: {topic.serialization_format}")
     if not info.topics:
         lines.append(label)
-    if info.being_written:
-        state = "being written (a recorder holds it): counted up to the last complete " \
-                "chunk; wait for the recorder to stop"
-    elif info.complete:
-        state = "complete" + ("" if info.has_metadata_yaml else " (no metadata.yaml: run "
-                                                                "'matter-transport bag recover')")
-    else:
-        state = "not closed (no summary): counted up to the last complete chunk"
-        if info.damage is not None:
-            state += f"; {info.damage.lost_bytes} bytes after it are unreadable " \
-                     f"({info.damage.reason})"
-        state += "; run 'matter-transport bag recover' to make it a valid bag"
-    lines.append(f"State:             {state}")
+    lines.append(f"State:             {_state(info)}")
     return "\n".join(lines)
+
+
+def _state(info: BagInfo) -> str:
+    """What the State line may claim: a file counted from its summary had no chunk read,
+    so "complete" says only that it was closed (as ``ros2 bag info``, which checks no CRC
+    either); a full check reads every chunk, which ``bag recover`` does."""
+    if info.being_written:
+        return "being written (a recorder holds it): counted up to the last complete " \
+               "chunk; wait for the recorder to stop"
+    if info.complete and info.damage is None:
+        checked = "counted from it, chunks not CRC-checked" \
+            if info.counts.from_summary else "every chunk read and CRC-checked"
+        return f"complete (closed with a summary; {checked})" + (
+            "" if info.has_metadata_yaml else
+            "; no metadata.yaml: run 'matter-transport bag recover'")
+    if info.complete:   # counted by reading (a summary without statistics): damage seen
+        return f"closed but damaged: counted up to offset {info.damage.offset}, where " \
+               f"{info.damage.reason}; run 'matter-transport bag recover' to keep what " \
+               "is readable"
+    state = "not closed (no summary): counted up to the last complete chunk"
+    if info.damage is not None:
+        state += f"; {info.damage.lost_bytes} bytes after it are unreadable " \
+                 f"({info.damage.reason})"
+    return state + "; run 'matter-transport bag recover' to make it a valid bag"

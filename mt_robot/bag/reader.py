@@ -84,11 +84,13 @@ class Message(NamedTuple):
 
 @dataclass
 class MessageCounts:
-    """Messages per topic and the first and last log time (0, 0 when there are none)."""
+    """Messages per topic and the first and last log time (0, 0 when there are none);
+    ``from_summary``: taken from the file's summary, no chunk read or CRC-checked."""
 
     counts: dict[Topic, int]
     start_ns: int
     end_ns: int
+    from_summary: bool = False
 
     @property
     def total(self) -> int:
@@ -277,10 +279,11 @@ class BagReader:
         if progress is not None and size > last_reported:
             progress(size - last_reported)
 
-    def count_messages(self) -> MessageCounts:
+    def count_messages(self, verify: bool = False) -> MessageCounts:
         """Messages per topic, in channel order (topics without messages too): from the
-        summary of a complete file that has statistics, else by reading every message."""
-        summary = self._summary_counts() if self.complete else None
+        summary of a complete file that has statistics, else (or with ``verify``) by reading
+        every message, which checks every chunk and sets :attr:`damage`."""
+        summary = self._summary_counts() if self.complete and not verify else None
         if summary is not None:
             return summary
         counts: dict[Topic, int] = {}
@@ -324,7 +327,7 @@ class BagReader:
         per_channel, start, end, self.chunks = statistics
         counts = {topic: per_channel.get(channel_id, 0)
                   for channel_id, topic in self.topics.items()}
-        return MessageCounts(counts, start, end)
+        return MessageCounts(counts, start, end, from_summary=True)
 
     def _damaged(self, offset: int, reason: str) -> None:
         self.damage = Damage(offset, self.size - offset, reason)

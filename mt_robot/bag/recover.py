@@ -7,8 +7,9 @@ before the first incomplete or corrupt record), writes them into a new file of t
 name with a ``rosbag2`` metadata record, summary and footer, and writes ``metadata.yaml``
 (both in a ``.recovering`` folder first, moved into place when complete, so a recovery cut
 short leaves the bag as it was). The original file is kept beside it as
-``<name>.truncated``. A complete file only gets its
-``metadata.yaml`` if that is missing.
+``<name>.truncated``. A complete file is read through too (its summary's counts are not
+trusted): when every chunk passes its CRC check it only gets its ``metadata.yaml`` if that is
+missing; when one fails, it is rewritten as a cut file is, up to that chunk.
 
 Recover never touches a bag that is still being written (its writer holds the folder's
 lock, :mod:`mt_robot.bag.lock`) and never overwrites a file it did not make: an existing
@@ -23,7 +24,7 @@ from pathlib import Path
 
 from mt_robot.bag import metadata as bag_metadata
 from mt_robot.bag.lock import BagLock
-from mt_robot.bag.reader import BagError, BagReader, Damage, resolve_bag
+from mt_robot.bag.reader import BagError, BagReader, Damage, MessageCounts, resolve_bag
 from mt_robot.bag.topic import Topic
 from mt_robot.bag.writer import BagWriter
 
@@ -76,20 +77,18 @@ def _recover(directory: Path, mcap_path: Path, lock: BagLock) -> RecoveryReport:
     metadata_path = directory / bag_metadata.FILE_NAME
     with BagReader(mcap_path) as reader:
         if reader.complete:
-            counts = reader.count_messages()
-            missing = not metadata_path.exists()
-            if missing:
-                bag_metadata.write_metadata_yaml(directory, bag_metadata.bag_metadata(
-                    mcap_path.name,
-                    [bag_metadata.TopicCount(t, n) for t, n in counts.counts.items()],
-                    counts.start_ns, counts.end_ns))
-            return RecoveryReport(mcap_path, True, counts.total, len(reader.topics),
-                                  reader.chunks, None, None, missing)
+            # every chunk is read, not the summary's counts: a closed file can still hold
+            # a chunk that fails its CRC, and then it is rewritten like a cut one
+            counts = reader.count_messages(verify=True)
+            if reader.damage is None:
+                return _complete(directory, mcap_path, counts, reader)
+        state = f"damaged at offset {reader.damage.offset} ({reader.damage.reason})" \
+            if reader.complete else "incomplete"
     backup = mcap_path.with_name(mcap_path.name + BACKUP_SUFFIX)
     if backup.exists():
         raise BagError(f"{backup} exists (left by an earlier recovery); move it away first")
     if metadata_path.exists():
-        raise BagError(f"{mcap_path} is incomplete but {metadata_path} exists (recover "
+        raise BagError(f"{mcap_path} is {state} but {metadata_path} exists (recover "
                        "writes metadata.yaml only for a bag without one); move the file or "
                        "metadata.yaml away first")
     # the new file and its metadata.yaml are written aside and moved in once complete: a
@@ -117,3 +116,15 @@ def _recover(directory: Path, mcap_path: Path, lock: BagLock) -> RecoveryReport:
     staging.rmdir()
     return RecoveryReport(mcap_path, False, writer.message_count, len(channels),
                           reader.chunks, reader.damage, backup, True)
+
+
+def _complete(directory: Path, mcap_path: Path, counts: MessageCounts,
+              reader: BagReader) -> RecoveryReport:
+    """The report on an intact complete file, after writing its metadata.yaml if missing."""
+    missing = not (directory / bag_metadata.FILE_NAME).exists()
+    if missing:
+        bag_metadata.write_metadata_yaml(directory, bag_metadata.bag_metadata(
+            mcap_path.name, [bag_metadata.TopicCount(t, n) for t, n in counts.counts.items()],
+            counts.start_ns, counts.end_ns))
+    return RecoveryReport(mcap_path, True, counts.total, len(reader.topics), reader.chunks,
+                          None, None, missing)

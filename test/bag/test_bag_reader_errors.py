@@ -1,12 +1,22 @@
-"""A bad metadata.yaml: one-line errors naming the file and the field."""
+"""A bad metadata.yaml or a damaged chunk of a closed file: one-line errors, honest reports."""
 from __future__ import annotations
 
 import pytest
 import yaml
+from mcap.reader import make_reader
+from mcap.writer import Writer
+from rosbags.highlevel import AnyReader
 
 from mt_robot.tools import cli
 from mt_robot.bag import metadata as bag_metadata
+from mt_robot.bag import msgdefs
+from mt_robot.bag.info import bag_info, format_info
+from mt_robot.bag.recover import recover
+from test_bag_recover import _string
 from test_bag_writer import write_sample_bag
+
+# the chunk record: opcode, length, first and last message time, uncompressed size, crc
+_CHUNK_CRC_AT = 1 + 8 + 8 + 8 + 8
 
 
 def _set_metadata(bag, field: str, value) -> None:
@@ -71,3 +81,76 @@ def test_metadata_that_is_not_yaml_is_reported_in_one_line(tmp_path, capsys):
     (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: [\n")
     assert _error_of(capsys, ["bag", "info", str(bag)]).startswith(
         f"bag info: {bag / 'metadata.yaml'} is not valid YAML: ")
+
+
+def _break_chunk_crc(path, index: int) -> int:
+    """Change the CRC of the file's chunk ``index``, so the chunk fails its check;
+    returns the chunk's offset."""
+    with open(path, "rb") as stream:
+        offset = make_reader(stream).get_summary().chunk_indexes[index].chunk_start_offset
+    data = bytearray(path.read_bytes())
+    data[offset + _CHUNK_CRC_AT] ^= 0xFF
+    path.write_bytes(bytes(data))
+    return offset
+
+
+def test_recover_reads_every_chunk_of_a_closed_file_and_keeps_what_is_readable(tmp_path,
+                                                                               capsys):
+    bag = tmp_path / "run"
+    write_sample_bag(bag, count=30, flush_every=10)   # 61 messages in 3 chunks
+    path = bag / "run_0.mcap"
+    offset = _break_chunk_crc(path, 1)
+    damaged = path.read_bytes()
+    # beside its metadata.yaml it is refused, as a cut file is, and left as it is
+    assert _error_of(capsys, ["bag", "recover", str(bag)]) == (
+        f"bag recover: {path} is damaged at offset {offset} (a chunk fails its CRC check) "
+        f"but {bag / 'metadata.yaml'} exists (recover writes metadata.yaml only for a bag "
+        "without one); move the file or metadata.yaml away first")
+    assert path.read_bytes() == damaged
+    (bag / "metadata.yaml").unlink()
+    report = recover(bag)
+    assert not report.was_complete and report.messages == 21 and report.chunks == 1
+    assert report.damage.offset == offset
+    assert "a chunk fails its CRC check" in report.describe()
+    assert (bag / "run_0.mcap.truncated").read_bytes() == damaged
+    assert bag_metadata.read_metadata_yaml(bag)["message_count"] == 21
+    with AnyReader([bag]) as reader:
+        assert reader.message_count == 21
+    assert "nothing to recover" in recover(bag).describe()
+
+
+def test_info_of_a_closed_file_says_its_chunks_were_not_checked(tmp_path):
+    bag = tmp_path / "run"
+    write_sample_bag(bag, count=30, flush_every=10)
+    _break_chunk_crc(bag / "run_0.mcap", 1)
+    info = bag_info(bag)
+    assert info.complete and info.counts.total == 61   # the summary's, as ros2 bag info
+    assert "State:             complete (closed with a summary; counted from it, chunks " \
+           "not CRC-checked)" in format_info(info)
+
+
+def _closed_file_without_statistics(path) -> None:
+    """A closed MCAP file whose summary has no statistics: 20 messages, several chunks."""
+    with open(path, "wb") as stream:
+        writer = Writer(stream, chunk_size=64, use_statistics=False)
+        writer.start(profile="ros2", library="test")
+        schema = writer.register_schema("std_msgs/msg/String", "ros2msg",
+                                        msgdefs.message_definition("std_msgs/msg/String")
+                                        .encode())
+        channel = writer.register_channel("/chatter", "cdr", schema)
+        for k in range(20):
+            writer.add_message(channel, 10 + k, _string(k), 10 + k)
+        writer.finish()
+
+
+def test_info_of_a_closed_file_counted_by_reading_reports_its_damage(tmp_path):
+    path = tmp_path / "other_0.mcap"
+    _closed_file_without_statistics(path)
+    assert "State:             complete (closed with a summary; every chunk read and " \
+           "CRC-checked)" in format_info(bag_info(path))
+    offset = _break_chunk_crc(path, 2)
+    info = bag_info(path)
+    assert info.complete and info.damage.offset == offset
+    assert f"State:             closed but damaged: counted up to offset {offset}, where a " \
+           "chunk fails its CRC check; run 'matter-transport bag recover' to keep what is " \
+           "readable" in format_info(info)
