@@ -1,5 +1,6 @@
 """The argparse types (mt_robot.common.argtypes): one line naming option, value and range."""
 import argparse
+from pathlib import Path
 
 import pytest
 
@@ -55,3 +56,21 @@ def test_a_number_list_names_the_part_that_is_not_allowed(capsys):
     assert parser_with("--d", kind).parse_args(["--d", "1, 2.5,"]).d == (1.0, 2.5)
     line = refused(capsys, parser_with("--d", kind), ["--d", "1,inf"])
     assert line.endswith("argument --d: 'inf' is not allowed; expected a finite number > 0")
+
+
+@pytest.mark.parametrize("text", ["", ",", " , ", "0.3,,0.6", ",1", "1,,"])
+def test_a_number_list_refuses_an_empty_list_or_value(capsys, text):
+    """An empty value is a slip (``--distances ""`` from an unset variable, ``0.3,,0.6``):
+    refused, not dropped; one trailing comma is still allowed."""
+    kind = argtypes.number_list(argtypes.positive_number)
+    line = refused(capsys, parser_with("--d", kind), ["--d", text])
+    assert line == (f"tool: error: argument --d: '{text}' is not allowed; expected one or more "
+                    "comma-separated values, none of them empty")
+
+
+def test_a_folder_is_a_path_that_is_not_empty(capsys):
+    """``Path("")`` is the working directory, which an empty ``--out ""`` does not mean."""
+    assert parser_with("--out", argtypes.folder).parse_args(["--out", "."]).out == Path(".")
+    line = refused(capsys, parser_with("--out", argtypes.folder), ["--out", ""])
+    assert line == ("tool: error: argument --out: '' is not allowed; expected a folder path "
+                    "that is not empty")
