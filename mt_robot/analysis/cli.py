@@ -1,8 +1,10 @@
 """``matter-transport analyze BAG --out DIR``: the bac report of a recorded run.
 
 Exit codes: 0 full report; 1 partial report (a topic is missing, the gait never started,
-or the bag was not closed; each reason is printed); 2 bad input (not a rosbag2 MCAP bag,
-or nothing in it to analyse), with one line on stderr.
+or the bag was not closed or is damaged; each reason is printed); 2 bad input (not a
+rosbag2 MCAP bag, nothing in it to analyse, a --namespace without robot topics, an --out
+that cannot be made or a report file in it that cannot be written), with one line on
+stderr. A report that cannot be written whole leaves --out as it was.
 """
 from __future__ import annotations
 
@@ -10,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from mt_robot.common.argtypes import number_list, positive_number
+from mt_robot.common.argtypes import folder, number_list, positive_number
 from mt_robot.common.checks import not_allowed
 
 #: Files smaller than this are read without a progress bar.
@@ -20,7 +22,7 @@ PROGRESS_MIN_BYTES = 8 * 1024 * 1024
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from mt_robot.analysis.report import CONTACT_SOURCES, DEFAULT_DISTANCES
     parser.add_argument("bag", type=Path, help="bag folder or .mcap file")
-    parser.add_argument("--out", type=Path, required=True,
+    parser.add_argument("--out", type=folder, required=True,
                         help="folder for the tables, plots and summary.json (created)")
     parser.add_argument("--contacts", choices=CONTACT_SOURCES, default="auto",
                         help="actual contact from contacts/measured, from the lift joints' "
@@ -61,17 +63,22 @@ def run(args: argparse.Namespace) -> int:
     report = analyze(data, Options(args.contacts, args.effort_threshold, args.v_open,
                                    args.distances))
     if not report.bacs and report.transport is None:
+        state = output.bag_state(data)   # a cut or corrupt file may be why nothing is left
         print(f"analyze: nothing to analyse in {args.bag}: "
-              + "; ".join(report.missing), file=sys.stderr)
+              + "; ".join(report.missing + ([state] if state else [])), file=sys.stderr)
         return 2
+    created = not args.out.exists()
     try:
         make_out_dir(args.out)
     except ValueError as err:
         print(f"analyze: {err}", file=sys.stderr)
         return 2
-    output.write_tables(report, args.out)
-    output.write_summary(report, args.out)
-    output.write_plots(report, args.out)
+    try:
+        output.write_report(report, args.out, made_for_it=created)
+    except OSError as err:
+        print(f"analyze: --out: {err.filename or args.out}: cannot be written "
+              f"({err.strerror or err})", file=sys.stderr)
+        return 2
     print(output.summary_text(report))
     print(f"report in {args.out}")
     return 1 if report.partial else 0

@@ -9,6 +9,8 @@ Files in the output folder (columns and keys: docs/bags.md, "The report"):
   simulator settings in force, and what is missing;
 * ``tau_u_cdf.png``, ``v_ratio_cdf.png``, ``transport.png``, ``bac_raster.png``
   (matplotlib, Agg backend, no display needed); a plot whose data is missing is left out.
+
+:func:`write_report` writes them all or none (see there).
 """
 from __future__ import annotations
 
@@ -21,9 +23,14 @@ import numpy as np
 from mt_robot.analysis import stats
 from mt_robot.analysis.bacs import contact_intervals, intended_windows
 from mt_robot.analysis.report import Report, find_value
+from mt_robot.common.outputs import naming, write_all_or_none
 from mt_robot.model.transport import duration_cdf
 
 NS = 1e9
+#: Every file a report can have. A run removes those of them it does not write from its
+#: folder, and no other file there (the folder may hold the user's own files).
+REPORT_FILES = ("bacs.csv", "cycles.csv", "transport.csv", "summary.json", "tau_u_cdf.png",
+                "v_ratio_cdf.png", "transport.png", "bac_raster.png")
 
 
 def _seconds(ns: int | None) -> float | None:
@@ -36,11 +43,22 @@ def _relative(report: Report, ns: int) -> float:
     return (ns - origin) / NS
 
 
+def write_report(report: Report, out: Path, made_for_it: bool = False) -> list[Path]:
+    """Write the whole report (tables, summary, plots) into the existing folder ``out``,
+    all or nothing, removing the files of an earlier report this one does not have (e.g.
+    ``cycles.csv`` when this bag has no cycle), so that ``out`` never mixes two reports:
+    :func:`~mt_robot.common.outputs.write_all_or_none`. Returns the paths."""
+    def write(folder: Path) -> list[Path]:
+        return [*write_tables(report, folder), write_summary(report, folder),
+                *write_plots(report, folder)]
+    return write_all_or_none(out, write, REPORT_FILES, made_for_it)
+
+
 def write_tables(report: Report, out: Path) -> list[Path]:
     """Write the CSV tables; return their paths."""
     written = []
     path = out / "bacs.csv"
-    with open(path, "w", newline="", encoding="utf-8") as stream:
+    with naming(path), open(path, "w", newline="", encoding="utf-8") as stream:
         table = csv.writer(stream)
         table.writerow(["leg", "leg_index", "cycle", "start", "tau", "c1", "tau_u", "lost",
                         "tau_u_over_tau"])
@@ -52,7 +70,7 @@ def write_tables(report: Report, out: Path) -> list[Path]:
     written.append(path)
     if report.cycles:
         path = out / "cycles.csv"
-        with open(path, "w", newline="", encoding="utf-8") as stream:
+        with naming(path), open(path, "w", newline="", encoding="utf-8") as stream:
             table = csv.writer(stream)
             table.writerow(["cycle", "start", "end", "displacement", "velocity",
                             "v_over_v_open", "bacs", "lost", "clean"])
@@ -65,7 +83,7 @@ def write_tables(report: Report, out: Path) -> list[Path]:
         written.append(path)
     if report.transport is not None:
         path = out / "transport.csv"
-        with open(path, "w", newline="", encoding="utf-8") as stream:
+        with naming(path), open(path, "w", newline="", encoding="utf-8") as stream:
             table = csv.writer(stream)
             table.writerow(["T", "D_hat"])
             for t, d in zip(*report.transport):
@@ -89,6 +107,7 @@ def summary(report: Report) -> dict:
         "bag": str(run.path),
         "complete": run.complete,
         "damage": run.damage,
+        "damage_offset": run.damage_offset,
         "messages": run.message_count,
         "namespace": run.namespace,
         "legs": list(report.legs),
@@ -134,17 +153,29 @@ def summary(report: Report) -> dict:
 
 
 def write_summary(report: Report, out: Path) -> Path:
+    """Write ``summary.json``; return its path."""
     path = out / "summary.json"
-    path.write_text(json.dumps(summary(report), indent=2, allow_nan=False) + "\n",
-                    encoding="utf-8")
+    with naming(path):
+        path.write_text(json.dumps(summary(report), indent=2, allow_nan=False) + "\n",
+                        encoding="utf-8")
     return path
+
+
+def bag_state(run) -> str | None:
+    """How much of the bag was read, when not all of it (None for a complete bag): not
+    closed or damaged, and where and why reading stopped, in the reader's words."""
+    if run.complete:
+        return None
+    if run.damage is None:
+        return "bag not closed: read up to its last complete chunk"
+    return f"bag {'damaged' if run.closed else 'not closed'}: read up to the {run.damage_text}"
 
 
 def summary_text(report: Report) -> str:
     """The few lines ``analyze`` prints."""
     run, loss, fit = report.run, report.loss, report.fit
-    lines = [f"{run.path}: {run.message_count} messages"
-             + ("" if run.complete else " (bag not closed: read up to its last complete chunk)")]
+    state = bag_state(run)
+    lines = [f"{run.path}: {run.message_count} messages" + (f" ({state})" if state else "")]
     if run.trial_summary:
         trial = run.trial_summary
         lines.append(f"trial: {trial.get('outcome')} at t = {trial.get('sim_time', 0.0):.3f} s "
@@ -189,7 +220,8 @@ def write_plots(report: Report, out: Path) -> list[Path]:
     def save(figure, name: str) -> None:
         path = out / name
         figure.tight_layout()
-        figure.savefig(path, dpi=120)
+        with naming(path):
+            figure.savefig(path, dpi=120)
         plt.close(figure)
         written.append(path)
 

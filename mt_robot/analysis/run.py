@@ -20,6 +20,7 @@ import numpy as np
 
 from mt_robot.analysis.decode import DecodeError, MessageDecoder
 from mt_robot.bag.reader import BagReader
+from mt_robot.common import checks
 
 INTENDED = "contacts/intended"
 MEASURED = "contacts/measured"
@@ -71,7 +72,9 @@ class OdomSeries:
 @dataclass
 class RunData:
     """Everything the analysis reads from one bag. ``None`` / empty for absent topics;
-    ``problems`` lists what was wrong but did not stop the loading."""
+    ``problems`` lists what was wrong but did not stop the loading. ``complete`` is False
+    for a bag not closed (``closed`` False: no footer) or damaged; ``damage`` then says why
+    reading stopped at file offset ``damage_offset`` (None: it read to the data end)."""
 
     path: Path
     namespace: str
@@ -88,6 +91,16 @@ class RunData:
     robot_description: str | None = None
     topics: dict[str, str] = field(default_factory=dict)  # every topic of the bag -> type
     problems: list[str] = field(default_factory=list)
+    closed: bool = True              # the file has its footer (its writer closed it)
+    damage_offset: int | None = None
+
+    @property
+    def damage_text(self) -> str | None:
+        """Where and why reading stopped (``damage at offset 10877: a chunk fails its CRC
+        check``), or None if the data section was read to its end."""
+        if self.damage is None:
+            return None
+        return f"damage at offset {self.damage_offset}: {self.damage}"
 
 
 def find_namespace(topic_names, namespace: str | None) -> str:
@@ -95,10 +108,27 @@ def find_namespace(topic_names, namespace: str | None) -> str:
 
     With ``namespace`` None it is found from the topic names: the prefix of the only
     ``contacts/intended`` (else ``odom``) topic; ValueError if several robots are in the bag.
+    A ``namespace`` given is ValueError when none of :data:`TOPICS` is under it, naming the
+    namespaces that have them (or the bag's topics if none has): otherwise the run would be
+    "nothing to analyse", which hides that the namespace is wrong.
     """
     if namespace is not None:
-        return "/" + "/".join(part for part in namespace.split("/") if part) + \
+        prefix = "/" + "/".join(part for part in namespace.split("/") if part) + \
             ("/" if namespace.strip("/") else "")
+        prefixes = sorted({name[:-len(kind)] for name in topic_names for kind in TOPICS
+                           if name.endswith("/" + kind)})
+        if prefix not in prefixes:
+            if prefixes:
+                allowed = checks.one_of(prefixes).explained(
+                    "the namespaces of the bag's robot topics").allowed
+            elif topic_names:
+                allowed = ("a namespace of robot topics, but the bag has none (its topics: "
+                           f"{', '.join(sorted(topic_names))})")
+            else:
+                # a channel is in the data section only before its first message
+                allowed = "a namespace of robot topics, but the bag has no messages"
+            raise checks.NotAllowed("--namespace", namespace, allowed)
+        return prefix
     for anchor in (INTENDED, ODOM):
         prefixes = sorted(name[:-len(anchor)] for name in topic_names
                           if name.endswith("/" + anchor))
@@ -147,7 +177,8 @@ def load_run(path: str | Path, namespace: str | None = None,
         run = RunData(Path(path), "/", reader.damage is None and reader.complete,
                       reader.damage.reason if reader.damage else None, count,
                       topics={t.name: t.type for t in reader.topics.values()},
-                      problems=problems)
+                      problems=problems, closed=reader.complete,
+                      damage_offset=reader.damage.offset if reader.damage else None)
     run.namespace = find_namespace(run.topics, namespace)
     chosen = {kind: collectors.get(run.namespace + kind) for kind in TOPICS}
     run.intended = chosen[INTENDED] and chosen[INTENDED].joint_series()

@@ -22,7 +22,7 @@ import json
 import sys
 
 from mt_robot.common import checks
-from mt_robot.common.argtypes import from_rule
+from mt_robot.common.argtypes import folder, from_rule
 from mt_robot.model import limits
 from mt_robot.model.calibration import ProfileFileError, load_calibration, load_thrust_csv
 from mt_robot.model.profiles import RaisedParabola
@@ -88,7 +88,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     plan.add_argument("--json", action="store_true", help="print JSON")
     add_run_options(plan, 20_000)
     fig3 = sub.add_parser("fig3", help="Figure 3E-H panels (PNG) and data (CSV)")
-    fig3.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    fig3.add_argument("--out", type=folder, required=True, metavar="DIR",
+                      help="output directory")
     fig3.add_argument("--b", type=noise, default=0.5, help="b of panels E-G (default 0.5)")
     add_run_options(fig3, 20_000)
     for command in (simulate, plan, fig3):
@@ -237,8 +238,8 @@ def run_fig3(model: TransportModel, args: argparse.Namespace) -> int:
     try:
         paths = write_fig3(args.out, model, settings)
     except OSError as error:
-        print(f"matter-transport model fig3: --out: {args.out}: cannot be written "
-              f"({error.strerror or error})", file=sys.stderr)
+        print(f"matter-transport model fig3: --out: {error.filename or args.out}: cannot be "
+              f"written ({error.strerror or error})", file=sys.stderr)
         return 2
     for path in paths:
         print(path)

@@ -25,6 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from mt_robot.common.outputs import naming, write_all_or_none  # noqa: E402
 from mt_robot.model import quantities  # noqa: E402
 from mt_robot.model.limits import SizeError, check_sizes  # noqa: E402
 from mt_robot.model.transport import TransportModel, simulate  # noqa: E402
@@ -76,7 +77,7 @@ class Fig3Settings:
 
 def write_csv(path: Path, header: list[str], rows: list[list]) -> None:
     """Write rows under a header, numbers in full precision."""
-    with open(path, "w", newline="") as handle:
+    with naming(path), open(path, "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(header)
         writer.writerows([[f"{v:.10g}" if isinstance(v, float) else v for v in row]
@@ -85,7 +86,8 @@ def write_csv(path: Path, header: list[str], rows: list[list]) -> None:
 
 def _save(fig, path: Path) -> None:
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    with naming(path):
+        fig.savefig(path, dpi=DPI)
     plt.close(fig)
 
 
@@ -229,10 +231,18 @@ PANELS = {"E": panel_e, "F": panel_f, "G": panel_g, "H": panel_h, "mean": panel_
 def write_fig3(out_dir, model: TransportModel | None = None,
                settings: Fig3Settings | None = None) -> list[Path]:
     """Write every panel's PNG and CSV into ``out_dir`` (created); return the paths. Sizes
-    past the limits raise SizeError before anything is written."""
+    past the limits raise SizeError before anything is written.
+
+    All or nothing (:func:`~mt_robot.common.outputs.write_all_or_none`): a failure
+    (OSError, whose ``filename`` is then the file of ``out_dir`` that cannot be written, or
+    a failing panel) leaves ``out_dir`` as it was, not with some panels new and some old.
+    """
     model = TransportModel() if model is None else model
     settings = Fig3Settings() if settings is None else settings
     settings.check_runs()
     out = Path(out_dir)
+    made_for_it = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
-    return [path for panel in PANELS.values() for path in panel(model, settings, out)]
+    return write_all_or_none(out, lambda folder: [
+        path for panel in PANELS.values() for path in panel(model, settings, folder)],
+        made_for_it=made_for_it)

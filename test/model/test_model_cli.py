@@ -378,3 +378,41 @@ def test_fig3_does_not_pass_off_a_failing_panel_as_a_refusal(tmp_path, monkeypat
     monkeypatch.setitem(figures.PANELS, "G", broken)
     with pytest.raises(ValueError, match="a bug in panel G"):
         run(["fig3", "--out", str(tmp_path / "fig3"), "--trials", "10"])
+
+
+def test_fig3_names_the_file_in_the_way_and_writes_no_panel(tmp_path, capsys):
+    out = tmp_path / "f3b"
+    (out / "fig3g.png").mkdir(parents=True)
+    assert run(["fig3", "--out", str(out), "--trials", "10"]) == 2
+    captured = capsys.readouterr()
+    assert captured.err == (f"matter-transport model fig3: --out: {out / 'fig3g.png'}: cannot "
+                            "be written (a folder of that name is in the way)\n")
+    assert captured.out == "" and [p.name for p in out.iterdir()] == ["fig3g.png"]
+
+
+def test_fig3_that_fails_leaves_the_earlier_panels_as_they_were(tmp_path, monkeypatch):
+    from mt_robot.model import figures
+    out = tmp_path / "fig3"
+    assert run(["fig3", "--out", str(out), "--trials", "10"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+
+    def broken(model, settings, out):
+        raise ValueError("a bug in panel G")
+    monkeypatch.setitem(figures.PANELS, "G", broken)
+    with pytest.raises(ValueError, match="a bug in panel G"):
+        run(["fig3", "--out", str(out), "--trials", "20"])
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    with pytest.raises(ValueError, match="a bug in panel G"):
+        run(["fig3", "--out", str(tmp_path / "new"), "--trials", "10"])
+    assert not (tmp_path / "new").exists()
+
+
+def test_fig3_refuses_an_empty_out(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["model", "fig3", "--out", "", "--trials", "10"])
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err.splitlines()[-1] == (
+        "matter-transport model fig3: error: argument --out: '' is not allowed; expected a "
+        "folder path that is not empty")
+    assert list(tmp_path.iterdir()) == []
