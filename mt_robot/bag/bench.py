@@ -30,7 +30,6 @@ import tempfile
 import time
 from pathlib import Path
 
-from mt_robot.common import checks
 from mt_robot.common.argtypes import integer, number_list, positive_number
 from mt_robot.common.benchmark import (add_runs, against_target, keep_ros_local, median,
                                        median_rate, reference_lines, timed, wait_for)
@@ -57,12 +56,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_runs(parser, WRITER_RUNS, "runs of each writer in the writer comparison")
 
 
-def _rates(text: str) -> tuple[int, ...]:
-    """An argparse type: one or more comma-separated rates, each an integer >= 1."""
-    rates = number_list(integer(1))(text)
-    if not rates:
-        raise argparse.ArgumentTypeError(checks.refusal(repr(text), "at least one rate"))
-    return rates
+#: An argparse type: one or more comma-separated rates, each an integer >= 1.
+_rates = number_list(integer(1))
 
 
 def sample_bytes() -> bytes:
