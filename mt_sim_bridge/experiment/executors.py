@@ -16,8 +16,11 @@ results do not depend on the executor, the number of jobs or the order.
 from __future__ import annotations
 
 import multiprocessing
+import os
 import pickle
+import select
 import signal
+import threading
 from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait as connection_wait
 from typing import Iterable, Iterator
@@ -25,6 +28,8 @@ from typing import Iterable, Iterator
 from mt_sim_bridge.experiment.measure import run_job
 from mt_sim_bridge.experiment.trial import TrialSpec
 
+#: A local worker's exit code when its driver process has ended (:func:`_end_with`).
+EXIT_DRIVER_GONE = 3
 #: Bytes of object store for a local Ray instance: rows are small, bags stay on disk.
 LOCAL_OBJECT_STORE = 80 * 1024 * 1024
 Job = tuple[TrialSpec, str, "float | None"]
@@ -49,7 +54,8 @@ class LocalExecutor:
 
     def _start(self) -> _Worker:
         driver_end, worker_end = self._context.Pipe()
-        process = self._context.Process(target=_serve, args=(worker_end, self._task),
+        process = self._context.Process(target=_serve,
+                                        args=(worker_end, self._task, os.getpid()),
                                         daemon=True)
         process.start()
         worker_end.close()   # so the driver's end reads EOF once the worker is gone
@@ -151,11 +157,34 @@ class WorkerDied(RuntimeError):
         self.exitcode = exitcode
 
 
-def _serve(connection: Connection, task) -> None:
-    """A worker: run each job received with ``task`` until told to stop (None)."""
+def _serve(connection: Connection, task, driver: int) -> None:
+    """A worker: run each job received with ``task`` until told to stop (None); it ends as
+    soon as the ``driver`` process does (:func:`_end_with`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _end_with(driver)
     while (job := connection.recv()) is not None:
         connection.send(_run_job(job, task))
+
+
+def _end_with(driver: int) -> None:
+    """End this worker at once when process ``driver`` ends, however it ends (Linux: a
+    thread waits on a pidfd of it). A worker is the fork server's child, not the driver's,
+    and the fork server outlives a driver killed by SIGKILL: the workers ran their trials
+    on, each moved its bag into the results folder without a row, and a sweep resumed
+    meanwhile ran the same trial into the same partial folder."""
+    try:
+        watched = os.pidfd_open(driver)
+    except ProcessLookupError:   # it ended before this worker got here
+        os._exit(EXIT_DRIVER_GONE)
+    except (AttributeError, OSError):   # no pidfd (not Linux 5.3+): the worker runs on
+        return
+    threading.Thread(target=_exit_when_readable, args=(watched,), daemon=True,
+                     name="driver-watch").start()
+
+
+def _exit_when_readable(fd: int) -> None:
+    select.select([fd], [], [])   # a pidfd turns readable when its process ends
+    os._exit(EXIT_DRIVER_GONE)    # now: a trial in flight leaves only a partial folder
 
 
 def _run_job(job: Job, task=run_job) -> Result:

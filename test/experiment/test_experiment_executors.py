@@ -115,6 +115,57 @@ def test_local_workers_fork_from_one_server_not_from_the_driver():
     assert len(parents) == 1 and os.getpid() not in parents
 
 
+DRIVER = """
+import sys, time
+from mt_sim_bridge.experiment.executors import LocalExecutor
+
+def long_task(pid_file):
+    import os, pathlib, time
+    pathlib.Path(pid_file).write_text(str(os.getpid()))
+    time.sleep(60)
+
+if __name__ == "__main__":
+    from driver import long_task
+    for _ in LocalExecutor(1, task=long_task).run([(sys.argv[1],)]):
+        pass
+"""
+
+
+def _running(pid: int) -> bool:
+    """True while process ``pid`` exists and is not a zombie."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] not in "ZX"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not hasattr(os, "pidfd_open"), reason="no pidfd: a worker outlives "
+                    "a driver killed by SIGKILL on this platform")
+def test_a_worker_ends_when_its_driver_is_killed(tmp_path):
+    """A driver killed by SIGKILL (the fork server, the workers' parent, outlives it) left
+    its workers running their trials to the end: each then moved its bag into the results
+    folder with no row, while a resumed sweep could be running the same trial."""
+    (tmp_path / "driver.py").write_text(DRIVER)
+    pid_file = tmp_path / "worker.pid"
+    driver = subprocess.Popen([sys.executable, "driver.py", str(pid_file)], cwd=tmp_path,
+                              env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    try:
+        deadline = time.monotonic() + 30
+        while not pid_file.exists() or not pid_file.read_text():
+            assert driver.poll() is None and time.monotonic() < deadline, "no worker started"
+            time.sleep(0.05)
+        worker = int(pid_file.read_text())
+        assert _running(worker)
+    finally:
+        driver.kill()
+        driver.wait()
+    deadline = time.monotonic() + 10
+    while _running(worker) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _running(worker), "the worker ran on after its driver was killed"
+
+
 def test_a_ray_worker_that_dies_fails_only_its_trial():
     import ray.cloudpickle
     # Ray's workers cannot import this test module: the stand-in travels by value
