@@ -76,7 +76,8 @@ class Fig3Settings:
 
 
 def write_csv(path: Path, header: list[str], rows: list[list]) -> None:
-    """Write rows under a header, numbers in full precision."""
+    """Write rows under a header, floats to 10 significant digits (trials.csv keeps every
+    digit; a figure's data needs fewer)."""
     with naming(path), open(path, "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(header)

@@ -624,7 +624,7 @@ def cycle_points(bag: Path, trial: Trial) -> list[CyclePoint]:
 
 
 def write_rows(path: Path, header: list[str], rows: list[list]) -> Path:
-    """A CSV table, numbers in full precision (the model figures' writer)."""
+    """A CSV table, floats to 10 significant digits (the model figures' writer)."""
     from mt_robot.model.figures import write_csv
     write_csv(path, header, rows)
     return path
