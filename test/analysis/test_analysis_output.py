@@ -10,10 +10,10 @@ import struct
 import pytest
 
 from mt_robot.analysis.synthetic import SyntheticRun, write_synthetic_bag
-from mt_robot.bag.reader import BagReader
 from mt_robot.bag.topic import installed_topic
 from mt_robot.bag.writer import BagWriter
 from mt_robot.tools import cli
+from test_analysis_report import copy_bag
 
 RUN = SyntheticRun(n_modules=1, cycles=3)
 FULL_REPORT = {"bacs.csv", "cycles.csv", "transport.csv", "summary.json", "tau_u_cdf.png",
@@ -23,18 +23,6 @@ FULL_REPORT = {"bacs.csv", "cycles.csv", "transport.csv", "summary.json", "tau_u
 @pytest.fixture(scope="module")
 def bag(tmp_path_factory):
     return write_synthetic_bag(tmp_path_factory.mktemp("bags") / "run", RUN)
-
-
-def copy_bag(source, target, topics=None, chunk_size=None):
-    """A copy of ``source`` (only ``topics`` if given; chunks of ``chunk_size`` bytes)."""
-    options = {} if chunk_size is None else {"chunk_size": chunk_size}
-    with BagReader(source) as reader, BagWriter(target, **options) as writer:
-        channels = {}
-        for m in reader.messages(topics=topics):
-            if m.topic.name not in channels:
-                channels[m.topic.name] = writer.add_topic(m.topic)
-            writer.write(channels[m.topic.name], m.data, m.log_time)
-    return target
 
 
 def analyze(*argv) -> int:

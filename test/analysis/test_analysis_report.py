@@ -291,9 +291,10 @@ def test_a_reader_that_goes_away_gets_no_traceback(placed_bag, tmp_path, command
     assert process.returncode == 1
 
 
-def copy_topics(source, target, topics):
-    """A bag of ``source``'s messages on ``topics`` only."""
-    with BagReader(source) as reader, BagWriter(target) as writer:
+def copy_bag(source, target, topics=None, chunk_size=None):
+    """A copy of ``source`` (only ``topics`` if given; chunks of ``chunk_size`` bytes)."""
+    options = {} if chunk_size is None else {"chunk_size": chunk_size}
+    with BagReader(source) as reader, BagWriter(target, **options) as writer:
         channels = {}
         for m in reader.messages(topics=topics):
             if m.topic.name not in channels:
@@ -303,7 +304,7 @@ def copy_topics(source, target, topics):
 
 
 def test_odom_without_cycles_does_not_claim_no_cycle_moved(placed_bag, tmp_path):
-    report = analyze(load_run(copy_topics(placed_bag, tmp_path / "odom", ["/odom"])))
+    report = analyze(load_run(copy_bag(placed_bag, tmp_path / "odom", ["/odom"])))
     assert report.transport is not None and report.transport[1][-1] > 0
     assert "no v_open: none in the bag and no cycles to measure it on; pass --v-open" in \
         report.missing

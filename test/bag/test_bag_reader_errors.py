@@ -4,15 +4,13 @@ from __future__ import annotations
 import pytest
 import yaml
 from mcap.reader import make_reader
-from mcap.writer import Writer
 from rosbags.highlevel import AnyReader
 
 from mt_robot.tools import cli
 from mt_robot.bag import metadata as bag_metadata
-from mt_robot.bag import msgdefs
 from mt_robot.bag.info import bag_info, format_info
 from mt_robot.bag.recover import recover
-from test_bag_recover import _string
+from test_bag_recover import write_chatter_file
 from test_bag_writer import write_sample_bag
 
 # the chunk record: opcode, length, first and last message time, uncompressed size, crc
@@ -129,23 +127,10 @@ def test_info_of_a_closed_file_says_its_chunks_were_not_checked(tmp_path):
            "not CRC-checked)" in format_info(info)
 
 
-def _closed_file_without_statistics(path) -> None:
-    """A closed MCAP file whose summary has no statistics: 20 messages, several chunks."""
-    with open(path, "wb") as stream:
-        writer = Writer(stream, chunk_size=64, use_statistics=False)
-        writer.start(profile="ros2", library="test")
-        schema = writer.register_schema("std_msgs/msg/String", "ros2msg",
-                                        msgdefs.message_definition("std_msgs/msg/String")
-                                        .encode())
-        channel = writer.register_channel("/chatter", "cdr", schema)
-        for k in range(20):
-            writer.add_message(channel, 10 + k, _string(k), 10 + k)
-        writer.finish()
-
-
 def test_info_of_a_closed_file_counted_by_reading_reports_its_damage(tmp_path):
     path = tmp_path / "other_0.mcap"
-    _closed_file_without_statistics(path)
+    # a summary without statistics: counted by reading it
+    write_chatter_file(path, 20, chunk_size=64, use_statistics=False)
     assert "State:             complete (closed with a summary; every chunk read and " \
            "CRC-checked)" in format_info(bag_info(path))
     offset = _break_chunk_crc(path, 2)

@@ -29,6 +29,21 @@ def _string(k: int) -> bytes:
                                      "std_msgs/msg/String"))
 
 
+def write_chatter_file(path, count: int, **options) -> None:
+    """A closed MCAP file written by mcap's Writer (``options`` for it): ``count``
+    std_msgs/String messages on /chatter, at log times 10, 11, ..."""
+    with open(path, "wb") as stream:
+        writer = Writer(stream, **options)
+        writer.start(profile="ros2", library="test")
+        schema = writer.register_schema("std_msgs/msg/String", "ros2msg",
+                                        msgdefs.message_definition("std_msgs/msg/String")
+                                        .encode())
+        channel = writer.register_channel("/chatter", "cdr", schema)
+        for k in range(count):
+            writer.add_message(channel, 10 + k, _string(k), 10 + k)
+        writer.finish()
+
+
 def _write_then_die(directory: str, flushed: int, unflushed: int) -> None:
     """Child process: write ``flushed`` messages and flush, then more, then SIGKILL."""
     writer = BagWriter(directory, chunk_size=64 * 1024 * 1024)
@@ -291,16 +306,7 @@ def test_info_without_metadata_yaml_reads_the_distro_from_the_files_own_record(t
 def test_info_of_a_complete_file_with_a_partial_summary_reads_the_messages(tmp_path, options):
     # a summary without statistics, or without the channels they count: read through
     path = tmp_path / "other_0.mcap"
-    with open(path, "wb") as stream:
-        writer = Writer(stream, **options)
-        writer.start(profile="ros2", library="test")
-        schema = writer.register_schema("std_msgs/msg/String", "ros2msg",
-                                        msgdefs.message_definition("std_msgs/msg/String")
-                                        .encode())
-        channel = writer.register_channel("/chatter", "cdr", schema)
-        for k in range(5):
-            writer.add_message(channel, 10 + k, _string(k), 10 + k)
-        writer.finish()
+    write_chatter_file(path, 5, **options)
     info = bag_info(path)
     assert info.complete and info.damage is None
     assert ({t.name: n for t, n in info.counts.counts.items()}, info.counts.start_ns,
