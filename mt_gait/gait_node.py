@@ -41,7 +41,8 @@ from mt_robot.ros.qos import LATCHED
 from mt_robot.contract.description import load_robot
 from mt_robot.contract.parameters import ParamSpec
 from mt_robot.ros.node_support import (StartupError, declare_parameters,
-                                       robot_parameters, run_node)
+                                       refuse_unknown_parameters, robot_parameters,
+                                       run_node)
 
 NODE_NAME = "gait_node"
 DEFAULTS = GaitParams()
@@ -114,6 +115,9 @@ class GaitNode(Node):
     def __init__(self, **node_options):
         super().__init__(NODE_NAME, **node_options)
         values = declare_parameters(self, PARAMETERS)
+        # here, before anything is published or the ticker starts: after the constructor,
+        # in run_node, it came after the first tick (autostart) at a fast rate
+        refuse_unknown_parameters(self)
         self.robot = load_robot(values["n_modules"], values["robot_config"] or None)
         params = GaitParams(**{name: values[name] for name in GAIT_FIELDS})
         try:

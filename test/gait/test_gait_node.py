@@ -164,6 +164,9 @@ def test_good_live_change_is_published(gait, ros_node):
                            "0.2 to 20.0 s"),
     (["-p", "lift_amplitude:=1.4"], "lift_amplitude: 1.4 rad exceeds the lift joint limit"),
     (["-p", "robot_config:=/nonexistent.yaml"], "cannot read /nonexistent.yaml"),
+    # at 1000 Hz the first tick came before the refusal often (6 runs of 10): "gait started"
+    (["-p", "rate_hz:=1000.0", "-p", "perod:=2.0"],
+     "parameter 'perod' (did you mean 'period'?) is not a parameter of gait_node"),
 ])
 def test_bad_startup_parameters_exit_with_one_line(args, message):
     process = NodeProcess("gait_node", "--ros-args", *args)
@@ -171,6 +174,39 @@ def test_bad_startup_parameters_exit_with_one_line(args, message):
     lines = [line for line in process.output().splitlines() if line.strip()]
     assert lines == [f"gait_node: {lines[0].split(': ', 1)[1]}"] and message in lines[0]
     process.stop()
+
+
+def test_an_unknown_parameter_is_refused_before_anything_publishes_or_ticks(monkeypatch):
+    """The refusal of a typo comes before the node creates a publisher or its ticker: at a
+    fast rate the ticker's first tick (autostart) came before run_node's refusal, and a
+    refused node logged "gait started" and published joint_commands."""
+    from rclpy.context import Context
+
+    from mt_gait import gait_node
+    from mt_robot.ros.node_support import StartupError
+    events = []   # in order: the node's own publishers' topics, its ticker, the refusal
+    publisher, ticker = gait_node.GaitNode.create_publisher, gait_node.ClockTicker
+
+    def create_publisher(node, kind, topic, *args):
+        if topic != "/parameter_events":   # rclpy's own, in every node
+            events.append(topic)
+        return publisher(node, kind, topic, *args)
+
+    monkeypatch.setattr(gait_node.GaitNode, "create_publisher", create_publisher)
+    monkeypatch.setattr(gait_node, "ClockTicker", lambda *args:
+                        events.append("ticker") or ticker(*args))
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        gait_node.GaitNode(context=context, parameter_overrides=[
+            rclpy.parameter.Parameter("rate_hz", value=1000.0),
+            rclpy.parameter.Parameter("perod", value=2.0)]).destroy_node()
+    except StartupError as err:
+        events.append(f"refused: {err}")
+    finally:
+        rclpy.shutdown(context=context)
+    assert events == ["refused: parameter 'perod' (did you mean 'period'?) is not a "
+                      "parameter of gait_node (from its params-file section, /** or -p)"]
 
 
 def stamp_s(msg) -> float:
