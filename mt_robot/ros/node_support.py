@@ -45,6 +45,10 @@ RCLPY_PARAMETERS = ("use_sim_time", "start_type_description_service")
 RCLPY_PREFIXES = ("qos_overrides.",)
 #: Wall seconds :func:`run_node` waits for a background executor thread to end.
 SPINNER_JOIN_TIMEOUT = 2.0
+#: The type an integer (a list of integers) is taken as when a double (list of doubles)
+#: parameter is given it.
+_DOUBLE_OF = {Parameter.Type.INTEGER: Parameter.Type.DOUBLE,
+              Parameter.Type.INTEGER_ARRAY: Parameter.Type.DOUBLE_ARRAY}
 
 
 class StartupError(Exception):
@@ -83,9 +87,10 @@ def declare_parameters(node: Node, specs: tuple[ParamSpec, ...]) -> dict[str, An
 
     Raises :class:`StartupError` naming the parameter, the value and what is allowed when an
     override (params file or ``-p``) is out of range, of the wrong type or not one of the
-    ``choices``. An integer given to a double parameter is taken as that number, at
-    start-up and live (rclpy alone refuses ``ros2 param set /node period 3``), and a live
-    value outside ``choices`` is refused with the same words.
+    ``choices``. An integer given to a double parameter is taken as that number, and a list
+    of integers given to a list-of-doubles parameter as those numbers, at start-up and live
+    (rclpy alone refuses ``ros2 param set /node period 3``), and a live value outside
+    ``choices`` is refused with the same words.
     """
     values = {}
     for spec in specs:
@@ -99,7 +104,7 @@ class _LiveChecks:
     rclpy concatenates what its pre-set callbacks return (two would set a value twice)."""
 
     def __init__(self, node: Node):
-        self.doubles: set[str] = set()
+        self.doubles: dict[str, Parameter.Type] = {}
         self.choices: dict[str, ParamSpec] = {}
         node.add_pre_set_parameters_callback(
             lambda params: integers_as_doubles(params, self.doubles))
@@ -112,7 +117,8 @@ class _LiveChecks:
         return node._mt_live_checks
 
     def add(self, specs: tuple[ParamSpec, ...]) -> None:
-        self.doubles.update(spec.name for spec in specs if isinstance(spec.default, float))
+        self.doubles.update((spec.name, kind) for spec in specs
+                            if (kind := _double_type(spec)))
         self.choices.update((spec.name, spec) for spec in specs if spec.choices)
 
     def check_choices(self, params: list[Parameter]) -> SetParametersResult:
@@ -126,9 +132,11 @@ class _LiveChecks:
 
 def _declare(node: Node, spec: ParamSpec) -> Any:
     overrides = node._parameter_overrides
-    if spec.name in overrides and isinstance(spec.default, float):
-        # -p period:=3 means 3.0, as a live ``ros2 param set`` does (integers_as_doubles).
-        overrides[spec.name], = integers_as_doubles([overrides[spec.name]], {spec.name})
+    kind = _double_type(spec)
+    if spec.name in overrides and kind:
+        # -p period:=3 means 3.0 (and -p extent:=[-2, 5] [-2.0, 5.0]), as a live
+        # ``ros2 param set`` does (integers_as_doubles).
+        overrides[spec.name], = integers_as_doubles([overrides[spec.name]], {spec.name: kind})
     try:
         value = node.declare_parameter(spec.name, spec.default, descriptor(spec)).value
     except (InvalidParameterValueException, InvalidParameterTypeException):
@@ -142,12 +150,26 @@ def _declare(node: Node, spec: ParamSpec) -> Any:
     return value
 
 
-def integers_as_doubles(params: list[Parameter], doubles: set[str]) -> list[Parameter]:
-    """``params`` with every integer value of a parameter named in ``doubles`` turned into
-    the same double, so a live ``ros2 param set ... 3`` means 3.0 as on the command line."""
-    return [Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
-            if p.name in doubles and p.type_ == Parameter.Type.INTEGER else p
-            for p in params]
+def _double_type(spec: ParamSpec) -> Parameter.Type | None:
+    """DOUBLE or DOUBLE_ARRAY, the type of a parameter of doubles; None for any other."""
+    kind = Parameter.Type.from_parameter_value(spec.default)
+    return kind if kind in _DOUBLE_OF.values() else None
+
+
+def integers_as_doubles(params: list[Parameter],
+                        doubles: dict[str, Parameter.Type]) -> list[Parameter]:
+    """``params`` with the integers (list of integers) given to a parameter that ``doubles``
+    types as a double (list of doubles) turned into the same numbers as doubles, so a live
+    ``ros2 param set ... 3`` means 3.0 as on the command line."""
+    return [_as_doubles(p) if p.name in doubles and _DOUBLE_OF.get(p.type_) == doubles[p.name]
+            else p for p in params]
+
+
+def _as_doubles(param: Parameter) -> Parameter:
+    kind = _DOUBLE_OF[param.type_]
+    value = float(param.value) if kind == Parameter.Type.DOUBLE else \
+        [float(x) for x in param.value]
+    return Parameter(param.name, kind, value)
 
 
 def unknown_parameter_error(node_name: str, unknown: Iterable[str], known: Iterable[str],
@@ -169,8 +191,9 @@ def unknown_parameter_error(node_name: str, unknown: Iterable[str], known: Itera
 def refuse_unknown_parameters(node: Node) -> None:
     """Raise :class:`StartupError` when ``node`` was given a parameter it does not declare
     (see the module docstring for ``/**`` keys). Call it once every parameter is declared;
-    :func:`run_node` does after building the node, and a node that makes something (a bag
-    folder) calls it before. ROS arguments: those :func:`init_ros` was given, or sys.argv."""
+    :func:`run_node` does after building the node, and a node that acts while it is built
+    (makes a bag folder, publishes, starts a tick thread) calls it before. ROS arguments:
+    those :func:`init_ros` was given, or sys.argv."""
     if getattr(node, "_mt_names_checked", False):
         return
     node._mt_names_checked = True
@@ -270,15 +293,36 @@ def init_ros(args: list[str] | None) -> None:
     """``rclpy.init`` for a node's process: remembers its ROS arguments (for
     :func:`refuse_unknown_parameters`), and turns an unreadable params file or rcl's refusal
     of a ROS argument (bad remap, namespace) into a :class:`StartupError` of one line,
-    without rcl's source locations. A node with a ``main`` of its own calls this instead of
-    ``rclpy.init``."""
-    from rclpy._rclpy_pybind11 import RCLError
+    without rcl's source locations or its own log lines. A node with a ``main`` of its own
+    calls this instead of ``rclpy.init``."""
+    from rclpy._rclpy_pybind11 import RCLError, UnknownROSArgsError
     global _process_arguments
-    _process_arguments = parse_ros_arguments(sys.argv if args is None else args)
+    argv = sys.argv if args is None else args
+    _process_arguments = parse_ros_arguments(argv)
     _process_arguments.check_files()
     try:
+        _parse_quietly(argv)
         rclpy.init(args=args)
     except RCLError as err:
-        text = re.sub(r",? at /\S+:\d+", "", str(err)).removeprefix(
-            "failed to initialize rcl: ")
+        text = re.sub(r",? at /\S+:\d+", "", str(err))
+        for prefix in ("failed to initialize rcl: ", "Failed to parse ROS arguments: "):
+            text = text.removeprefix(prefix)
         raise StartupError(text) from None
+    except UnknownROSArgsError as err:   # its text is the list alone: ['--foo']
+        raise StartupError(f"unknown ROS argument(s) {err} after --ros-args; rcl takes -r, "
+                           "-p, --params-file, --log-level, -e and their long forms") from None
+
+
+def _parse_quietly(argv: list[str]) -> None:
+    """Parse ``argv``'s ROS arguments with rcl's own parser, its logger quiet meanwhile, and
+    raise its refusal: left to rclpy.init, a bad argument also printed rcl's own WARN and
+    ERROR lines before the node's one line (logging is not configured yet then). Good ones
+    are parsed again by rclpy.init, which logs as usual."""
+    from rclpy.logging import LoggingSeverity, get_logger_level, set_logger_level
+    from rclpy.utilities import remove_ros_args
+    level = get_logger_level("rcl")
+    set_logger_level("rcl", LoggingSeverity.FATAL)
+    try:
+        remove_ros_args(argv)
+    finally:
+        set_logger_level("rcl", level)

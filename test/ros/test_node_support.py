@@ -81,6 +81,29 @@ def test_an_integer_is_taken_for_a_double_parameter(tiny_node):
     assert not node.set_parameters([Parameter("period", value=40)])[0].successful
 
 
+def test_a_list_of_integers_is_taken_for_a_list_of_doubles_at_start_up(tiny_node):
+    """As an integer for a double: ``-p extent:=[-2, 5]`` means those numbers; a list of
+    strings still takes no numbers."""
+    node = tiny_node(extent=[-2, 5])
+    assert node.get_parameter("extent").value == [-2.0, 5.0]
+    assert node.get_parameter("extent").type_ == Parameter.Type.DOUBLE_ARRAY
+    with pytest.raises(StartupError, match=r"parameter names = \[1, 2\] is not allowed; "
+                                           r"expected a list of strings"):
+        tiny_node(names=[1, 2])
+
+
+def test_a_list_of_integers_is_taken_for_a_list_of_doubles_live(tiny_node):
+    """What ``ros2 param set /tiny extent '[-3, 4]'`` sends, an INTEGER_ARRAY, means those
+    numbers; a list of strings still takes no numbers."""
+    node = tiny_node()
+    result = node.set_parameters_atomically([Parameter("extent", value=[-3, 4])])
+    assert result.successful, result.reason
+    assert list(node.get_parameter("extent").value) == [-3.0, 4.0]
+    assert node.get_parameter("extent").type_ == Parameter.Type.DOUBLE_ARRAY
+    assert not node.set_parameters([Parameter("names", value=[1, 2])])[0].successful
+    assert node.get_parameter("names").value == ["a"]
+
+
 def test_ros_arguments_name_params_files_and_rules(tmp_path):
     params = write_params(tmp_path, "/**:\n  ros__parameters: {s: 1}\n"
                                     "/robot1/gait_node:\n  ros__parameters: {g: {h: 1}}\n")
@@ -155,6 +178,36 @@ def test_bad_ros_arguments_give_one_line_and_exit_2(tmp_path, args, message):
     assert " at /" not in output.splitlines()[-1]
 
 
+@pytest.mark.parametrize("args, start", [
+    (["-r", "__ns:=/bad name!"], "gait_node: Couldn't parse remap rule: '-r __ns:=/bad name!'."),
+    (["-p", "a:=[1, 2.0]"], "gait_node: Couldn't parse parameter override rule: "
+                            "'-p a:=[1, 2.0]'. Error: Sequence should be of same type."),
+    # rclpy raises UnknownROSArgsError, not an RCLError: it ended in a traceback, exit 1
+    (["--foo"], "gait_node: unknown ROS argument(s) ['--foo'] after --ros-args; rcl takes "
+                "-r, -p, --params-file, --log-level, -e and their long forms"),
+])
+def test_a_bad_ros_argument_prints_the_nodes_one_line_alone(args, start):
+    """rcl's argument parser logged its own WARN and ERROR lines first (logging is not yet
+    configured then); now they are kept quiet and the node's one line is all."""
+    process = NodeProcess("gait_node", "--ros-args", *args)
+    code = process.wait(timeout=30)
+    output = process.output()
+    process.stop()
+    assert code == 2 and len(output.splitlines()) == 1, output
+    assert output.startswith(start) and " at /" not in output, output
+
+
+def test_rcls_logging_is_as_asked_once_the_arguments_are_good():
+    """rcl's logger is quiet only while the arguments are checked: ``--log-level
+    rcl:=debug`` still shows its lines."""
+    process = NodeProcess("gait_node", "--ros-args", "--log-level", "rcl:=debug", "-p",
+                          "perod:=1.0")
+    code = process.wait(timeout=30)
+    output = process.output()
+    process.stop()
+    assert code == 2 and "[DEBUG]" in output and "[rcl]: Node initialized" in output, output
+
+
 def test_ros2_param_set_with_an_integer_over_the_parameter_service():
     """What ``ros2 param set /tiny period 3`` sends: an INTEGER value to the node's
     set_parameters service, served by an executor like any node's."""
@@ -198,6 +251,38 @@ def test_ros2_param_set_with_an_integer_over_the_parameter_service():
         client_node.destroy_node()
         rclpy.shutdown(context=context)
         spinner.join(timeout=2.0)
+
+
+def test_the_bridge_takes_integers_for_its_terrain_extent_at_start_up_and_live(ros_node):
+    """``-p "terrain_extent:=[-2, 5, -1, 1]"`` was refused with the contradictory "... is not
+    allowed; expected a list of 4 numbers", and ``ros2 param set /sim_bridge_node
+    terrain_extent '[-2, 12, -3, 3]'`` (an INTEGER_ARRAY to the parameter service) with
+    rclpy's "Wrong parameter type"."""
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rcl_interfaces.srv import GetParameters, SetParameters
+
+    def extent():
+        response = ros_node.call(GetParameters, "/sim_bridge_node/get_parameters",
+                                 GetParameters.Request(names=["terrain_extent"]),
+                                 idempotent=True)
+        return list(response.values[0].double_array_value)
+
+    from test_support.ros import wait_until
+    with NodeProcess("sim_bridge_node", "--ros-args", "-p",
+                     "terrain_extent:=[-2, 5, -1, 1]") as bridge:
+        wait_until(lambda: bridge.process.poll() is not None
+                   or "sim_bridge_node" in ros_node.node.get_node_names(), 30, "the bridge")
+        assert bridge.process.poll() is None, bridge.output()
+        assert extent() == [-2.0, 5.0, -1.0, 1.0], bridge.output()
+        request = SetParameters.Request(parameters=[ParameterMsg(
+            name="terrain_extent", value=ParameterValue(
+                type=ParameterType.PARAMETER_INTEGER_ARRAY,
+                integer_array_value=[-2, 12, -3, 3]))])
+        result, = ros_node.call(SetParameters, "/sim_bridge_node/set_parameters", request,
+                                idempotent=True).results
+        assert result.successful, result.reason
+        assert extent() == [-2.0, 12.0, -3.0, 3.0]
 
 
 @pytest.mark.parametrize("node, args, line", [
