@@ -20,17 +20,20 @@ from typing import Any, Callable, Mapping, Protocol
 
 from mt_robot.contract.paramfile import ConfigError
 from mt_sim_bridge.sim.commands import BadCommand, CommandFilter, Throttle
-from mt_sim_bridge.sim.config import SETTINGS, config_from_values
+from mt_sim_bridge.sim.config import SETTINGS, SimConfig, config_from_values
 from mt_sim_bridge.sim.gait_document import GaitDocument
 from mt_sim_bridge.sim.pacing import (PAUSED, WAIT_FOR_COMMAND, Decision, Pacer, TrialTimer,
                                       counts_for_trial)
 from mt_sim_bridge.sim.session import SimSession
 from mt_sim_bridge.sim.state_frames import StateFrames, settings_document
+from mt_sim_bridge.sim.terrain import Terrain
 
 #: Wall seconds between two warnings about rejected commands (or a long wait for one).
 WARN_INTERVAL = 2.0
 #: Wall seconds a reset request waits for the physics loop.
 RESET_TIMEOUT = 10.0
+#: The reply to a reset request once the physics loop has ended.
+NOT_RUNNING = "the simulation is not running (its physics loop has ended)"
 
 SETTING_NAMES = tuple(s.name for s in SETTINGS)
 #: The settings a live change applies to at once; the others wait for the next reset.
@@ -77,6 +80,53 @@ class BridgePorts(Protocol):
         """Wait (bounded) until subscribers have every message published so far."""
 
 
+class ResetRequest:
+    """One ``~/reset`` request on its way from the service to the physics loop. Either the
+    loop takes it (:meth:`take`) or the service withdraws it (:meth:`withdraw`), never
+    both; the request has a lock of its own because the loop holds :attr:`BridgeLoop.wake`
+    while it builds the new world, which may take longer than the service waits."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._state = "queued"        # then "taken" by the loop or "withdrawn" by the service
+        self._done = threading.Event()
+        self.ok, self.message = False, ""
+
+    def take(self) -> bool:
+        """Claim the request for the loop: False if the service withdrew it."""
+        return self._move_to("taken")
+
+    def withdraw(self) -> bool:
+        """Cancel the request: False if the loop has taken it (it is carried out)."""
+        return self._move_to("withdrawn")
+
+    def _move_to(self, state: str) -> bool:
+        with self._lock:
+            moved = self._state == "queued"
+            if moved:
+                self._state = state
+            return moved
+
+    def finish(self, ok: bool, message: str) -> None:
+        """The outcome, for :meth:`reply`."""
+        self.ok, self.message = ok, message
+        self._done.set()
+
+    def reply(self, timeout: float) -> tuple[bool, str]:
+        """The service's answer, waiting up to ``timeout`` s: the outcome; else, withdrawn
+        (never carried out), a failure; else the loop is building the world: a success, as
+        the reset takes place, saying it is still in progress."""
+        if self._done.wait(timeout):
+            return self.ok, self.message
+        if self.withdraw():
+            return False, (f"reset withdrawn, world unchanged: the physics loop did not take "
+                           f"the request within {timeout:g} s")
+        if self._done.is_set():     # finished between the wait and the withdrawal
+            return self.ok, self.message
+        return True, (f"reset in progress: the new world is still being built after "
+                      f"{timeout:g} s; sim_settings is republished when the new trial starts")
+
+
 class BridgeLoop:
     """The physics loop of ``session`` (built from the setting ``values``) on ``ports``;
     ``clock`` is the pacing's wall clock."""
@@ -87,8 +137,15 @@ class BridgeLoop:
         self.wake = threading.Condition()   # guards everything the two threads share
         self._values = {name: values[name] for name in SETTING_NAMES}
         self._next_config = session.config      # applied at the next reset
+        # the terrain of terrain_file as read when it was set (at start-up or live), which
+        # the next reset builds; None: the reset generates the terrain from the spec
+        self._file_terrain = session.terrain if session.config.terrain_file else None
+        # executor thread only: what refusal() accepted last, for apply() (changes, values,
+        # config, file terrain)
+        self._accepted: tuple | None = None
         self.paused = False
-        self._reset_requests: list[dict] = []
+        self._reset_requests: list[ResetRequest] = []
+        self._ended = False                     # the physics loop has returned
         self.gait = GaitDocument()
         # physics thread only:
         self.filter = CommandFilter(session.robot.joint_names)
@@ -127,37 +184,62 @@ class BridgeLoop:
 
     def reset(self) -> tuple[bool, str]:
         """Have the loop rebuild the world with the settings in force (a new trial; sim
-        time goes on) and wait up to :data:`RESET_TIMEOUT` s for it: (success, message)."""
-        request = {"done": threading.Event(), "message": ""}
+        time goes on) and wait up to :data:`RESET_TIMEOUT` s for it: (success, message),
+        see :meth:`ResetRequest.reply`."""
+        return self.request_reset().reply(RESET_TIMEOUT)
+
+    def request_reset(self) -> ResetRequest:
+        """Queue a reset for the loop (one that has ended answers it at once)."""
+        request = ResetRequest()
         with self.wake:
-            self._reset_requests.append(request)
-            self._wake_loop()
-        done = request["done"].wait(RESET_TIMEOUT)
-        return done and request.get("ok", False), \
-            request["message"] or "the simulation is not running"
+            if self._ended:
+                request.finish(False, NOT_RUNNING)
+            else:
+                self._reset_requests.append(request)
+                self._wake_loop()
+        return request
 
     def refusal(self, changes: Mapping[str, Any]) -> str | None:
-        """Why the parameter ``changes`` are refused, or None."""
+        """Why the parameter ``changes`` are refused, or None. A ``terrain_file`` they set
+        is read here, once: a file that cannot be read or is not a terrain is refused as at
+        start-up, and the terrain read is the one :meth:`apply` keeps for the next reset
+        (a file rewritten after the change does not count until terrain_file is set
+        again, even to the same path)."""
         try:
-            config_from_values(self._candidate(changes))
+            self._accepted = (dict(changes), *self._validated(changes))
         except ConfigError as err:
+            self._accepted = None
             return f"refused: {err}"
         return None
 
     def apply(self, changes: Mapping[str, Any]) -> None:
         """Take accepted parameter ``changes``: pacing, rates of the trial and its end at
-        once, world and terrain settings at the next reset."""
-        values = self._candidate(changes)
-        config = config_from_values(values)
+        once, world and terrain settings at the next reset. Changes that :meth:`refusal`
+        has just accepted (the node's order) are not validated, nor their file read, again."""
+        accepted, self._accepted = self._accepted, None
+        if accepted is not None and accepted[0] == changes:
+            values, config, file_terrain = accepted[1:]
+        else:
+            values, config, file_terrain = self._validated(changes)
         with self.wake:
             self._values, self._next_config = values, config
+            self._file_terrain = file_terrain
             now = {name: getattr(config, name) for name in IMMEDIATE}
             self.session.config = replace(self.session.config, **now)
             self._wake_loop()
 
-    def _candidate(self, changes: Mapping[str, Any]) -> dict:
-        return {**self._values, **{name: value for name, value in changes.items()
-                                   if name in SETTING_NAMES}}
+    def _validated(self, changes: Mapping[str, Any]) -> tuple[dict, SimConfig,
+                                                              Terrain | None]:
+        """The values with ``changes``, their config and the terrain of its terrain_file:
+        read now if the changes set it, else the one read before. Raises ConfigError."""
+        values = {**self._values, **{name: value for name, value in changes.items()
+                                     if name in SETTING_NAMES}}
+        config = config_from_values(values)
+        if not config.terrain_file:
+            return values, config, None
+        if "terrain_file" in changes:
+            return values, config, Terrain.load(config.terrain_file)
+        return values, config, self._file_terrain
 
     def _wake_loop(self) -> None:
         """Wake the physics loop wherever it waits: paused, or for a command."""
@@ -175,7 +257,9 @@ class BridgeLoop:
             self._take_commands()
             with self.wake:
                 while self._reset_requests:
-                    self._handle_reset(self._reset_requests.pop(0))
+                    request = self._reset_requests.pop(0)
+                    if request.take():
+                        self._handle_reset(request)
                 if session.finished():
                     break
                 decision = self._decide()
@@ -190,6 +274,12 @@ class BridgeLoop:
                 self.ports.wait_for_command(decision.seconds)
                 continue
             self._step(decision)
+        with self.wake:
+            self._ended = True
+            for request in self._reset_requests:
+                if request.withdraw():
+                    request.finish(False, NOT_RUNNING)
+            self._reset_requests.clear()
         session.trial.add_time(*timer.lap(False))
         if session.finished():
             self._publish_state()
@@ -256,26 +346,23 @@ class BridgeLoop:
                 and self._summary_throttle.ready():
             self._publish_summary()
 
-    def _handle_reset(self, request: dict) -> None:
+    def _handle_reset(self, request: ResetRequest) -> None:
         """Rebuild the world with the settings in force, but the immediate ones as they
-        stand; a terrain that cannot be loaded leaves the world as it is."""
+        stand, on the terrain_file's terrain as read when it was set (so nothing here can
+        refuse the reset)."""
         config = replace(self._next_config, **{name: getattr(self.session.config, name)
                                                 for name in IMMEDIATE})
-        try:
-            terrain = config.load_terrain()
-        except ConfigError as err:
-            request["message"] = f"reset refused, world unchanged: {err}"
-        else:
-            self.session.reset(config, terrain)
-            self.pacer.reanchor()
-            self._steady_gait = None
-            self._publish_start()
-            request["ok"] = True
-            request["message"] = (f"world reset at t = {self.session.time:.6f} s: R_g = "
-                                  f"{terrain.spec.rugosity}, seed {terrain.spec.seed}, "
-                                  f"friction {config.world.friction}")
-            self.ports.info(request["message"])
-        request["done"].set()
+        terrain = self._file_terrain if self._file_terrain is not None \
+            else Terrain.generate(config.terrain)
+        self.session.reset(config, terrain)
+        self.pacer.reanchor()
+        self._steady_gait = None
+        self._publish_start()
+        message = (f"world reset at t = {self.session.time:.6f} s: R_g = "
+                   f"{terrain.spec.rugosity}, seed {terrain.spec.seed}, "
+                   f"friction {config.world.friction}")
+        self.ports.info(message)
+        request.finish(True, message)
 
     def _gait_period(self) -> float | None:
         """The gait period for the trial summary: the parameter, else gait_parameters'."""

@@ -13,10 +13,12 @@ import pytest
 
 from mt_robot.contract.description import load_robot
 from mt_robot.ros.wire import ClockFrame, JointStateFrames
+from mt_sim_bridge.sim import bridge_loop
 from mt_sim_bridge.sim.bridge_loop import BridgeLoop
 from mt_sim_bridge.sim.config import config_from_values, defaults
 from mt_sim_bridge.sim.pacing import CLOCK_REPEAT, COMMANDER_GRACE
 from mt_sim_bridge.sim.session import SimSession
+from mt_sim_bridge.sim.terrain import Terrain, TerrainSpec
 from test_support.ros import wait_until
 
 
@@ -197,18 +199,81 @@ def paused_in_its_thread(loops):
         assert not thread.is_alive()
 
 
-def test_a_reset_rebuilds_the_world_in_the_loop_or_refuses_a_bad_terrain(loops):
+def test_a_reset_rebuilds_the_world_in_the_loop_and_a_bad_terrain_is_refused_first(loops):
     """The loop thread handles the request, paused too (the one-module robot would soon
-    roll over and end the trial if it ran)."""
+    roll over and end the trial if it ran). A terrain_file that cannot be read is refused
+    when it is set (it used to be accepted, and every later reset refused), so the reset
+    after it still succeeds, with the settings in force."""
     with paused_in_its_thread(loops) as (loop, ports):
         loop.apply({"rugosity": 0.32, "terrain_seed": 5})
         ok, message = loop.reset()
         assert ok and message.startswith("world reset at t = ") and "R_g = 0.32" in message
         assert ports.settings[-1]["terrain"]["rugosity"] == 0.32
         assert ports.summaries[-1]["sim_time"] == 0.0          # a new trial
-        loop.apply({"terrain_file": "/nonexistent/terrain.json"})
+        assert loop.refusal({"terrain_file": "/nonexistent/terrain.json"}) == (
+            "refused: terrain_file: cannot read /nonexistent/terrain.json: "
+            "No such file or directory")
         ok, message = loop.reset()
-        assert not ok and message.startswith("reset refused, world unchanged: terrain_file")
+        assert ok and "R_g = 0.32, seed 5" in message, message
+        assert ports.settings[-1]["terrain_file"] == ""
+
+
+def bad_terrain_files(folder) -> dict:
+    """A terrain_file of each kind Terrain.load refuses, by kind."""
+    binary, malformed, other = (folder / name for name in ("t.png", "t.json", "o.json"))
+    binary.write_bytes(b"\x89PNG\r\n\x1a\n")
+    malformed.write_text("{not json")
+    other.write_text(json.dumps({"format": "something else"}))
+    return {"missing": folder / "missing.json", "binary": binary, "malformed": malformed,
+            "not a terrain": other}
+
+
+@pytest.mark.parametrize("kind, reason", [
+    ("missing", "terrain_file: cannot read {path}: No such file or directory"),
+    ("binary", "terrain_file: {path} is not UTF-8 text (byte 0x89 at offset 0)"),
+    ("malformed", "terrain_file {path}: not valid JSON: "),
+    ("not a terrain", "terrain_file {path}: not a matter_transport.terrain version 1 file"),
+], ids=["missing", "binary", "malformed", "not-a-terrain"])
+def test_a_live_terrain_file_that_is_not_a_terrain_is_refused_and_the_old_one_stays(
+        loops, tmp_path, kind, reason):
+    """The live change is refused with the start-up message (after "refused: "), and the
+    settings in force, terrain_file among them, stay as they were."""
+    path = bad_terrain_files(tmp_path)[kind]
+    with paused_in_its_thread(loops) as (loop, ports):
+        refusal = loop.refusal({"terrain_file": str(path)})
+        assert refusal is not None and refusal.startswith(
+            "refused: " + reason.format(path=path)), refusal
+        assert loop.refusal({"friction": 0.5}) is None   # the old values are still in force
+        loop.apply({"friction": 0.5})
+        ok, message = loop.reset()
+        assert ok, message
+        assert ports.settings[-1]["terrain_file"] == ""
+        assert ports.settings[-1]["world"]["friction"] == 0.5
+
+
+def test_the_reset_builds_the_terrain_file_as_read_when_it_was_set(loops, tmp_path):
+    """The file is read once, when terrain_file is set: a reset builds that terrain even if
+    the file was rewritten (or removed) since; setting terrain_file again reads it again."""
+    path = tmp_path / "terrain.json"
+    Terrain.generate(TerrainSpec(rugosity=0.2, seed=4)).save(path)
+    with paused_in_its_thread(loops) as (loop, ports):
+        changes = {"terrain_file": str(path)}
+        assert loop.refusal(changes) is None
+        loop.apply(changes)
+        Terrain.generate(TerrainSpec(rugosity=0.1, seed=7)).save(path)   # rewritten
+        assert loop.refusal({"friction": 0.5}) is None
+        loop.apply({"friction": 0.5})              # another change keeps the terrain read
+        ok, message = loop.reset()
+        assert ok and "R_g = 0.2, seed 4, friction 0.5" in message, message
+        path.unlink()
+        ok, message = loop.reset()                 # the same terrain again, file or not
+        assert ok and "R_g = 0.2, seed 4" in message, message
+        Terrain.generate(TerrainSpec(rugosity=0.1, seed=7)).save(path)
+        assert loop.refusal(changes) is None       # set again, to the same path: read again
+        loop.apply(changes)
+        ok, message = loop.reset()
+        assert ok and "R_g = 0.1, seed 7" in message, message
+        assert ports.settings[-1]["terrain_file"] == str(path)
 
 
 def test_a_paused_loop_stands_still_and_repeats_the_clock(loops):
@@ -217,3 +282,63 @@ def test_a_paused_loop_stands_still_and_repeats_the_clock(loops):
         assert set(ports.clocks) == {0} and loop.session.control_steps == 0
         loop.resume()
         wait_until(lambda: loop.session.control_steps > 0, 10, "steps after resume")
+
+
+def test_a_reset_the_loop_does_not_take_in_time_is_withdrawn_and_never_carried_out(
+        loops, monkeypatch):
+    """reset() used to reply "the simulation is not running" after RESET_TIMEOUT and leave
+    the request queued, so the loop carried it out later. Here the loop has not started
+    when the (zero) wait ends: the request is withdrawn, and the loop, once it runs, never
+    resets the world."""
+    monkeypatch.setattr(bridge_loop, "RESET_TIMEOUT", 0.0)
+    ports = Ports(commanders=0)
+    loop = bridge(ports, pacing="fast", wait_for_commander=False, max_sim_time=0.02)
+    loops.append(loop)
+    assert loop.reset() == (False, "reset withdrawn, world unchanged: the physics loop "
+                                   "did not take the request within 0 s")
+    loop.run()
+    assert len(ports.settings) == 1                       # the start's, no reset's
+    assert not any(line.startswith("world reset") for line in ports.infos), ports.infos
+    assert ports.summaries[-1]["outcome"] == "completed"
+
+
+def test_a_reset_still_building_when_the_wait_ends_says_so_and_completes(loops,
+                                                                          monkeypatch):
+    """The loop has taken the request and is building the world (held here until the
+    reply is given) when the wait ends: the reply says the reset is in progress, a success,
+    not "not running"; the build then completes, once."""
+    with paused_in_its_thread(loops) as (loop, ports):
+        building, release = threading.Event(), threading.Event()
+        build = loop.session.reset
+
+        def slow_build(config, terrain):
+            building.set()
+            release.wait(10)
+            build(config, terrain)
+
+        monkeypatch.setattr(loop.session, "reset", slow_build)
+        request = loop.request_reset()
+        assert building.wait(10), "the loop did not take the request"
+        assert request.reply(0) == (True, "reset in progress: the new world is still being "
+                                          "built after 0 s; sim_settings is republished "
+                                          "when the new trial starts")
+        release.set()
+        ok, message = request.reply(10)
+        assert ok and message.startswith("world reset at t = "), message
+        assert len(ports.settings) == 2
+        assert [line for line in ports.infos if line.startswith("world reset")] == [message]
+
+
+def test_only_a_loop_that_has_ended_is_not_running(loops):
+    """A request still queued when the loop ends, and one made after, are answered "not
+    running" at once (not after RESET_TIMEOUT), and never carried out."""
+    ports = Ports(commanders=0)
+    loop = bridge(ports, pacing="fast", wait_for_commander=False)
+    loops.append(loop)
+    queued = loop.request_reset()
+    ports.alive = False                   # shut down before the loop took the request
+    loop.run()
+    not_running = (False, "the simulation is not running (its physics loop has ended)")
+    assert queued.reply(0) == not_running
+    assert loop.reset() == not_running
+    assert len(ports.settings) == 1
