@@ -282,11 +282,18 @@ def _shutdown() -> None:
 
 
 def _spin_until_shutdown(executor: SingleThreadedExecutor) -> None:
-    """``executor.spin()`` in a background thread, ending quietly at shutdown."""
+    """``executor.spin()`` in a background thread, ending quietly at shutdown: also when
+    the spin fails because Ctrl-C / SIGTERM shut its context down meanwhile ("failed to
+    initialize wait set: the given context is not valid" ended the bridge's stop with a
+    traceback), as :func:`run_node` takes a failed publication then."""
+    from rclpy._rclpy_pybind11 import RCLError
     try:
         executor.spin()
     except (ExternalShutdownException, ShutdownException):
         pass
+    except RCLError:
+        if executor.context.ok():
+            raise   # not a shutdown: a failure
 
 
 def init_ros(args: list[str] | None) -> None:

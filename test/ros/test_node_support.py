@@ -476,3 +476,23 @@ def test_a_ctrl_c_arriving_while_run_node_handles_the_shutdown_is_a_clean_stop()
     process = NodeProcess(sys.executable, "-c", INTERRUPTED_HANDLER_NODE)
     assert process.wait(timeout=30) == 0, process.output()
     assert "Traceback" not in process.output(), process.output()
+
+
+class _FailingSpin:
+    """An executor whose spin fails as rclpy's does when its context is shut down under it
+    (the bridge's Ctrl-C: 'failed to initialize wait set: the given context is not valid')."""
+
+    def __init__(self, context_ok: bool):
+        self.context = type("Context", (), {"ok": lambda _self: context_ok})()
+
+    def spin(self):
+        from rclpy._rclpy_pybind11 import RCLError
+        raise RCLError("failed to initialize wait set: the given context is not valid")
+
+
+def test_the_background_spin_ends_quietly_when_a_shutdown_fails_it():
+    from rclpy._rclpy_pybind11 import RCLError
+    from mt_robot.ros.node_support import _spin_until_shutdown
+    assert _spin_until_shutdown(_FailingSpin(context_ok=False)) is None
+    with pytest.raises(RCLError):   # with the context still up it is a failure
+        _spin_until_shutdown(_FailingSpin(context_ok=True))
