@@ -51,8 +51,8 @@ def read_yaml(path: str | Path) -> Any:
         raise ConfigError(f"cannot read {path}: {err.strerror}") from err
     except NotText as err:
         raise ConfigError(f"{path} is {err}") from None
-    except yaml.YAMLError as err:
-        raise ConfigError(f"{path} is not valid YAML: {err}") from err
+    except yaml.YAMLError as err:   # its text spans lines (where, the line, a caret)
+        raise ConfigError(f"{path} is not valid YAML: {' '.join(str(err).split())}") from None
 
 
 def node_parameters(path: str | Path, node_name: str = "") -> dict[str, Any]:

@@ -41,3 +41,15 @@ def test_null_ros_parameters_are_an_empty_section(tmp_path):
     path = tmp_path / "empty.yaml"
     path.write_text("gait_node:\n  ros__parameters:\n")
     assert node_parameters(path, "gait_node") == {}
+
+
+def test_a_params_file_that_is_not_yaml_is_one_line(tmp_path):
+    """PyYAML's message spans lines (where, the line, a caret): a node's start-up error is
+    one line."""
+    from mt_robot.contract.paramfile import read_yaml
+    path = tmp_path / "bad.yaml"
+    path.write_text("gait_node:\n  ros__parameters: {period: [1\n")
+    with pytest.raises(ConfigError) as info:
+        read_yaml(path)
+    assert str(info.value).startswith(f"{path} is not valid YAML: while parsing a flow")
+    assert "\n" not in str(info.value)
