@@ -685,8 +685,17 @@ class Driver:
         settings = self.settings
         position, velocity, torque = channel.target
         joint = channel.joint
-        lead = min(max(now - channel.target_time, 0.0), settings.max_extrapolation)
+        age = now - channel.target_time
+        lead = min(max(age, 0.0), settings.max_extrapolation)
         position = min(max(position + velocity * lead, joint.lower), joint.upper)
+        # the velocity sent is the target's own: none once the target has stopped,
+        # max_extrapolation past its stamp or at a joint limit the velocity points past
+        # (sent anyway, kd * velocity pushed the joint on: 0.05 rad past the upper limit for
+        # 2 rad/s with the default gains, 0.2 rad for 8 rad/s)
+        if 0.0 < settings.max_extrapolation <= age \
+                or (velocity > 0.0 and position >= joint.upper) \
+                or (velocity < 0.0 and position <= joint.lower):
+            velocity = 0.0
         limit = min(settings.rate_limit, joint.velocity)
         step = limit / settings.rate_hz
         error = position - channel.setpoint

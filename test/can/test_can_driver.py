@@ -200,6 +200,35 @@ def test_a_followed_command_is_carried_along_its_velocity_from_its_stamp(rig):
     assert setpoints[3] == pytest.approx(0.1 + 0.5 * 4 * r.period, abs=1e-3)
 
 
+def test_the_velocity_sent_is_that_of_the_target(rig):
+    """The commanded velocity goes out only while the target moves along it: the motor adds
+    kd * velocity, which pushed a joint at its limit past it (to 1.0 rad for a command of
+    0.8 rad at 8 rad/s against the 0.8 rad limit) and a joint past a target that had
+    stopped, until command_timeout."""
+    joint = "body_0_yaw"   # limits -0.8..0.8 rad
+    r = rig().start()
+    r.cycle(40, position={joint: 0.79})
+    r.sent()
+    for _ in range(10):   # at the upper limit, moving outwards: no push
+        r.driver.set_commands([joint], [0.8], [2.0])
+        r.cycle()
+    assert [c.velocity for c in r.commands(joint, r.sent())[-5:]] == \
+        pytest.approx([0.0] * 5, abs=0.03)
+    for _ in range(10):   # at the limit, moving back inwards: the commanded velocity
+        r.driver.set_commands([joint], [0.8], [-2.0])
+        r.cycle()
+    assert r.commands(joint, r.sent())[-1].velocity == pytest.approx(-2.0, abs=0.03)
+    r.cycle(40, position={joint: 0.1})
+    r.sent()
+    r.driver.set_commands([joint], [0.1], [0.5])   # one command, then none (timeout 0.1 s)
+    r.cycle(13)
+    commands = r.commands(joint, r.sent())
+    assert [c.velocity for c in commands[:7]] == pytest.approx([0.5] * 7, abs=0.03)
+    # the target stops 0.05 s (7.5 cycles) after the stamp: so does its velocity
+    assert [c.velocity for c in commands[8:]] == pytest.approx([0.0] * 5, abs=0.03)
+    assert r.driver.channels[r.index(joint)].mode == JointMode.FOLLOW
+
+
 def test_no_extrapolation_holds_the_commanded_position(rig):
     joint = "body_0_yaw"
     r = rig(settings=DriverSettings(max_extrapolation=0.0)).start()
