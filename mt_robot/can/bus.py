@@ -109,12 +109,17 @@ def parse_options(text: str, where: str) -> dict[str, Any]:
 
 
 def open_bus(config: BusConfig) -> can.BusABC:
-    """Open the bus described by ``config``; raises :class:`BusOpenError`."""
+    """Open the bus described by ``config``; raises :class:`BusOpenError`.
+
+    Any exception of the interface's constructor counts: python-can's backends raise more
+    than CanError and OSError (kvaser without canlib a NameError, udp_multicast without
+    msgpack a RuntimeError), and one that escaped here failed configure without a word
+    (rclpy's lifecycle swallows the error of a transition)."""
     try:
         return can.Bus(ignore_config=True, **config.kwargs())
-    except (can.CanError, OSError, ValueError, TypeError, ImportError) as err:
+    except Exception as err:  # noqa: BLE001 - named in the BusOpenError, never lost
         raise BusOpenError(f"bus {config.name}: cannot open {config.interface} channel "
-                           f"{config.channel!r}: {err}") from err
+                           f"{config.channel!r}: {type(err).__name__}: {err}") from err
 
 
 def frame_bits(msg: can.Message) -> int:

@@ -64,6 +64,21 @@ def test_open_bus_failure_names_the_bus():
         open_bus(BusConfig("can7", "socketcan", "no-such-can9"))
 
 
+@pytest.mark.parametrize("error", [NameError("name 'canGetNumberOfChannels' is not "
+                                              "defined"),
+                                    RuntimeError("msgpack not installed")])
+def test_any_error_of_an_interface_is_a_bus_open_error(monkeypatch, error):
+    """kvaser without canlib raises a NameError, udp_multicast without msgpack a
+    RuntimeError: escaping open_bus, they failed configure without a word."""
+    def failing_bus(**_kwargs):
+        raise error
+    monkeypatch.setattr(can, "Bus", failing_bus)
+    with pytest.raises(BusOpenError) as info:
+        open_bus(BusConfig("can0", "kvaser", "0"))
+    assert str(info.value) == (f"bus can0: cannot open kvaser channel '0': "
+                               f"{type(error).__name__}: {error}")
+
+
 def test_frame_bits_and_error_frames():
     assert frame_bits(frame()) == 111                     # ~9,000 frames/s at 1 Mbit/s
     assert frame_bits(frame(data=bytes(6))) == 95
