@@ -59,7 +59,7 @@ def add_model_options(parser: argparse.ArgumentParser) -> None:
                         help="nominal speed, m/s (default C_s = mean f / gamma, "
                              "or the calibration's)")
     parser.add_argument("--tau", type=duration, default=1.0,
-                        help="bac duration, s (default 1)")
+                        help="bac duration, s (default 1; half the gait period on the stack's robot)")
 
 
 def add_run_options(parser: argparse.ArgumentParser, trials: int) -> None:
@@ -221,8 +221,8 @@ def run_plan(model: TransportModel, args: argparse.Namespace) -> int:
         span = "" if found.high is None else f", {found.low}..{found.high} within 2 SE"
         print(f"minimal leg pairs (Monte Carlo, {args.trials} trials): N = {found.legs} "
               f"(p0-hat = {found.p_hat:.4g} +- {found.standard_error:.2g}{span})")
-    print(f"bound: N <= log(1 - p0^(1/(k D))) / log(b) = {result.bound:.4g} "
-          f"-> {result.bound_legs} leg pairs; "
+    print(f"bound: N <= ceil(log(1 - p0^(1/(k D))) / log(b)) = ceil({result.bound:.4g}) = "
+          f"{result.bound_legs} leg pairs; "
           f"{'guaranteed' if result.premise.holds else 'not guaranteed'}: "
           f"{result.premise.reason}")
     return 0

@@ -6,12 +6,14 @@ k = 1 / (v_open tau) bacs per metre. It succeeds when |D-hat - D| < epsilon, wit
 D-hat = tau sum_i v-hat_i. p0(N) is the probability of success with N leg pairs and
 N_{epsilon,p0} the smallest N whose estimated p0(N) reaches p0.
 
-The paper's bound N_{epsilon,p0} <= log(1 - p0^(1/(k D))) / log(b) counts k D bacs, each
+The paper's bound N_{epsilon,p0} <= ceil(log(1 - p0^(1/(k D))) / log(b)) (the paper writes
+it without the ceiling, which N, whole, needs) counts k D bacs, each
 lost only when all N legs are lost (probability b^N): a transport in which no bac is lost
 succeeds with probability at least (1 - b^N)^(k D). That is a guarantee when a bac with any
 contact always lands within tolerance, i.e. when
 |T tau v_open - D| + T tau max|f / gamma - v_open| < epsilon and T <= k D
-(see :func:`bound_premise`); it always holds for constant thrust with v_open = C_s.
+(see :func:`bound_premise`); it always holds for constant thrust with v_open = C_s when
+k D is whole.
 """
 from __future__ import annotations
 

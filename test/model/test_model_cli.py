@@ -85,7 +85,7 @@ def test_plan_prints_the_minimal_number_of_leg_pairs_and_the_bound(capsys):
     out = capsys.readouterr().out
     assert "T = 10 bacs (k D = 10)" in out
     assert "minimal leg pairs (Monte Carlo, 20000 trials): N = 7" in out
-    assert "= 6.576 -> 7 leg pairs; guaranteed" in out
+    assert "= ceil(6.576) = 7 leg pairs; guaranteed" in out
     assert run(["plan", "--distance", "1", "--tolerance", "0.2", "--p0", "0.9", "--b", "0.9",
                 "--max-legs", "4", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
