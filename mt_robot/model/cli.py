@@ -59,7 +59,8 @@ def add_model_options(parser: argparse.ArgumentParser) -> None:
                         help="nominal speed, m/s (default C_s = mean f / gamma, "
                              "or the calibration's)")
     parser.add_argument("--tau", type=duration, default=1.0,
-                        help="bac duration, s (default 1; half the gait period on the stack's robot)")
+                        help="bac duration, s (default 1; on the stack's robot half the gait "
+                             "period)")
 
 
 def add_run_options(parser: argparse.ArgumentParser, trials: int) -> None:
