@@ -95,14 +95,17 @@ def _save(fig, path: Path) -> None:
 def panel_e(model: TransportModel, s: Fig3Settings, out: Path) -> list[Path]:
     """Distribution of v / v_open at T = 1 for several N."""
     top = 1.05 * model.profile.maximum / model.gamma / model.v_open
-    edges = np.linspace(0.0, max(top, 1.1), 66)
+    # a profile that pulls (f < 0 somewhere, a tabulated one) can make a bac go backwards:
+    # the bins reach down to its slowest speed, so every nonzero speed is in the histogram
+    bottom = min(0.0, 1.05 * model.profile.minimum / model.gamma / model.v_open)
+    edges = np.linspace(bottom, max(top, 1.1), 66)
     rows, fig = [], plt.figure(figsize=SIZE)
     ax = fig.gca()
     for i, n in enumerate(s.legs_e):
         ratio = quantities.normalized_speeds(model, s.b, n, 1, s.panel_trials("E"),
                                              s.seed + i)
         zero = float(np.mean(ratio == 0.0))
-        density, _ = np.histogram(ratio[ratio > 0.0], bins=edges)
+        density, _ = np.histogram(ratio[ratio != 0.0], bins=edges)
         density = density / (len(ratio) * np.diff(edges))
         rows += [[n, lo, hi, d, zero] for lo, hi, d in zip(edges[:-1], edges[1:], density)]
         line, = ax.step(edges[:-1], density, where="post", label=f"N = {n}, P(0) = {zero:.3g}")

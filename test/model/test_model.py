@@ -218,3 +218,21 @@ def test_simulate_rejects_invalid_inputs(kwargs, message):
 def test_model_and_profiles_reject_invalid_inputs(build, message):
     with pytest.raises(ValueError, match=message):
         build()
+
+
+def test_figure_3e_keeps_the_backward_speeds_of_a_profile_that_pulls(tmp_path):
+    """A tabulated profile from -1 to 3 N lets a lone leg's bac go backwards; the panel's
+    histogram started at 0 and dropped those speeds (its mass and P(0) summed to 0.94)."""
+    import csv
+    from mt_robot.model.figures import Fig3Settings, panel_e
+    profile = TabulatedProfile(np.array([0.0, 0.5]), np.array([-1.0, 3.0]))
+    model = TransportModel(profile)
+    panel_e(model, Fig3Settings(trials=500, legs_e=(1, 2)), tmp_path)
+    with open(tmp_path / "fig3e.csv", newline="") as stream:
+        rows = list(csv.DictReader(stream))
+    for n in ("1", "2"):
+        mine = [r for r in rows if r["N"] == n]
+        mass = sum(float(r["density"]) * (float(r["bin_high"]) - float(r["bin_low"]))
+                   for r in mine)
+        assert mass + float(mine[0]["p_zero"]) == pytest.approx(1.0, abs=1e-9)
+    assert float(rows[0]["bin_low"]) < 0.0
