@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import difflib
 import re
+import signal
 import sys
 import threading
 from typing import Any, Callable, Iterable
@@ -259,12 +260,23 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None = 
     except (KeyboardInterrupt, ExternalShutdownException):
         pass   # also a Ctrl-C's KeyboardInterrupt arriving in the RCLError handler above
     finally:
+        _ignore_stop_signals()
         if node is not None:
             node.destroy_node()
         _shutdown()
         if spinner is not None:
             spinner.join(timeout=SPINNER_JOIN_TIMEOUT)
     return getattr(node, "exit_code", 0)
+
+
+def _ignore_stop_signals() -> None:
+    """From here the node stops: a second Ctrl-C or SIGTERM would interrupt its stop half
+    way (``ros2 launch`` sends each node a SIGINT of its own 3 ms after the terminal's; the
+    recorder's bag closing was cut short, left without summary and metadata.yaml), so both
+    are ignored until the process ends. SIGKILL still ends a stop that hangs."""
+    if threading.current_thread() is threading.main_thread():
+        for stop in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(stop, signal.SIG_IGN)
 
 
 def _shutdown() -> None:

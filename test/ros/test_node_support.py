@@ -496,3 +496,43 @@ def test_the_background_spin_ends_quietly_when_a_shutdown_fails_it():
     assert _spin_until_shutdown(_FailingSpin(context_ok=False)) is None
     with pytest.raises(RCLError):   # with the context still up it is a failure
         _spin_until_shutdown(_FailingSpin(context_ok=True))
+
+
+#: A node whose stop takes a while (as the recorder closing a large bag does): it prints
+#: "closing" when its destroy_node starts and "closed" when it ends.
+SLOW_STOP_NODE = """
+import sys, time
+from rclpy.node import Node
+from mt_robot.ros.node_support import run_node
+
+class SlowStop(Node):
+    def __init__(self):
+        super().__init__("slow_stop")
+        print("ready", flush=True)
+
+    def destroy_node(self):
+        print("closing", flush=True)
+        time.sleep(1.0)
+        print("closed", flush=True)
+        super().destroy_node()
+
+sys.exit(run_node("slow_stop", SlowStop))
+"""
+
+
+@pytest.mark.parametrize("second", ["SIGINT", "SIGTERM"])
+def test_a_second_stop_signal_does_not_cut_the_stop_short(second):
+    """``ros2 launch`` sends a node its own SIGINT just after the terminal's: arriving
+    during the stop it raised there, and the recorder's bag was left unclosed."""
+    import signal
+    import sys
+
+    from test_support.ros import wait_until
+    with NodeProcess(sys.executable, "-c", SLOW_STOP_NODE) as process:
+        wait_until(lambda: "ready" in process.output(), 30, "the node")
+        process.process.send_signal(signal.SIGINT)
+        wait_until(lambda: "closing" in process.output(), 10, "its stop")
+        process.process.send_signal(getattr(signal, second))
+        assert process.wait(timeout=20) == 0, process.output()
+        assert process.output().splitlines()[-1] == "closed", process.output()
+        assert "Traceback" not in process.output(), process.output()
