@@ -37,6 +37,8 @@
        (mcap-ros2-support requires mcap, mcap requires zstandard). requirements.txt pins
        all three for the pip install path. -->
   <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- CDR (de)serialization of the analysis (mt_robot.analysis.decode) and the bag bench -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

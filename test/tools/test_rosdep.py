@@ -90,3 +90,45 @@ def test_released_packages():
         "unreleased": {"source": {"type": "git"}},
         "no_version": {"release": {"packages": ["ghost"]}}}}
     assert released_packages(distribution) == {"std_msgs", "sensor_msgs", "rclpy"}
+
+
+#: The rosdep key of package.xml that installs each third-party module the package imports
+#: (mcap's own dependencies come with mcap-ros2-support; Ray is an optional extra of
+#: ``experiment run --executor ray``, not a dependency).
+IMPORT_KEYS = {
+    "ament_index_python": "ament_index_python", "can": "python3-can",
+    "diagnostic_msgs": "diagnostic_msgs", "lz4": "mcap-ros2-support",
+    "matplotlib": "python3-matplotlib", "mcap": "mcap-ros2-support", "nav_msgs": "nav_msgs",
+    "numpy": "python3-numpy", "pybullet": "python3-pybullet-pip", "ray": None,
+    "rcl_interfaces": "rcl_interfaces", "rclpy": "rclpy", "rosbags": "python3-rosbags-pip",
+    "rosgraph_msgs": "rosgraph_msgs", "scipy": "python3-scipy", "sensor_msgs": "sensor_msgs",
+    "std_msgs": "std_msgs", "std_srvs": "std_srvs", "tqdm": "python3-tqdm",
+    "yaml": "python3-yaml", "zstandard": "mcap-ros2-support",
+}
+
+
+def imported_modules() -> set[str]:
+    """The top-level third-party modules the package's code imports."""
+    import ast
+    import sys
+    own = {"mt_robot", "mt_gait", "mt_sim_bridge"}
+    names = set()
+    for package in own:
+        for path in (REPO / package).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if isinstance(node, ast.Import):
+                    names.update(alias.name.split(".")[0] for alias in node.names)
+                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    names.add(node.module.split(".")[0])
+    return names - own - set(sys.stdlib_module_names)
+
+
+def test_every_module_the_package_imports_is_a_dependency():
+    """`matter-transport analyze` imports rosbags, which package.xml did not name: a
+    `rosdep install` left analyze failing with an ImportError."""
+    unknown = sorted(imported_modules() - set(IMPORT_KEYS))
+    assert not unknown, f"add {unknown} to IMPORT_KEYS and package.xml"
+    keys = set(dependency_keys())
+    missing = {module: key for module, key in IMPORT_KEYS.items()
+               if key is not None and key not in keys}
+    assert not missing, f"package.xml lacks the keys of {missing}"
