@@ -16,7 +16,7 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, Shutdown
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import LifecycleNode, Node
@@ -39,7 +39,10 @@ def generate_launch_description():
         Node(package="matter_transport", executable="recorder_node", name="recorder_node",
              namespace="",
              parameters=[params, {"output": ParameterValue(record, value_type=str)}],
-             condition=IfCondition(PythonExpression(["'", record, "' != ''"]))),
+             condition=IfCondition(PythonExpression(["'", record, "' != ''"])),
+             # a recorder that ends (refusing its folder, say) ends the launch: nothing
+             # runs unrecorded that was meant to be recorded
+             on_exit=Shutdown(reason="the recorder ended")),
         LifecycleNode(package="matter_transport", executable="can_driver_node",
                       name="can_driver_node", namespace="",
                       parameters=[params, {"autostart": False}], output="screen"),

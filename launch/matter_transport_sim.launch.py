@@ -43,7 +43,10 @@ def generate_launch_description():
              namespace="",
              parameters=[params, {**sim_time,
                                   "output": ParameterValue(record, value_type=str)}],
-             condition=IfCondition(PythonExpression(["'", record, "' != ''"]))),
+             condition=IfCondition(PythonExpression(["'", record, "' != ''"])),
+             # a recorder that ends (refusing its folder, say) ends the launch: nothing
+             # runs unrecorded that was meant to be recorded
+             on_exit=Shutdown(reason="the recorder ended")),
         # the clock source: the bridge itself runs on system time (use_sim_time false)
         Node(package="matter_transport", executable="sim_bridge_node",
              name="sim_bridge_node", namespace="",

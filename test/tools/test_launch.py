@@ -116,3 +116,19 @@ def test_sim_launch_runs_a_trial_and_records_it(install, tmp_path):
     assert summary and float(summary.group(1)) > 0.05, output
     counts = {topic.name: count for topic, count in bag_info(bag).topics}
     assert counts.get("/joint_commands", 0) > 0 and counts.get("/odom", 0) > 0, counts
+
+
+def test_a_record_folder_the_recorder_refuses_ends_the_launch(install, tmp_path):
+    """The recorder refuses a folder that exists; the launch ran the trial on unrecorded
+    (and ended 0). Now the recorder's end ends the launch before the trial does."""
+    existing = tmp_path / "exists"
+    existing.mkdir()
+    process = launch(install, SIM, "max_sim_time:=30.0", f"record:={existing}", cwd=tmp_path)
+    try:
+        process.wait(timeout=60)
+    finally:
+        process.stop()
+    output = process.output()
+    assert "expected a bag folder that does not exist yet" in output, output
+    assert "trial completed" not in output, output
+    assert list(existing.iterdir()) == []
