@@ -189,7 +189,8 @@ def summary_text(report: Report) -> str:
                      f"{loss.confidence:.0%} CI [{loss.low:.3f}, {loss.high:.3f}]")
     if fit:
         lines.append(f"tau_u/tau vs G: KS D = {fit.statistic:.3f}, p = {fit.p_value:.3g} "
-                     f"(n = {fit.n})")
+                     f"(n = {fit.n}); allowing for the contact samples' step "
+                     f"{fit.resolution:.3g}: p <= {fit.p_value_sampled:.3g}")
     if report.cycles:
         lines.append(f"cycles: {len(report.cycles)} measured, "
                      f"{sum(1 for c in report.cycles if c.clean)} clean")

@@ -85,7 +85,17 @@ class Report:
         """The fit of the observed ``tau_u / tau`` to G (:func:`stats.duration_fit`), when
         first asked for: a sweep's rows never ask, and the test's scipy.stats import would
         be most of a worker's start-up."""
-        return stats.duration_fit(self.ratios)
+        return stats.duration_fit(self.ratios, self.contact_resolution)
+
+    @property
+    def contact_resolution(self) -> float:
+        """The step ``tau_u / tau`` is measured in: the contact samples' period over the
+        observed bacs' median duration (0 without them)."""
+        observed = self.observed
+        if self.contacts is None or len(self.contacts.stamps) < 2 or not observed:
+            return 0.0
+        period = float(np.median(np.diff(self.contacts.stamps)))
+        return period / float(np.median([b.tau for b in observed]))
 
     @property
     def velocity_ratios(self) -> np.ndarray:

@@ -105,24 +105,46 @@ def ecdf(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class FitTest:
-    """A goodness-of-fit test: its name, statistic, p-value and sample size."""
+    """A goodness-of-fit test: its name, statistic, p-value and sample size; and, for data
+    measured on a grid, the grid's step (``resolution``) and the p-value that allows for it
+    (``p_value_sampled``; the same as ``p_value`` without a step)."""
 
     test: str
     statistic: float
     p_value: float
     n: int
+    resolution: float = 0.0
+    p_value_sampled: float | None = None
 
 
-def duration_fit(ratios: np.ndarray) -> FitTest | None:
-    """KS test of the non-lost ``tau_u / tau`` against U(0, 1); None with none."""
+#: How far (in steps of the grid) sampling can move the empirical CDF of the non-lost
+#: tau_u / tau: a measured ratio is within one step of the true one (G rises at slope 1
+#: there), and a contact shorter than a step is seen with probability w / step, so the
+#: missed ones take at most half a step of mass from the bottom.
+SAMPLING_SLACK = 1.5
+
+
+def duration_fit(ratios: np.ndarray, resolution: float = 0.0) -> FitTest | None:
+    """KS test of the non-lost ``tau_u / tau`` against U(0, 1); None with none.
+
+    ``p_value`` is the test's for continuous data. tau_u is measured on the contact
+    samples' grid, ``resolution`` (sample period / tau) apart, which alone makes the test
+    reject G-distributed durations once there are thousands (at 60 Hz in a 1 s window a
+    rejection rate of 0.36 at n = 3000, 1.0 at 8000, against 0.05). The empirical CDF of
+    the true durations is within :data:`SAMPLING_SLACK` steps of the measured one, so their
+    D is at least the measured D less that: ``p_value_sampled`` = P(D_n >= D - slack)
+    under G, a conservative p-value that allows for the sampling."""
     kept = np.asarray(ratios, dtype=float)
     kept = kept[kept > 0]
     if not len(kept):
         return None
     from scipy import stats  # only here: see the module's docstring
     result = stats.kstest(kept, "uniform")
-    return FitTest("Kolmogorov-Smirnov, non-lost tau_u/tau vs U(0, 1)", float(result.statistic),
-                   float(result.pvalue), len(kept))
+    statistic = float(result.statistic)
+    sampled = float(stats.kstwo.sf(max(statistic - SAMPLING_SLACK * resolution, 0.0),
+                                   len(kept))) if resolution > 0 else float(result.pvalue)
+    return FitTest("Kolmogorov-Smirnov, non-lost tau_u/tau vs U(0, 1)", statistic,
+                   float(result.pvalue), len(kept), resolution, sampled)
 
 
 @dataclass(frozen=True)

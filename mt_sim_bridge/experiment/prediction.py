@@ -289,13 +289,27 @@ def calibration_inputs(spec: dict, gait: str, n_modules: int, periods: int
     """What the sweep ran gait ``gait`` with on N modules: the stack of its trials
     (``experiment.trial.build_stack``: the params file's gait under the spec's overrides,
     its robot and its world)."""
-    from mt_sim_bridge.experiment.trial import TrialSpec, build_stack
-    overrides = (spec.get("gaits") or {}).get(gait) or {}
-    stack = build_stack(TrialSpec(gait, tuple(sorted(overrides.items())), n_modules, 0.0, 0,
-                                  spec.get("distribution", "uniform"), (),
-                                  int(spec.get("period_cap") or 1), reference=True))
+    stack = _stack(spec, gait, n_modules)
     return CalibrationInputs(gait, stack.robot, stack.gait, stack.config.world,
                              stack.rate_hz, periods)
+
+
+def contact_resolution(spec: dict, gait: str, n_modules: int) -> float:
+    """The step the sweep's tau_u / tau of gait ``gait`` are measured in: the bridge's state
+    publication period (contacts/measured) over the gait's bac duration."""
+    from mt_gait.gait import Gait
+    stack = _stack(spec, gait, n_modules)
+    return 1.0 / (stack.config.publish_rate * Gait(stack.robot, stack.gait).bac_duration)
+
+
+def _stack(spec: dict, gait: str, n_modules: int):
+    """The stack of the sweep's trials of gait ``gait`` on N modules
+    (``experiment.trial.build_stack``)."""
+    from mt_sim_bridge.experiment.trial import TrialSpec, build_stack
+    overrides = (spec.get("gaits") or {}).get(gait) or {}
+    return build_stack(TrialSpec(gait, tuple(sorted(overrides.items())), n_modules, 0.0, 0,
+                                 spec.get("distribution", "uniform"), (),
+                                 int(spec.get("period_cap") or 1), reference=True))
 
 
 def model_cap(spec: dict, params: GaitParams, trials) -> float:

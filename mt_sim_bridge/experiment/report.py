@@ -306,21 +306,28 @@ class Loss:
     ratios: np.ndarray
 
 
-def pooled_loss(trials: list[Trial], confidence: float = 0.95) -> Loss:
-    """b-hat over every bac of ``trials`` (from the per-bac tau_u / tau lists)."""
+def pooled_loss(trials: list[Trial], confidence: float = 0.95,
+                resolution: float = 0.0) -> Loss:
+    """b-hat over every bac of ``trials`` (from the per-bac tau_u / tau lists), and their
+    fit to G allowing for the step ``resolution`` they were measured in
+    (:func:`~mt_robot.analysis.stats.duration_fit`)."""
     ratios = np.array([r for t in trials for r in t.tau_u_ratio], dtype=float)
     rate = stats.loss_rate(int(np.count_nonzero(ratios == 0.0)), len(ratios), confidence)
     return Loss(trials[0].gait, trials[0].rugosity, len(trials), rate,
-                stats.duration_fit(ratios), ratios)
+                stats.duration_fit(ratios, resolution), ratios)
 
 
-def losses(results: Results) -> dict[tuple[str, float], Loss]:
+def losses(results: Results, resolutions: dict[str, float] | None = None
+           ) -> dict[tuple[str, float], Loss]:
     """Pooled b-hat per (gait, R_g), over every N and seed (the model's b is a property of
-    the terrain and the gait's contacts, not of N)."""
+    the terrain and the gait's contacts, not of N); ``resolutions``: each gait's step of
+    tau_u / tau (none: 0)."""
     cells: dict[tuple[str, float], list[Trial]] = {}
     for (gait, rugosity, _), trials in results.groups().items():
         cells.setdefault((gait, rugosity), []).extend(trials)
-    return {key: pooled_loss(trials) for key, trials in cells.items()}
+    steps = resolutions or {}
+    return {key: pooled_loss(trials, resolution=steps.get(key[0], 0.0))
+            for key, trials in cells.items()}
 
 
 def speed_ratios(trials: list[Trial]) -> np.ndarray:
@@ -547,9 +554,12 @@ def loss_table(cells: dict[tuple[str, float], Loss]) -> str:
                      "–" if rate is None else f"{rate.lost}/{rate.n}",
                      "–" if rate is None else f"{rate.b_hat:.3f}",
                      "–" if rate is None else f"[{rate.low:.3f}, {rate.high:.3f}]",
-                     "–" if fit is None else f"{fit.p_value:.3g} (n = {fit.n})"])
+                     "–" if fit is None else f"{fit.p_value:.3g} (n = {fit.n})",
+                     "–" if fit is None else f"{fit.statistic:.3f}",
+                     "–" if fit is None else f"≤ {fit.p_value_sampled:.3g}"])
     return markdown_table(["gait", "R_g", "trials", "lost bacs", "b-hat", "95 % CI",
-                           "KS p, non-lost tau_u/tau vs U(0, 1)"], rows)
+                           "KS p, non-lost tau_u/tau vs U(0, 1)", "KS D",
+                           "KS p allowing for the sampling step"], rows)
 
 
 def v_open_table(results: Results) -> str:
@@ -631,7 +641,8 @@ def write_rows(path: Path, header: list[str], rows: list[list]) -> Path:
 
 
 LOSS_COLUMNS = ["gait", "rugosity", "trials", "bacs", "lost", "b_hat", "b_hat_low",
-                "b_hat_high", "ks_statistic", "ks_p_value"]
+                "b_hat_high", "ks_statistic", "ks_p_value", "ks_resolution",
+                "ks_p_value_sampled"]
 
 
 def loss_rows(cells: dict[tuple[str, float], Loss]) -> list[list]:
@@ -641,7 +652,8 @@ def loss_rows(cells: dict[tuple[str, float], Loss]) -> list[list]:
         rows.append([gait, rugosity, loss.trials, len(loss.ratios)]
                     + (["", "", "", ""] if rate is None
                        else [rate.lost, rate.b_hat, rate.low, rate.high])
-                    + (["", ""] if fit is None else [fit.statistic, fit.p_value]))
+                    + (["", "", "", ""] if fit is None else
+                       [fit.statistic, fit.p_value, fit.resolution, fit.p_value_sampled]))
     return rows
 
 

@@ -99,7 +99,8 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
     from mt_sim_bridge.experiment import figures, prediction
     made = Made()
     distance = args.distance
-    losses = report.losses(results)
+    losses = report.losses(results, {gait: prediction.contact_resolution(
+        results.spec, gait, min(results.sizes)) for gait in results.gaits})
     predictions, calibrations = {}, []
     if not args.no_model:
         predictions, calibrations, notes = prediction.predict_sweep(

@@ -240,3 +240,21 @@ def test_describe():
         (4, 2.5, 2.5, 1.0, 4.0)
     assert summary.std == pytest.approx(np.std([1, 2, 3, 4], ddof=1))
     assert stats.describe(np.zeros(0)) is None
+
+
+def test_the_duration_fit_allows_for_the_contact_samples_step():
+    """G-distributed durations measured as whole contact samples (60 Hz, a 1 s window: the
+    samples of [c, c + w) on the grid): the continuous test rejects them at this n, the
+    p-value that allows for the step does not; durations far from G it still rejects."""
+    rng = np.random.default_rng(7)
+    step = 1 / 60
+    start, width = rng.random(8000), rng.random(8000)
+    measured = (np.ceil((start + width) / step) - np.ceil(start / step)) * step
+    fit = stats.duration_fit(measured, resolution=step)
+    assert fit.p_value < 0.05 < fit.p_value_sampled
+    assert fit.resolution == step and fit.n == np.count_nonzero(measured)
+    full = np.clip(rng.normal(0.9, 0.05, 8000), step, 1.0)   # most feet land fully
+    assert stats.duration_fit(np.round(full / step) * step, resolution=step) \
+        .p_value_sampled < 1e-50
+    plain = stats.duration_fit(measured)                      # no step given: the plain test
+    assert plain.p_value_sampled == plain.p_value

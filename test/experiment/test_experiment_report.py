@@ -412,3 +412,13 @@ def test_unreadable_or_malformed_files_exit_2_with_one_line(results_dir, capsys,
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err
     assert not (results_dir / "report").exists()
+
+
+def test_the_fit_to_g_allows_for_the_contact_samples_step(results_dir):
+    """tau_u / tau is measured on the bridge's 60 Hz contact samples, 1/60 of the default
+    gait's 1 s bac: b_hat.csv gives that step and the KS p-value that allows for it, never
+    below the continuous test's."""
+    report_cli.run(parse([str(results_dir), "--no-model"]))
+    rows = read_csv(results_dir / "report" / "b_hat.csv")
+    assert rows and all(float(r["ks_resolution"]) == pytest.approx(1 / 60) for r in rows)
+    assert all(float(r["ks_p_value_sampled"]) >= float(r["ks_p_value"]) for r in rows)
