@@ -270,13 +270,14 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None = 
 
 
 def _ignore_stop_signals() -> None:
-    """From here the node stops: a second Ctrl-C or SIGTERM would interrupt its stop half
-    way (``ros2 launch`` sends each node a SIGINT of its own 3 ms after the terminal's; the
-    recorder's bag closing was cut short, left without summary and metadata.yaml), so both
-    are ignored until the process ends. SIGKILL still ends a stop that hangs."""
+    """From here the node stops: a second Ctrl-C would interrupt its stop half way (``ros2
+    launch`` sends each node a SIGINT of its own 3 ms after the terminal's; the recorder's
+    bag closing was cut short, left without summary and metadata.yaml), so SIGINT is
+    ignored until the process ends. SIGTERM is not: it is what ``ros2 launch`` escalates
+    to when a stop takes longer than its timeout (5 s), and it must still end it (ignored
+    too, a stop that hung in a clean-clone CI run outlasted the test's 10 s)."""
     if threading.current_thread() is threading.main_thread():
-        for stop in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(stop, signal.SIG_IGN)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _shutdown() -> None:

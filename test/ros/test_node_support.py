@@ -520,8 +520,7 @@ sys.exit(run_node("slow_stop", SlowStop))
 """
 
 
-@pytest.mark.parametrize("second", ["SIGINT", "SIGTERM"])
-def test_a_second_stop_signal_does_not_cut_the_stop_short(second):
+def test_a_second_ctrl_c_does_not_cut_the_stop_short():
     """``ros2 launch`` sends a node its own SIGINT just after the terminal's: arriving
     during the stop it raised there, and the recorder's bag was left unclosed."""
     import signal
@@ -532,7 +531,7 @@ def test_a_second_stop_signal_does_not_cut_the_stop_short(second):
         wait_until(lambda: "ready" in process.output(), 30, "the node")
         process.process.send_signal(signal.SIGINT)
         wait_until(lambda: "closing" in process.output(), 10, "its stop")
-        process.process.send_signal(getattr(signal, second))
+        process.process.send_signal(signal.SIGINT)
         assert process.wait(timeout=20) == 0, process.output()
         assert process.output().splitlines()[-1] == "closed", process.output()
         assert "Traceback" not in process.output(), process.output()
