@@ -15,7 +15,7 @@ from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, Shutdown
 from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch.substitutions import LaunchConfiguration, NotEqualsSubstitution
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
@@ -43,7 +43,7 @@ def generate_launch_description():
              namespace="",
              parameters=[params, {**sim_time,
                                   "output": ParameterValue(record, value_type=str)}],
-             condition=IfCondition(PythonExpression(["'", record, "' != ''"])),
+             condition=IfCondition(NotEqualsSubstitution(record, "")),
              # a recorder that ends (refusing its folder, say) ends the launch: nothing
              # runs unrecorded that was meant to be recorded
              on_exit=Shutdown(reason="the recorder ended")),

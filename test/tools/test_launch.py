@@ -100,8 +100,10 @@ def test_robot_launch_waits_for_the_operator(install, ros_node):
 def test_sim_launch_runs_a_trial_and_records_it(install, tmp_path):
     """``max_sim_time`` reaches the bridge, which ends the trial and with it the launch;
     the gait starts by itself on sim time and walks; the recorder gets its bag folder.
-    The trial takes about a second: the recorded bag is the observer here."""
-    bag = tmp_path / "bag"
+    The trial takes about a second: the recorded bag is the observer here. The folder's
+    name has a quote and a space, which broke the recorder's condition when it was a
+    Python expression."""
+    bag = tmp_path / "it's a bag"
     process = launch(install, SIM, "max_sim_time:=4.0", f"record:={bag}", cwd=tmp_path)
     try:
         code = process.wait(timeout=120)
