@@ -21,6 +21,7 @@ import re
 import signal
 import sys
 import threading
+from contextlib import contextmanager
 from typing import Any, Callable, Iterable
 
 import rclpy
@@ -260,24 +261,32 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None = 
     except (KeyboardInterrupt, ExternalShutdownException):
         pass   # also a Ctrl-C's KeyboardInterrupt arriving in the RCLError handler above
     finally:
-        _ignore_stop_signals()
-        if node is not None:
-            node.destroy_node()
-        _shutdown()
-        if spinner is not None:
-            spinner.join(timeout=SPINNER_JOIN_TIMEOUT)
+        with _second_ctrl_c_ignored():
+            if node is not None:
+                node.destroy_node()
+            _shutdown()
+            if spinner is not None:
+                spinner.join(timeout=SPINNER_JOIN_TIMEOUT)
     return getattr(node, "exit_code", 0)
 
 
-def _ignore_stop_signals() -> None:
-    """From here the node stops: a second Ctrl-C would interrupt its stop half way (``ros2
-    launch`` sends each node a SIGINT of its own 3 ms after the terminal's; the recorder's
-    bag closing was cut short, left without summary and metadata.yaml), so SIGINT is
-    ignored until the process ends. SIGTERM is not: it is what ``ros2 launch`` escalates
-    to when a stop takes longer than its timeout (5 s), and it must still end it (ignored
-    too, a stop that hung in a clean-clone CI run outlasted the test's 10 s)."""
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+@contextmanager
+def _second_ctrl_c_ignored():
+    """SIGINT ignored while the node stops: a second Ctrl-C would interrupt the stop half
+    way (``ros2 launch`` sends each node a SIGINT of its own 3 ms after the terminal's; the
+    recorder's bag closing was cut short, left without summary and metadata.yaml). SIGTERM
+    is not ignored: ``ros2 launch`` escalates to it when a stop outlasts its timeout (5 s).
+    The handler in force before comes back afterwards: run in a test's process
+    (``main([...])`` of a node), an ignored SIGINT was inherited by every process the test
+    run started later, and ``ros2 launch`` then ignored the tests' Ctrl-C."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
 
 
 def _shutdown() -> None:

@@ -535,3 +535,18 @@ def test_a_second_ctrl_c_does_not_cut_the_stop_short():
         assert process.wait(timeout=20) == 0, process.output()
         assert process.output().splitlines()[-1] == "closed", process.output()
         assert "Traceback" not in process.output(), process.output()
+
+
+def test_run_node_in_a_tests_process_leaves_its_sigint_handler_as_it_was():
+    """A node's ``main([...])`` run in the test process (the driver's start-up refusals)
+    left SIGINT ignored there: every process the run started later inherited it, and
+    ``ros2 launch`` then ignored the tests' Ctrl-C (killed after 10 s in two CI runs)."""
+    import signal
+
+    from mt_robot.ros.node_support import run_node
+
+    def refused():
+        raise StartupError("refused")
+    before = signal.getsignal(signal.SIGINT)
+    assert run_node("refusing", refused, ["--ros-args"]) == 2
+    assert signal.getsignal(signal.SIGINT) is before
