@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from mt_robot.analysis import stats
+from mt_robot.contract.paramfile import NotText, read_text
 from mt_sim_bridge.experiment.results import JSONL_FILE, SPEC_FILE, V_OPEN_FILE, read_rows
 from mt_sim_bridge.experiment.spec import SpecError, distance_label, load_spec
 from mt_sim_bridge.sim.outcome import LEFT_TERRAIN, REACHED, ROLLED_OVER, STALLED
@@ -144,7 +145,7 @@ def load_results(folder) -> Results:
         rows = read_rows(folder)
     except json.JSONDecodeError as error:
         raise ResultsError(f"{path}: a line is not JSON ({error.msg})") from None
-    except (UnicodeDecodeError, OSError) as error:
+    except (NotText, OSError) as error:
         raise ResultsError(_unreadable(path, error)) from None
     line = next((k for k, row in enumerate(rows, 1) if not isinstance(row, dict)), None)
     if line is not None:
@@ -173,10 +174,10 @@ def _read_v_open(path: Path) -> dict:
     if not path.exists():
         return {}
     try:
-        document = json.loads(path.read_text(encoding="utf-8"))
+        document = json.loads(read_text(path))
     except json.JSONDecodeError as error:
         raise ResultsError(f"{path}: not valid JSON ({error.msg})") from None
-    except (UnicodeDecodeError, OSError) as error:
+    except (NotText, OSError) as error:
         raise ResultsError(_unreadable(path, error)) from None
     if not isinstance(document, dict) or \
             not all(isinstance(entry, dict) for entry in document.values()):
@@ -197,8 +198,8 @@ def _read_spec(path: Path) -> dict:
 
 
 def _unreadable(path: Path, error: Exception) -> str:
-    if isinstance(error, UnicodeDecodeError):
-        return f"{path}: not UTF-8 text (byte {error.start})"
+    if isinstance(error, NotText):
+        return f"{path}: {error}"
     return f"{path}: cannot be read ({getattr(error, 'strerror', None) or error})"
 
 

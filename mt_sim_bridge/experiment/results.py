@@ -21,6 +21,7 @@ import os
 import shutil
 from pathlib import Path
 
+from mt_robot.contract.paramfile import NotText, read_text
 from mt_sim_bridge.experiment.measure import BAGS
 from mt_sim_bridge.experiment.spec import Spec, periods_to_column
 
@@ -104,8 +105,18 @@ class ResultsDir:
             [_cell(document.get(column)) for column in self.columns])
         return buffer.getvalue()
 
+    def _lines(self, name: str) -> list[str]:
+        """The complete lines of the table ``name``; ResultsError when it is not UTF-8
+        (nothing is rewritten then: the user decides what the damaged file is worth)."""
+        path = self.out / name
+        try:
+            return _complete_lines(path)
+        except NotText as err:
+            raise ResultsError(f"{path}: {err}; move it away or choose another --out") \
+                from None
+
     def _csv_rows(self) -> list[dict]:
-        lines = _complete_lines(self.out / CSV_FILE)
+        lines = self._lines(CSV_FILE)
         if not lines:
             return []
         header, *body = list(csv.reader(lines))
@@ -116,7 +127,7 @@ class ResultsDir:
 
     def _jsonl_documents(self) -> list[dict]:
         documents = []
-        for line in _complete_lines(self.out / JSONL_FILE):
+        for line in self._lines(JSONL_FILE):
             try:
                 documents.append(json.loads(line))
             except json.JSONDecodeError:
@@ -151,10 +162,11 @@ def _cell(value) -> str:
 
 
 def _complete_lines(path: Path) -> list[str]:
-    """The newline-terminated lines of ``path`` (a last line cut short is left out)."""
+    """The newline-terminated lines of ``path`` (a last line cut short is left out);
+    OSError, or NotText when it is not UTF-8."""
     if not path.exists():
         return []
-    text = path.read_text(encoding="utf-8")
+    text = read_text(path)
     return text.splitlines(keepends=True)[:text.count("\n")]
 
 

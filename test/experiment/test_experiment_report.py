@@ -387,7 +387,7 @@ def test_every_censored_statistic_is_flagged_in_the_csvs(results_dir):
 
 @pytest.mark.parametrize("damage, message", [
     (lambda f: (f / "trials.jsonl").write_bytes(b'{"trial_id": "\xff"}\n'),
-     "trials.jsonl: not UTF-8 text (byte 14)"),
+     "trials.jsonl: not UTF-8 text (byte 0xff at offset 14)"),
     (lambda f: ((f / "trials.jsonl").unlink(), (f / "trials.jsonl").mkdir()),
      "trials.jsonl: cannot be read (Is a directory)"),
     (lambda f: (f / "trials.jsonl").write_text(
@@ -397,7 +397,7 @@ def test_every_censored_statistic_is_flagged_in_the_csvs(results_dir):
      "v_open.json: expected a JSON object of gait/N entries"),
     (lambda f: (f / "v_open.json").write_text('{"default/2": 0.14}'),
      "v_open.json: expected a JSON object of gait/N entries"),
-    (lambda f: (f / "v_open.json").write_bytes(b"\xfe{}"), "v_open.json: not UTF-8 text (byte 0)"),
+    (lambda f: (f / "v_open.json").write_bytes(b"\xfe{}"), "v_open.json: not UTF-8 text (byte 0xfe at offset 0)"),
     (lambda f: (f / "spec.yaml").write_bytes(b"name: \xff\n"), "spec.yaml: not UTF-8 text"),
     (lambda f: (f / "spec.yaml").write_text(yaml.safe_dump({**SPEC, "distances": ["abc"]})),
      "spec.yaml: distances[0] = 'abc' is not allowed"),

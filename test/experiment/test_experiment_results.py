@@ -58,6 +58,24 @@ def test_prepare_keeps_only_rows_in_both_tables_and_drops_torn_lines(tmp_path):
     assert not list((tmp_path / "bags").iterdir())
 
 
+@pytest.mark.parametrize("table", [CSV_FILE, JSONL_FILE])
+def test_a_table_that_is_not_utf8_is_refused_and_left_as_it_was(tmp_path, table):
+    """A damaged byte in a table: resuming ended in a traceback (NotText); now one line
+    naming the file, and both tables as they were."""
+    spec = parse_spec(TINY)
+    results = ResultsDir(tmp_path, spec)
+    results.prepare()
+    results.append(fields("a"))
+    with open(tmp_path / table, "ab") as stream:
+        stream.write(b"\xff\n")
+    before = {name: (tmp_path / name).read_bytes() for name in (CSV_FILE, JSONL_FILE)}
+    with pytest.raises(ResultsError) as info:
+        results.prepare()
+    assert str(info.value).startswith(f"{tmp_path / table}: not UTF-8 text (byte 0xff at "
+                                      "offset ")
+    assert {name: (tmp_path / name).read_bytes() for name in before} == before
+
+
 def test_a_folder_without_its_spec_file_is_refused_to_another_spec_and_left_as_it_was(
         tmp_path):
     results = ResultsDir(tmp_path, parse_spec(TINY))
