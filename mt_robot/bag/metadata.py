@@ -18,6 +18,7 @@ import yaml
 
 from mt_robot.bag.qos import profiles_to_list
 from mt_robot.bag.topic import Topic
+from mt_robot.contract.paramfile import read_text
 
 VERSION = 9
 STORAGE_ID = "mcap"
@@ -154,11 +155,12 @@ def write_metadata_yaml(directory: Path, metadata: dict[str, Any]) -> Path:
 
 
 def read_metadata_yaml(directory: Path) -> dict[str, Any] | None:
-    """The mapping of ``<directory>/metadata.yaml``, or None if there is none."""
+    """The mapping of ``<directory>/metadata.yaml``, or None if there is none; NotText when
+    it is not UTF-8."""
     path = Path(directory) / FILE_NAME
     if not path.is_file():
         return None
-    document = yaml.safe_load(path.read_text(encoding="utf-8"))
+    document = yaml.safe_load(read_text(path))
     if not isinstance(document, dict) or not isinstance(document.get(ROOT_KEY), dict):
         raise ValueError(f"{path} has no {ROOT_KEY} mapping: not a rosbag2 metadata file")
     return document[ROOT_KEY]

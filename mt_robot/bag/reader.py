@@ -43,6 +43,7 @@ import zstandard
 from mt_robot.bag import metadata as bag_metadata
 from mt_robot.bag.qos import load_profiles
 from mt_robot.bag.topic import Topic
+from mt_robot.contract.paramfile import NotText
 
 MAGIC = b"\x89MCAP0\r\n"
 FOOTER_LENGTH = 1 + 8 + 8 + 8 + 4  # opcode, length, summary start, summary offset start, crc
@@ -142,9 +143,8 @@ def _read_metadata(directory: Path) -> dict | None:
     path = directory / bag_metadata.FILE_NAME
     try:
         meta = bag_metadata.read_metadata_yaml(directory)
-    except UnicodeDecodeError as err:   # a ValueError whose text names no file
-        raise BagError(f"{path} is not UTF-8 text: byte 0x{err.object[err.start]:02x} at "
-                       f"offset {err.start} ({err.reason})") from None
+    except NotText as err:   # a ValueError whose text names no file
+        raise BagError(f"{path} is {err}") from None
     except (ValueError, OSError) as err:
         raise BagError(str(err)) from None
     except yaml.YAMLError as err:   # its text spans lines: where, the line, a caret

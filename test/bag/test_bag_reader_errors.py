@@ -69,8 +69,8 @@ def test_metadata_that_is_not_utf8_names_the_file_and_the_byte(tmp_path, capsys)
     (bag / "metadata.yaml").write_bytes(text + b"\xff\n")
     for argv in _commands(bag, tmp_path):
         assert _error_of(capsys, argv) == (
-            f"{_prefix(argv)}: {bag / 'metadata.yaml'} is not UTF-8 text: byte 0xff at "
-            f"offset {len(text)} (invalid start byte)")
+            f"{_prefix(argv)}: {bag / 'metadata.yaml'} is not UTF-8 text (byte 0xff at "
+            f"offset {len(text)})")
 
 
 def test_metadata_that_is_not_yaml_is_reported_in_one_line(tmp_path, capsys):
