@@ -110,8 +110,13 @@ class LocalExecutor:
         self._workers = []
 
 
-#: What the fork server imports before it forks a worker: the trial code.
-PRELOAD = ["mt_sim_bridge.experiment.measure"]
+#: What the fork server imports before it forks a worker: the trial code, and what it
+#: imports only when a trial runs (the world's pybullet, the terrain's numpy.random, the
+#: analysis's numpy.ma, the robot's URDF writer). Imported in each worker instead, they
+#: were half of a worker's first-trial cost (89 -> 47 ms beyond its later trials, medians
+#: of 6 sweeps of 4 N = 3 trials); a test checks that a first trial imports nothing more.
+PRELOAD = ["mt_sim_bridge.experiment.measure", "pybullet", "numpy.random", "numpy.ma",
+           "mt_robot.contract.urdf"]
 
 
 def worker_context() -> multiprocessing.context.BaseContext:

@@ -115,6 +115,31 @@ def test_local_workers_fork_from_one_server_not_from_the_driver():
     assert len(parents) == 1 and os.getpid() not in parents
 
 
+def modules_a_trial_imports(trial, out):
+    """A stand-in for run_job that runs it: the modules it imported."""
+    from mt_sim_bridge.experiment.measure import run_job
+    before = set(sys.modules)
+    run_job(trial, out, None)
+    return sorted(set(sys.modules) - before)
+
+
+@pytest.mark.skipif("forkserver" not in multiprocessing.get_all_start_methods(),
+                    reason="no fork server on this platform: the workers are spawned")
+def test_a_workers_first_trial_imports_nothing_the_fork_server_has_not(tmp_path):
+    """Every module a trial needs is imported once, in the fork server (PRELOAD), not in
+    each worker at its first trial: a module imported lazily by the trial code belongs in
+    PRELOAD."""
+    from mt_sim_bridge.experiment.trial import TrialSpec
+    trial = TrialSpec("default", (), 2, 0.17, 0, "uniform", (0.25,), 1)
+    executor = LocalExecutor(1, task=modules_a_trial_imports)
+    try:
+        [(_, imported, error)] = executor.run([(trial, str(tmp_path))])
+    finally:
+        executor.close()
+    assert error is None
+    assert imported == []
+
+
 DRIVER = """
 import sys, time
 from mt_sim_bridge.experiment.executors import LocalExecutor
