@@ -53,3 +53,20 @@ def test_a_params_file_that_is_not_yaml_is_one_line(tmp_path):
         read_yaml(path)
     assert str(info.value).startswith(f"{path} is not valid YAML: while parsing a flow")
     assert "\n" not in str(info.value)
+
+
+def test_params_files_read_as_pyyaml_s_safe_loader_reads_them(tmp_path):
+    """read_yaml parses with libyaml where PyYAML has it: every config file, and scalars
+    whose type YAML 1.1 decides (yes, 1e3, 0x1f, 010, ~, .inf, a date), come out as the
+    pure-Python safe loader makes them."""
+    import yaml
+    from pathlib import Path
+    from mt_robot.contract.paramfile import read_yaml
+    tricky = tmp_path / "tricky.yaml"
+    tricky.write_text("/**:\n  ros__parameters:\n    a: [yes, off, 1e3, 1.0e3, 0x1f, 010, ~, "
+                      ".inf, -.nan, 2026-12-25, '7', +1, 1_000]\n    b: {c: !!str 3}\n")
+    files = sorted(Path(__file__).resolve().parents[2].glob("config/*.yaml")) + [tricky]
+    assert len(files) > 3
+    for path in files:
+        expected = yaml.safe_load(path.read_text())
+        assert repr(read_yaml(path)) == repr(expected), path
