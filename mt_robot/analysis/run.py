@@ -164,10 +164,12 @@ def load_run(path: str | Path, namespace: str | None = None,
                 if kind is None:
                     continue
                 collector = collectors[message.topic.name] = _Collector(kind)
-                if message.topic.type != TOPIC_TYPES[kind]:
-                    collector.wrong_type = message.topic.type
+            # by message, not by topic name: a bag may hold channels of one name and two
+            # types (two publishers disagreeing), and only those of the right type are used
+            if message.topic.type != TOPIC_TYPES[collector.kind]:
+                if message.topic.type not in collector.wrong_types:
+                    collector.wrong_types.add(message.topic.type)
                     problems.append(wrong_type(message.topic.name, message.topic.type))
-            if collector.wrong_type:
                 continue
             decoded = _decoded(decoder, message, problems)
             if decoded is not None:
@@ -223,7 +225,7 @@ class _Collector:
     def __init__(self, kind: str):
         self.kind = kind
         self.rows: list[tuple] = []
-        self.wrong_type = ""   # the topic's type when it is not TOPIC_TYPES[kind]: skipped
+        self.wrong_types: set[str] = set()   # types of its channels other than TOPIC_TYPES[kind]
         self.not_finite = 0    # odometry messages left out: a NaN would spoil every figure
 
     def add(self, message, msg, problems: list[str]) -> None:

@@ -324,3 +324,34 @@ def test_a_topic_of_another_type_is_named_not_called_missing(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "/contacts/intended is std_msgs/msg/String, not sensor_msgs/msg/JointState: no " \
            "bacs and no cycles" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("string_first", [True, False])
+def test_a_second_channel_of_another_type_on_a_topic_is_left_out_alone(placed_bag, tmp_path,
+                                                                       string_first):
+    """Two channels of /contacts/intended, JointState and String (two publishers that
+    disagree): the String one is named and not used, whichever comes first; the JointState
+    one gives the same bacs as alone (the first channel's type decided for both: a
+    traceback or every bac dropped)."""
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    text = bytes(store.serialize_cdr(store.types["std_msgs/msg/String"](data="{}"),
+                                     "std_msgs/msg/String"))
+    target = tmp_path / "two_types"
+    with BagReader(placed_bag) as reader, BagWriter(target) as writer:
+        string = writer.add_topic(installed_topic("/contacts/intended", "std_msgs/msg/String")) \
+            if string_first else None
+        channels = {}
+        for m in reader.messages():
+            if m.topic.name not in channels:
+                channels[m.topic.name] = writer.add_topic(m.topic)
+            writer.write(channels[m.topic.name], m.data, m.log_time)
+            if string is None and m.topic.name == "/contacts/intended":
+                string = writer.add_topic(installed_topic("/contacts/intended",
+                                                          "std_msgs/msg/String"))
+            if string is not None:
+                writer.write(string, text, m.log_time)
+    alone, both = analyze(load_run(placed_bag)), analyze(load_run(target))
+    assert both.bacs is not None and both.bacs == alone.bacs
+    assert ("/contacts/intended is std_msgs/msg/String, not sensor_msgs/msg/JointState: not "
+            "used") in both.run.problems
