@@ -65,7 +65,7 @@ _CHANNEL_COUNT = struct.Struct("<HQ")
 
 #: What parsing a record of corrupt bytes raises: a length past the buffer, a size no
 #: buffer can have, a value the format does not allow.
-CORRUPT = (struct.error, OverflowError, ValueError, IndexError)
+CORRUPT = (struct.error, OverflowError, ValueError, IndexError, zstandard.ZstdError)
 
 
 class BagError(Exception):
@@ -131,11 +131,40 @@ def resolve_bag(path: str | Path) -> tuple[Path, Path, dict | None]:
         return path, path / files[0], meta
     candidates = sorted(path.glob("*.mcap"))
     if not candidates:
+        compressed = sorted(path.glob("*.mcap.zstd"))
+        if compressed:
+            raise BagError(f"{path} has no metadata.yaml and no .mcap file but "
+                           f"{compressed[0].name}: {_DECOMPRESS_FIRST}")
         raise BagError(f"{path} is not a bag: it has neither metadata.yaml nor an .mcap file")
     if len(candidates) > 1:
         raise BagError(f"{path} has {len(candidates)} .mcap files and no metadata.yaml; "
                        "name the file to read")
     return path, candidates[0], None
+
+
+#: What to do with a bag rosbag2 compressed file by file (``--compression-mode file``).
+_DECOMPRESS_FIRST = ("a bag compressed as whole files (rosbag2 compression_mode file) is not "
+                     "read; decompress it first (ros2 bag convert, or zstd -d on each file "
+                     "and its name in metadata.yaml)")
+
+
+def message_decompressor(directory: Path, meta: dict | None) -> Callable[[bytes], bytes] | None:
+    """What turns a message's stored bytes into its CDR bytes in the bag that ``meta``
+    (``directory``'s metadata.yaml) describes: None for a bag without rosbag2's own
+    compression, zstd decompression for ``compression_mode: message`` with zstd (each
+    message a zstd frame). :class:`BagError` for file compression or another format."""
+    mode = str((meta or {}).get("compression_mode") or "").lower()
+    if mode in ("", "none"):
+        return None
+    where = directory / bag_metadata.FILE_NAME
+    if mode == "file":
+        raise BagError(f"{where}: {_DECOMPRESS_FIRST}")
+    form = str(meta.get("compression_format") or "")
+    if mode != "message" or form.lower() != "zstd":
+        raise BagError(f"{where}: compression_mode {meta.get('compression_mode')!r} with "
+                       f"compression_format {form!r} is not allowed; expected message "
+                       "compression with zstd, or none")
+    return zstandard.ZstdDecompressor().decompress
 
 
 def _read_metadata(directory: Path) -> dict | None:
@@ -180,6 +209,7 @@ class BagReader:
 
     def __init__(self, path: str | Path):
         self.directory, self.mcap_path, self.metadata = resolve_bag(path)
+        self._decompress = message_decompressor(self.directory, self.metadata)
         if not self.mcap_path.is_file():
             raise BagError(f"{self.mcap_path}: the bag file named by metadata.yaml is missing")
         self._file = open(self.mcap_path, "rb")
@@ -348,8 +378,10 @@ class BagReader:
         channel_id, sequence, log_time, publish_time = _MESSAGE.unpack_from(buf, body)
         if channel_id not in keep:
             return None
-        return Message(self.topics[channel_id], log_time, publish_time, sequence,
-                       bytes(buf[body + _MESSAGE.size:end]))
+        data = bytes(buf[body + _MESSAGE.size:end])
+        if self._decompress is not None:
+            data = self._decompress(data)
+        return Message(self.topics[channel_id], log_time, publish_time, sequence, data)
 
     def _definition(self, opcode: int, buf, body: int, wanted, keep: set[int]) -> None:
         if opcode == OP_SCHEMA:

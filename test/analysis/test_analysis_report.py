@@ -355,3 +355,25 @@ def test_a_second_channel_of_another_type_on_a_topic_is_left_out_alone(placed_ba
     assert both.bacs is not None and both.bacs == alone.bacs
     assert ("/contacts/intended is std_msgs/msg/String, not sensor_msgs/msg/JointState: not "
             "used") in both.run.problems
+
+
+def test_a_bag_compressed_message_by_message_is_read_as_its_messages(placed_bag, tmp_path):
+    """rosbag2's --compression-mode message (zstd) stores each message as a zstd frame and
+    says so in metadata.yaml: the analysis used to find no topic decodable and report
+    "no contacts/intended"."""
+    import yaml
+    import zstandard
+    from mt_robot.bag import metadata as bag_metadata
+    target = tmp_path / "per_message"
+    with BagReader(placed_bag) as reader, BagWriter(target) as writer:
+        channels = {}
+        for m in reader.messages():
+            if m.topic.name not in channels:
+                channels[m.topic.name] = writer.add_topic(m.topic)
+            writer.write(channels[m.topic.name], zstandard.compress(m.data), m.log_time)
+    meta = bag_metadata.read_metadata_yaml(target)
+    meta.update(compression_mode="MESSAGE", compression_format="zstd")
+    (target / "metadata.yaml").write_text(yaml.safe_dump({bag_metadata.ROOT_KEY: meta}))
+    alone, compressed = analyze(load_run(placed_bag)), analyze(load_run(target))
+    assert compressed.run.problems == [] and compressed.bacs == alone.bacs
+    assert compressed.bacs is not None

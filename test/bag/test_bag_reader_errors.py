@@ -139,3 +139,38 @@ def test_info_of_a_closed_file_counted_by_reading_reports_its_damage(tmp_path):
     assert f"State:             closed but damaged: counted up to offset {offset}, where a " \
            "chunk fails its CRC check; run 'matter-transport bag recover' to keep what is " \
            "readable" in format_info(info)
+
+
+def test_a_bag_compressed_as_whole_files_is_refused_saying_so(tmp_path, capsys):
+    """rosbag2's --compression-mode file writes run_0.mcap.zstd: every command used to call
+    it "not an MCAP file (no MCAP magic at its start)"."""
+    import zstandard
+    bag = tmp_path / "run"
+    write_sample_bag(bag, count=3)
+    mcap = bag / "run_0.mcap"
+    (bag / "run_0.mcap.zstd").write_bytes(zstandard.compress(mcap.read_bytes()))
+    mcap.unlink()
+    _set_metadata(bag, "relative_file_paths", ["run_0.mcap.zstd"])
+    _set_metadata(bag, "compression_mode", "FILE")
+    _set_metadata(bag, "compression_format", "zstd")
+    for argv in _commands(bag, tmp_path)[::2]:   # not "bag info run_0.mcap": there is none
+        assert _error_of(capsys, argv) == (
+            f"{_prefix(argv)}: {bag / 'metadata.yaml'}: a bag compressed as whole files "
+            "(rosbag2 compression_mode file) is not read; decompress it first (ros2 bag "
+            "convert, or zstd -d on each file and its name in metadata.yaml)")
+    (bag / "metadata.yaml").unlink()
+    assert _error_of(capsys, ["bag", "info", str(bag)]).startswith(
+        f"bag info: {bag} has no metadata.yaml and no .mcap file but run_0.mcap.zstd: a bag "
+        "compressed as whole files")
+
+
+def test_an_unknown_compression_is_named_in_one_line(tmp_path, capsys):
+    bag = tmp_path / "run"
+    write_sample_bag(bag, count=3)
+    _set_metadata(bag, "compression_mode", "MESSAGE")
+    _set_metadata(bag, "compression_format", "lz4")
+    for argv in _commands(bag, tmp_path):
+        assert _error_of(capsys, argv) == (
+            f"{_prefix(argv)}: {bag / 'metadata.yaml'}: compression_mode 'MESSAGE' with "
+            "compression_format 'lz4' is not allowed; expected message compression with "
+            "zstd, or none")
