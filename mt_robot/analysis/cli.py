@@ -49,11 +49,10 @@ def run(args: argparse.Namespace) -> int:
     from mt_robot.analysis import output
     from mt_robot.analysis.report import Options, analyze
     from mt_robot.analysis.run import load_run
-    from mt_robot.bag.reader import BagError, resolve_bag
+    from mt_robot.bag.reader import BagError, bag_file_paths
 
     try:
-        _, mcap_path, _ = resolve_bag(args.bag)
-        size = mcap_path.stat().st_size if mcap_path.is_file() else 0
+        size = sum(path.stat().st_size for path in bag_file_paths(args.bag) if path.is_file())
         with _progress(size, enabled=not args.no_progress) as bar:
             data = load_run(args.bag, args.namespace,
                             progress=bar.update if bar is not None else None)

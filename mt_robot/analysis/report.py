@@ -125,6 +125,9 @@ def find_value(document, key: str):
 def analyze(run: RunData, options: Options = Options()) -> Report:
     """Compute the report of ``run``."""
     report = Report(run, options)
+    if run.unread_files:
+        report.missing.append(f"the other files of this split bag ({', '.join(run.unread_files)}"
+                              "): only this one was read; analyze the bag folder to read all")
     gait = run.gait_parameters[-1][1] if run.gait_parameters else {}
     direction = gait.get("direction", 1)
     report.direction = -1.0 if direction == -1 else 1.0

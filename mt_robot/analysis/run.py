@@ -19,7 +19,7 @@ from typing import Callable
 import numpy as np
 
 from mt_robot.analysis.decode import DecodeError, MessageDecoder
-from mt_robot.bag.reader import BagReader
+from mt_robot.bag.reader import BagReader, bag_file_paths, split_part
 from mt_robot.common import checks
 
 INTENDED = "contacts/intended"
@@ -93,6 +93,7 @@ class RunData:
     problems: list[str] = field(default_factory=list)
     closed: bool = True              # the file has its footer (its writer closed it)
     damage_offset: int | None = None
+    unread_files: tuple[str, ...] = ()   # of a split bag of which one file was read
 
     @property
     def damage_text(self) -> str | None:
@@ -147,40 +148,48 @@ def load_run(path: str | Path, namespace: str | None = None,
     a readable rosbag2 MCAP bag or ValueError for an ambiguous namespace. ``reader_class``
     reads it (``bench analyze`` passes mcap's reader to compare).
 
-    The file is read once. Topics are known only as their channels appear, so every topic
-    whose name ends like one of :data:`TOPICS` is decoded into compact rows as it streams
-    by, and the robot's namespace is chosen at the end.
+    The file is read once (a split bag's files one after the other, in the order its
+    metadata.yaml lists them: a topic's messages span files). Topics are known only as
+    their channels appear, so every topic whose name ends like one of :data:`TOPICS` is
+    decoded into compact rows as it streams by, and the robot's namespace is chosen at the
+    end. One file of a split bag read alone keeps the others' names in
+    :attr:`RunData.unread_files`.
     """
     decoder = MessageDecoder()
     problems: list[str] = []
     collectors: dict[str, _Collector] = {}
-    with reader_class(path) as reader:
-        count = 0
-        for message in reader.messages(progress=progress):
-            count += 1
-            collector = collectors.get(message.topic.name)
-            if collector is None:
-                kind = next((t for t in TOPICS if message.topic.name.endswith("/" + t)), None)
-                if kind is None:
+    files = bag_file_paths(path)
+    run = RunData(Path(path), "/", True, None, 0, problems=problems)
+    count = 0
+    for source in files:
+        with reader_class(source) as reader:
+            for message in reader.messages(progress=progress):
+                count += 1
+                collector = collectors.get(message.topic.name)
+                if collector is None:
+                    kind = next((t for t in TOPICS if message.topic.name.endswith("/" + t)),
+                                None)
+                    if kind is None:
+                        continue
+                    collector = collectors[message.topic.name] = _Collector(kind)
+                # by message, not by topic name: a bag may hold channels of one name and two
+                # types (two publishers disagreeing), and only those of the right type count
+                if message.topic.type != TOPIC_TYPES[collector.kind]:
+                    if message.topic.type not in collector.wrong_types:
+                        collector.wrong_types.add(message.topic.type)
+                        problems.append(wrong_type(message.topic.name, message.topic.type))
                     continue
-                collector = collectors[message.topic.name] = _Collector(kind)
-            # by message, not by topic name: a bag may hold channels of one name and two
-            # types (two publishers disagreeing), and only those of the right type are used
-            if message.topic.type != TOPIC_TYPES[collector.kind]:
-                if message.topic.type not in collector.wrong_types:
-                    collector.wrong_types.add(message.topic.type)
-                    problems.append(wrong_type(message.topic.name, message.topic.type))
-                continue
-            decoded = _decoded(decoder, message, problems)
-            if decoded is not None:
-                collector.add(message, decoded, problems)
-        problems += [f"{name}: {collector.not_finite} messages with a non-finite pose left out"
-                     for name, collector in collectors.items() if collector.not_finite]
-        run = RunData(Path(path), "/", reader.damage is None and reader.complete,
-                      reader.damage.reason if reader.damage else None, count,
-                      topics={t.name: t.type for t in reader.topics.values()},
-                      problems=problems, closed=reader.complete,
-                      damage_offset=reader.damage.offset if reader.damage else None)
+                decoded = _decoded(decoder, message, problems)
+                if decoded is not None:
+                    collector.add(message, decoded, problems)
+            _add_file(run, reader, len(files) > 1)
+    run.message_count = count
+    problems += [f"{name}: {collector.not_finite} messages with a non-finite pose left out"
+                 for name, collector in collectors.items() if collector.not_finite]
+    part = split_part(path)
+    if part is not None:
+        index, names = part
+        run.unread_files = tuple(name for k, name in enumerate(names) if k != index)
     run.namespace = find_namespace(run.topics, namespace)
     chosen = {kind: collectors.get(run.namespace + kind) for kind in TOPICS}
     run.intended = chosen[INTENDED] and chosen[INTENDED].joint_series()
@@ -196,6 +205,17 @@ def load_run(path: str | Path, namespace: str | None = None,
     if chosen[ROBOT_DESCRIPTION] and chosen[ROBOT_DESCRIPTION].rows:
         run.robot_description = max(chosen[ROBOT_DESCRIPTION].rows, key=lambda row: row[0])[1]
     return run
+
+
+def _add_file(run: RunData, reader, named: bool) -> None:
+    """What ``reader`` read into ``run``: its topics, whether it was complete, the first
+    damage (the file named when ``named``: a split bag's)."""
+    run.topics.update({t.name: t.type for t in reader.topics.values()})
+    run.closed = run.closed and reader.complete
+    run.complete = run.complete and reader.damage is None and reader.complete
+    if reader.damage is not None and run.damage is None:
+        where = f"{reader.mcap_path.name}: " if named else ""
+        run.damage, run.damage_offset = where + reader.damage.reason, reader.damage.offset
 
 
 def wrong_type(topic: str, type_name: str) -> str:

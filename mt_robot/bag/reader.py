@@ -125,9 +125,11 @@ def resolve_bag(path: str | Path) -> tuple[Path, Path, dict | None]:
             raise BagError(f"{path} is a rosbag2 bag with storage {storage!r}; only MCAP "
                            "bags are supported")
         files = meta.get("relative_file_paths") or []
-        if len(files) != 1:
-            raise BagError(f"{path} lists {len(files)} bag files; only one-file bags are "
-                           "supported")
+        if not files:
+            raise BagError(f"{path}: its metadata.yaml lists no bag file")
+        if len(files) > 1:
+            raise BagError(f"{path} is a bag split into {len(files)} files "
+                           f"({', '.join(files)}); name one of them")
         return path, path / files[0], meta
     candidates = sorted(path.glob("*.mcap"))
     if not candidates:
@@ -165,6 +167,42 @@ def message_decompressor(directory: Path, meta: dict | None) -> Callable[[bytes]
                        f"compression_format {form!r} is not allowed; expected message "
                        "compression with zstd, or none")
     return zstandard.ZstdDecompressor().decompress
+
+
+def split_files(path: str | Path) -> list[Path] | None:
+    """The files of the bag folder ``path`` in recording order when its metadata.yaml lists
+    more than one (rosbag2 splits a bag with ``--max-bag-size`` or ``--max-bag-duration``,
+    each file a complete MCAP file of its own); None for any other path."""
+    path = Path(path)
+    if not path.is_dir():
+        return None
+    meta = _read_metadata(path)
+    files = (meta or {}).get("relative_file_paths") or []
+    if len(files) < 2:
+        return None
+    storage = meta.get("storage_identifier")
+    if storage != bag_metadata.STORAGE_ID:
+        raise BagError(f"{path} is a rosbag2 bag with storage {storage!r}; only MCAP "
+                       "bags are supported")
+    return [path / name for name in files]
+
+
+def bag_file_paths(path: str | Path) -> list[Path]:
+    """Every MCAP file of the bag at ``path``, in recording order: a split bag's files
+    (:func:`split_files`), else the one :func:`resolve_bag` finds."""
+    return split_files(path) or [resolve_bag(path)[1]]
+
+
+def split_part(path: str | Path) -> tuple[int, list[str]] | None:
+    """(index, every file name) when ``path`` is one file of a bag its folder's
+    metadata.yaml describes as split into several; None otherwise."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    files = (_read_metadata(path.parent) or {}).get("relative_file_paths") or []
+    if len(files) < 2 or path.name not in files:
+        return None
+    return files.index(path.name), list(files)
 
 
 def _read_metadata(directory: Path) -> dict | None:

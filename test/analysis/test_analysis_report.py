@@ -377,3 +377,58 @@ def test_a_bag_compressed_message_by_message_is_read_as_its_messages(placed_bag,
     alone, compressed = analyze(load_run(placed_bag)), analyze(load_run(target))
     assert compressed.run.problems == [] and compressed.bacs == alone.bacs
     assert compressed.bacs is not None
+
+
+def _split_bag(source, target, parts: int):
+    """``source`` as rosbag2 splits a bag (--max-bag-size): ``parts`` complete MCAP files of
+    consecutive messages, each channel in the files that have its messages, and one
+    metadata.yaml listing them in order."""
+    import shutil
+    import yaml
+    from mt_robot.bag import metadata as bag_metadata
+    with BagReader(source) as reader:
+        messages = list(reader.messages())
+    names = [f"split_{k}.mcap" for k in range(parts)]
+    target.mkdir()
+    for k, name in enumerate(names):
+        with BagWriter(target / f"part{k}", file_name=name) as writer:
+            channels = {}
+            for m in messages[k * len(messages) // parts:(k + 1) * len(messages) // parts]:
+                if m.topic.name not in channels:
+                    channels[m.topic.name] = writer.add_topic(m.topic)
+                writer.write(channels[m.topic.name], m.data, m.log_time)
+        (target / f"part{k}" / name).rename(target / name)
+        meta = bag_metadata.read_metadata_yaml(target / f"part{k}")
+        shutil.rmtree(target / f"part{k}")
+        if k == 0:
+            whole = meta
+        else:
+            whole["files"] += meta["files"]
+    whole["relative_file_paths"] = names
+    (target / "metadata.yaml").write_text(yaml.safe_dump({bag_metadata.ROOT_KEY: whole}))
+    return target
+
+
+def test_a_split_bag_is_read_file_after_file(placed_bag, tmp_path, capsys):
+    """rosbag2's --max-bag-size splits a bag into files whose topics span them (the latched
+    ones only in the first): the folder is analysed as the one bag; one file of it read
+    alone is a partial report naming the others (it was a full one, with the gait
+    parameters of file 0 missing unsaid); bag info and recover ask for one file."""
+    split = _split_bag(placed_bag, tmp_path / "split", 3)
+    alone, whole = analyze(load_run(placed_bag)), analyze(load_run(split))
+    assert whole.bacs == alone.bacs and whole.v_open == alone.v_open
+    assert whole.run.message_count == alone.run.message_count
+    assert whole.missing == alone.missing and not whole.partial
+    part = analyze(load_run(split / "split_1.mcap"))
+    assert part.partial and part.missing[0] == (
+        "the other files of this split bag (split_0.mcap, split_2.mcap): only this one was "
+        "read; analyze the bag folder to read all")
+    assert cli.main(["analyze", str(split / "split_1.mcap"), "--out", str(tmp_path / "p"),
+                     "--no-progress"]) == 1
+    capsys.readouterr()
+    for argv in (["bag", "info", str(split)], ["bag", "recover", str(split)]):
+        assert cli.main(argv) == 2
+        assert capsys.readouterr().err == (
+            f"bag {argv[1]}: {split} is a bag split into 3 files (split_0.mcap, split_1.mcap, "
+            "split_2.mcap); name one of them\n")
+    assert cli.main(["bag", "info", str(split / "split_2.mcap")]) == 0
