@@ -68,13 +68,33 @@ class QosProfile:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "QosProfile":
-        """Read a version-9 mapping (policy names; older integer codes are not accepted)."""
+        """Read a rosbag2 mapping: version 9's policy names, or the rmw enum codes that
+        versions before it (Humble's) write, turned into those names."""
         def duration(key: str) -> QosTime:
             return QosTime(int(data[key]["sec"]), int(data[key]["nsec"]))
-        return cls(str(data["history"]), int(data["depth"]), str(data["reliability"]),
-                   str(data["durability"]), duration("deadline"), duration("lifespan"),
-                   str(data["liveliness"]), duration("liveliness_lease_duration"),
+
+        def policy(key: str) -> str:
+            value = data[key]
+            if isinstance(value, int) and not isinstance(value, bool):
+                names = POLICY_CODES[key]
+                return names[value] if 0 <= value < len(names) else "unknown"
+            return str(value)
+        return cls(policy("history"), int(data["depth"]), policy("reliability"),
+                   policy("durability"), duration("deadline"), duration("lifespan"),
+                   policy("liveliness"), duration("liveliness_lease_duration"),
                    bool(data["avoid_ros_namespace_conventions"]))
+
+
+#: The names of rmw's policy enum values (rmw/types.h), by code, as metadata versions
+#: before 9 store them (``history: 1`` is ``keep_last``).
+POLICY_CODES = {
+    "history": ("system_default", "keep_last", "keep_all", "unknown"),
+    "reliability": ("system_default", "reliable", "best_effort", "unknown", "best_available"),
+    "durability": ("system_default", "transient_local", "volatile", "unknown",
+                   "best_available"),
+    "liveliness": ("system_default", "automatic", "manual_by_node", "manual_by_topic",
+                   "unknown", "best_available"),
+}
 
 
 #: What a latched publisher of the stack offers (``mt_robot.ros.qos.LATCHED``), as recorded.

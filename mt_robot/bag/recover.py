@@ -122,9 +122,10 @@ def _complete(directory: Path, mcap_path: Path, counts: MessageCounts,
               reader: BagReader) -> RecoveryReport:
     """The report on an intact complete file, after writing its metadata.yaml if missing."""
     missing = not (directory / bag_metadata.FILE_NAME).exists()
-    if missing:
+    if missing:   # of the distro that recorded it, where the file's rosbag2 record says
+        distro = reader.mcap_metadata.get(bag_metadata.MCAP_RECORD, {}).get("ROS_DISTRO")
         bag_metadata.write_metadata_yaml(directory, bag_metadata.bag_metadata(
             mcap_path.name, [bag_metadata.TopicCount(t, n) for t, n in counts.counts.items()],
-            counts.start_ns, counts.end_ns))
+            counts.start_ns, counts.end_ns, distro))
     return RecoveryReport(mcap_path, True, counts.total, len(reader.topics), reader.chunks,
                           None, None, missing)

@@ -311,3 +311,40 @@ def test_info_of_a_complete_file_with_a_partial_summary_reads_the_messages(tmp_p
     assert info.complete and info.damage is None
     assert ({t.name: n for t, n in info.counts.counts.items()}, info.counts.start_ns,
             info.counts.end_ns) == ({"/chatter": 5}, 10, 14)
+
+
+HUMBLE_QOS = ("- history: 3\n  depth: 0\n  reliability: 1\n  durability: 1\n  deadline:\n"
+              "    sec: 2147483647\n    nsec: 4294967295\n  lifespan:\n    sec: 2147483647\n"
+              "    nsec: 4294967295\n  liveliness: 1\n  liveliness_lease_duration:\n"
+              "    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions: "
+              "false")
+
+
+def test_a_humble_file_gets_metadata_of_its_distro_and_qos_by_name(tmp_path):
+    """A Humble recording (QoS as rmw enum codes, its rosbag2 record naming humble) without
+    metadata.yaml: recover wrote the codes as names '3', '1', '1' (so a latched topic lost
+    its durability for rosbags and ros2 bag play) and ros_distro jazzy."""
+    import yaml
+    bag = tmp_path / "humble"
+    bag.mkdir()
+    with open(bag / "humble_0.mcap", "wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile="ros2", library="libmcap 0.8.0")
+        schema = writer.register_schema("std_msgs/msg/String", "ros2msg",
+                                        msgdefs.message_definition("std_msgs/msg/String")
+                                        .encode())
+        channel = writer.register_channel("/robot_description", "cdr", schema,
+                                          {"offered_qos_profiles": HUMBLE_QOS})
+        writer.add_message(channel, 10, _string(0), 10)
+        writer.add_metadata("rosbag2", {"serialized_metadata": "", "ROS_DISTRO": "humble"})
+        writer.finish()
+    assert recover(bag).metadata_written
+    meta = bag_metadata.read_metadata_yaml(bag)
+    assert meta["ros_distro"] == "humble"
+    [profile] = meta["topics_with_message_count"][0]["topic_metadata"]["offered_qos_profiles"]
+    assert (profile["history"], profile["reliability"], profile["durability"],
+            profile["liveliness"]) == ("unknown", "reliable", "transient_local", "automatic")
+    with AnyReader([bag]) as reader:
+        [connection] = reader.connections
+        assert connection.ext.offered_qos_profiles[0].durability.name == "TRANSIENT_LOCAL"
+    assert yaml.safe_load((bag / "metadata.yaml").read_text())
