@@ -158,6 +158,15 @@ def transport_curve(odom: OdomSeries, t0: int, direction: float) -> \
     return times, direction * (odom.x[after] - x0)
 
 
+def starts_late(odom: OdomSeries, t0: int) -> float | None:
+    """Seconds by which the odometry begins after ``t0`` when it misses more than one of its
+    own sample spacings (median) there, else None: :func:`transport_curve` then holds the
+    first sample's position as the position at ``t0``."""
+    late = int(odom.stamps[0]) - t0
+    spacing = float(np.median(np.diff(odom.stamps))) if len(odom) > 1 else 0.0
+    return late / NS if late > spacing else None
+
+
 def transport_times(times: np.ndarray, displacement: np.ndarray,
                     distances: list[float]) -> list[float | None]:
     """``T_[D]`` for each distance D (m): first time ``D_hat`` reaches D, or None."""

@@ -200,9 +200,10 @@ def summary_text(report: Report) -> str:
                      f"{report.v_open:.4g} m/s from {report.v_open_source})")
     if report.transport is not None and len(report.transport[0]):
         lines.append(f"transport: {report.transport[1][-1]:.3f} m in "
-                     f"{report.transport[0][-1]:.1f} s; " + ", ".join(
-                         f"T[{d:g} m] = " + ("not reached" if t is None else f"{t:.1f} s")
-                         for d, t in report.transport_times))
+                     f"{report.transport[0][-1]:.1f} s" + "".join(
+                         f"{'; ' if k == 0 else ', '}T[{d:g} m] = "
+                         + ("not reached" if t is None else f"{t:.1f} s")
+                         for k, (d, t) in enumerate(report.transport_times)))
     for item in report.missing:
         lines.append(f"missing: {item}")
     for item in run.problems:

@@ -219,9 +219,15 @@ def _motion(report: Report) -> None:
     t0 = report.t0 if report.t0 is not None else int(run.odom.stamps[0])
     times, displacement = motion.transport_curve(run.odom, t0, report.direction)
     report.transport = (times, displacement)
-    report.transport_times = list(zip(
-        report.options.distances,
-        motion.transport_times(times, displacement, list(report.options.distances))))
+    late = motion.starts_late(run.odom, t0)
+    if late is not None:   # the position at the start is not known: T_[D] would be short
+        report.missing.append(f"odom starts {late:.3f} s after the gait's start (recorded "
+                              "late?): the displacement counts from its first sample, and "
+                              "there are no transport times")
+    else:
+        report.transport_times = list(zip(
+            report.options.distances,
+            motion.transport_times(times, displacement, list(report.options.distances))))
     if len(report.boundaries) > 1:
         report.cycles = motion.cycles(report.boundaries, run.odom, report.bacs,
                                       report.direction)

@@ -432,3 +432,27 @@ def test_a_split_bag_is_read_file_after_file(placed_bag, tmp_path, capsys):
             f"bag {argv[1]}: {split} is a bag split into 3 files (split_0.mcap, split_1.mcap, "
             "split_2.mcap); name one of them\n")
     assert cli.main(["bag", "info", str(split / "split_2.mcap")]) == 0
+
+
+def test_odometry_recorded_from_after_the_gait_start_gives_no_transport_times(placed_bag,
+                                                                              tmp_path):
+    """A recorder started after the gait: the position at the start is unknown, and taking
+    odom's first sample for it made T_[D] short with nothing said."""
+    full = analyze(load_run(placed_bag))
+    assert full.t0 is not None and full.transport_times
+    assert not any(item.startswith("odom starts") for item in full.missing)
+    cut = full.t0 + 1_000_000_000
+    target = tmp_path / "late"
+    with BagReader(placed_bag) as reader, BagWriter(target) as writer:
+        channels = {}
+        for m in reader.messages():
+            if m.topic.name == "/odom" and m.log_time < cut:
+                continue
+            if m.topic.name not in channels:
+                channels[m.topic.name] = writer.add_topic(m.topic)
+            writer.write(channels[m.topic.name], m.data, m.log_time)
+    late = analyze(load_run(target))
+    assert late.transport_times == [] and late.partial
+    [line] = [item for item in late.missing if item.startswith("odom starts")]
+    assert line.startswith("odom starts 1.0") and "no transport times" in line
+    assert late.bacs == full.bacs
