@@ -32,6 +32,8 @@ TRIAL_SUMMARY = "trial_summary"
 ROBOT_DESCRIPTION = "robot_description"
 TOPICS = (INTENDED, MEASURED, JOINT_STATES, ODOM, GAIT_PARAMETERS, SIM_SETTINGS,
           TRIAL_SUMMARY, ROBOT_DESCRIPTION)
+#: Stamps falling back more than this many sample spacings are reported (a clock step).
+STEP_BACK_SPACINGS = 10
 #: The message type each topic must have to be used.
 TOPIC_TYPES = {INTENDED: "sensor_msgs/msg/JointState", MEASURED: "sensor_msgs/msg/JointState",
                JOINT_STATES: "sensor_msgs/msg/JointState", ODOM: "nav_msgs/msg/Odometry",
@@ -186,6 +188,8 @@ def load_run(path: str | Path, namespace: str | None = None,
     run.message_count = count
     problems += [f"{name}: {collector.not_finite} messages with a non-finite pose left out"
                  for name, collector in collectors.items() if collector.not_finite]
+    problems += [f"{name}: {step}" for name, collector in collectors.items()
+                 if (step := collector.stamp_step_back()) is not None]
     part = split_part(path)
     if part is not None:
         index, names = part
@@ -274,6 +278,24 @@ class _Collector:
                 problems.append(f"{message.topic.name}: the JSON is not an object")
                 return
             self.rows.append((message.log_time, document))
+
+    def stamp_step_back(self) -> str | None:
+        """Where the header stamps, in the order the messages came, fall furthest behind
+        the latest stamp before them, when that is more than ten of the topic's median
+        sample spacings (a clock stepped back, not a late sample: the samples are then
+        sorted by stamp, which interleaves the two stretches); None otherwise and for the
+        JSON and URDF topics, whose rows hold receive times."""
+        if self.kind not in (INTENDED, MEASURED, JOINT_STATES, ODOM) or len(self.rows) < 3:
+            return None
+        stamps = np.array([row[0] for row in self.rows], dtype=np.int64)
+        behind = np.maximum.accumulate(stamps) - stamps
+        worst = int(np.argmax(behind))
+        spacing = float(np.median(np.abs(np.diff(stamps))))
+        if behind[worst] <= STEP_BACK_SPACINGS * spacing:
+            return None
+        return (f"header stamps go back by {behind[worst] / 1e9:.3f} s at message {worst + 1} "
+                f"of {len(stamps)} (a clock stepped back?); the samples are taken in stamp "
+                "order")
 
     def joint_series(self) -> JointSeries | None:
         if not self.rows:

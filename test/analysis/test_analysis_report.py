@@ -456,3 +456,35 @@ def test_odometry_recorded_from_after_the_gait_start_gives_no_transport_times(pl
     [line] = [item for item in late.missing if item.startswith("odom starts")]
     assert line.startswith("odom starts 1.0") and "no transport times" in line
     assert late.bacs == full.bacs
+
+
+def test_header_stamps_that_step_back_are_reported(placed_bag, tmp_path):
+    """A clock stepped back 2 s halfway (NTP, a reset): the samples, sorted by stamp,
+    interleave the two stretches and bacs vanish; it used to pass without a word. A late
+    sample a few spacings back is not a clock step and is not reported."""
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    full = analyze(load_run(placed_bag))
+    middle = (full.t0 + int(full.run.odom.stamps[-1])) // 2
+
+    def shifted(message, back_ns):
+        msg = store.deserialize_cdr(message.data, message.topic.type)
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if stamp >= middle:
+            stamp -= back_ns
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+        return bytes(store.serialize_cdr(msg, message.topic.type))
+
+    for name, back_ns in (("stepped", 2_000_000_000), ("jitter", 30_000_000)):
+        with BagReader(placed_bag) as reader, BagWriter(tmp_path / name) as writer:
+            channels = {}
+            for m in reader.messages():
+                if m.topic.name not in channels:
+                    channels[m.topic.name] = writer.add_topic(m.topic)
+                data = shifted(m, back_ns) if m.topic.name == "/odom" else m.data
+                writer.write(channels[m.topic.name], data, m.log_time)
+    stepped = load_run(tmp_path / "stepped").problems
+    [problem] = [p for p in stepped if p.startswith("/odom: header stamps go back by 1.99")]
+    assert "a clock stepped back?" in problem
+    assert not any("go back" in p for p in load_run(tmp_path / "jitter").problems)
+    assert not any("go back" in p for p in full.run.problems)
