@@ -63,8 +63,9 @@ def run(args: argparse.Namespace) -> int:
                                    args.distances))
     if not report.bacs and report.transport is None:
         state = output.bag_state(data)   # a cut or corrupt file may be why nothing is left
-        print(f"analyze: nothing to analyse in {args.bag}: "
-              + "; ".join(report.missing + ([state] if state else [])), file=sys.stderr)
+        print(f"analyze: nothing to analyse in {args.bag}: "   # no report holds problems
+              + "; ".join(report.missing + data.problems + ([state] if state else [])),
+              file=sys.stderr)
         return 2
     created = not args.out.exists()
     try:

@@ -143,11 +143,14 @@ def analyze(run: RunData, options: Options = Options()) -> Report:
 
 
 def _absent(run: RunData, kind: str) -> str:
-    """Why topic ``kind`` has no data: not in the bag, or of another type."""
+    """Why topic ``kind`` has no data: not in the bag, of another type, or recorded with
+    no message that decodes (the problems say why)."""
     name = run.namespace + kind
-    if name in run.topics and run.topics[name] != TOPIC_TYPES[kind]:
+    if name not in run.topics:
+        return f"no {kind}"
+    if run.topics[name] != TOPIC_TYPES[kind]:
         return wrong_type(name, run.topics[name]).removesuffix(": not used")
-    return f"no {kind}"
+    return f"{kind} recorded but none of its messages usable"
 
 
 def _choose_contacts(report: Report) -> Contacts | None:

@@ -236,7 +236,8 @@ def test_undecodable_messages_are_problems_and_schemaless_types_fall_back(tmp_pa
     assert run.problems[0].startswith("/odom: a nav_msgs/msg/Odometry message does not decode")
     report = analyze(run)
     assert report.bacs == expected_bacs(SyntheticRun(n_modules=1, cycles=3))
-    assert report.missing == ["no odom: no displacement, velocity or transport time"]
+    assert report.missing == ["odom recorded but none of its messages usable: no "
+                              "displacement, velocity or transport time"]
 
 
 def test_progress_bar_on_long_bags(placed_bag, tmp_path, capsys, monkeypatch):
@@ -488,3 +489,25 @@ def test_header_stamps_that_step_back_are_reported(placed_bag, tmp_path):
     assert "a clock stepped back?" in problem
     assert not any("go back" in p for p in load_run(tmp_path / "jitter").problems)
     assert not any("go back" in p for p in full.run.problems)
+
+
+def test_nothing_to_analyse_says_why_the_recorded_topics_are_unusable(tmp_path, capsys):
+    """Every contacts/intended and odom message undecodable: the one line named them as
+    absent ("no contacts/intended", "no odom") and never printed why."""
+    source = write_synthetic_bag(tmp_path / "full", SyntheticRun(n_modules=1, cycles=3))
+    target = tmp_path / "undecodable"
+    with BagReader(source) as reader, BagWriter(target) as writer:
+        channels = {}
+        for m in reader.messages():
+            if m.topic.name not in channels:
+                channels[m.topic.name] = writer.add_topic(m.topic)
+            bad = m.topic.name in ("/odom", "/contacts/intended")
+            writer.write(channels[m.topic.name], b"\x00\x01\x00\x00\xff" if bad else m.data,
+                         m.log_time)
+    assert cli.main(["analyze", str(target), "--out", str(tmp_path / "out"),
+                     "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert ("contacts/intended recorded but none of its messages usable: no bacs and no "
+            "cycles; odom recorded but none of its messages usable") in err
+    assert "/odom: a nav_msgs/msg/Odometry message does not decode" in err
