@@ -330,7 +330,13 @@ def init_ros(args: list[str] | None) -> None:
     _process_arguments = parse_ros_arguments(argv)
     _process_arguments.check_files()
     try:
-        _parse_quietly(argv)
+        # sys.argv starts with the program; a list given to main() holds arguments only
+        others = _parse_quietly(argv)[1 if args is None else 0:]
+        if others:   # a params file given without --ros-args was ignored: the defaults ran
+            raise StartupError(
+                f"{' '.join(others)}: not a ROS argument; the node takes only ROS arguments, "
+                "after --ros-args (--params-file FILE, -p NAME:=VALUE, -r FROM:=TO, "
+                "--log-level LEVEL)")
         rclpy.init(args=args)
     except RCLError as err:
         text = re.sub(r",? at /\S+:\d+", "", str(err))
@@ -342,16 +348,17 @@ def init_ros(args: list[str] | None) -> None:
                            "-p, --params-file, --log-level, -e and their long forms") from None
 
 
-def _parse_quietly(argv: list[str]) -> None:
+def _parse_quietly(argv: list[str]) -> list[str]:
     """Parse ``argv``'s ROS arguments with rcl's own parser, its logger quiet meanwhile, and
     raise its refusal: left to rclpy.init, a bad argument also printed rcl's own WARN and
     ERROR lines before the node's one line (logging is not configured yet then). Good ones
-    are parsed again by rclpy.init, which logs as usual."""
+    are parsed again by rclpy.init, which logs as usual. Returns the arguments that are not
+    ROS arguments (``argv[0]`` among them unless it is ``--ros-args``)."""
     from rclpy.logging import LoggingSeverity, get_logger_level, set_logger_level
     from rclpy.utilities import remove_ros_args
     level = get_logger_level("rcl")
     set_logger_level("rcl", LoggingSeverity.FATAL)
     try:
-        remove_ros_args(argv)
+        return remove_ros_args(argv)
     finally:
         set_logger_level("rcl", level)

@@ -197,6 +197,22 @@ def test_a_bad_ros_argument_prints_the_nodes_one_line_alone(args, start):
     assert output.startswith(start) and " at /" not in output, output
 
 
+@pytest.mark.parametrize("args", [["--params-file", "/nonexistent.yaml", "-p", "period:=-1"],
+                                  ["--foo"], ["extra", "--ros-args", "-p", "period:=2.0"]])
+def test_arguments_outside_ros_args_are_refused_in_one_line(args):
+    """A params file or -p given without --ros-args: rcl ignores them, and the node ran its
+    defaults until killed, saying nothing."""
+    process = NodeProcess("gait_node", *args)
+    code = process.wait(timeout=30)
+    output = process.output()
+    process.stop()
+    others = " ".join(args[:args.index("--ros-args")] if "--ros-args" in args else args)
+    assert code == 2 and output.splitlines() == [
+        f"gait_node: {others}: not a ROS argument; the node takes only ROS arguments, after "
+        "--ros-args (--params-file FILE, -p NAME:=VALUE, -r FROM:=TO, --log-level LEVEL)"], \
+        output
+
+
 def test_rcls_logging_is_as_asked_once_the_arguments_are_good():
     """rcl's logger is quiet only while the arguments are checked: ``--log-level
     rcl:=debug`` still shows its lines."""
@@ -336,7 +352,8 @@ def loop(node):
         time.sleep(0.01)
     print("served" if node.served else "not served", flush=True)
 
-sys.exit(run_node("looping", Looping, main_loop=loop))
+# its first argument is its own, not a ROS argument (which a node refuses)
+sys.exit(run_node("looping", Looping, sys.argv[2:], main_loop=loop))
 """
 
 
