@@ -70,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
                             progress=None if args.no_progress else bar.start)
     except KeyboardInterrupt:
         executor.close(abandon=True)
+        bar.close()   # before the message, which would otherwise sit above the bar's line
         print(f"\n{PROGRAM}: interrupted; the rows written are kept, run the same command "
               "again to resume", file=sys.stderr)
         return 130
@@ -100,6 +101,7 @@ class _ProgressBar:
     def close(self) -> None:
         if self._bar is not None:
             self._bar.close()
+            self._bar = None
 
 
 def _refuse(message: str) -> int:

@@ -1,5 +1,5 @@
-"""Results that survive: rows appended as trials end, resumption after SIGKILL, refusal of
-another spec's folder (mt_sim_bridge.experiment.results, ``experiment run``)."""
+"""Results that survive: rows appended as trials end, resumption after SIGKILL and Ctrl-C,
+refusal of another spec's folder (mt_sim_bridge.experiment.results, ``experiment run``)."""
 import csv
 import json
 import os
@@ -156,6 +156,40 @@ def test_a_killed_run_resumes_with_only_the_missing_trials(tmp_path):
         assert {p.name for p in (out / "bags" / name).iterdir()} == \
             {f"{name}_0.mcap", "metadata.yaml"}
     assert len((out / JSONL_FILE).read_text().splitlines()) == 4
+
+
+@pytest.mark.ros
+def test_ctrl_c_ends_a_run_with_its_rows_kept_and_says_how_to_resume(tmp_path):
+    """Ctrl-C (SIGINT to the process group, as a terminal sends it) with the progress bar
+    on: exit 130, the rows written kept, the message the last thing on stderr (the bar's
+    last line used to come after it), and the same command resumes."""
+    spec_path = tmp_path / "tiny.yaml"
+    spec_path.write_text(yaml.safe_dump(TINY))
+    out = tmp_path / "out"
+    command = [str(BIN_DIR / "matter-transport"), "experiment", "run", str(spec_path), "--out",
+               str(out), "--jobs", "1"]
+    first = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True, start_new_session=True)
+    try:
+        wait_until(lambda: _rows(out) >= 1 or first.poll() is not None, 120,
+                   "the first row of trials.csv")
+        os.killpg(first.pid, signal.SIGINT)
+        _, err = first.communicate(timeout=60)
+    finally:
+        if first.poll() is None:
+            os.killpg(first.pid, signal.SIGKILL)
+            first.wait()
+    kept = (out / CSV_FILE).read_text().splitlines()[1:]
+    assert 1 <= len(kept) < 4, "the run ended before it could be interrupted"
+    assert first.returncode == 130, err
+    assert "Traceback" not in err, err
+    assert err.rstrip("\n").splitlines()[-1] == (
+        "experiment run: interrupted; the rows written are kept, run the "
+        "same command again to resume"), err
+    second = subprocess.run(command + ["--no-progress"], capture_output=True, text=True,
+                            timeout=300)
+    assert second.returncode == 0, second.stdout + second.stderr
+    assert f"{4 - len(kept)} trials run, {len(kept)} already done, 0 failed" in second.stdout
 
 
 def _rows(out) -> int:
