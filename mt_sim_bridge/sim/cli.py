@@ -80,11 +80,11 @@ def run_calibrate(args: argparse.Namespace) -> int:
         command_rate = float(gait_values.get("rate_hz", config.command_rate))
         result = calibrate(robot, params, config.world, command_rate, periods=args.periods)
     except (ConfigError, ValueError, TypeError) as err:
-        return _fail(err)
+        return _fail("calibrate", err)
     try:
         result.save(args.output)
     except OSError as err:
-        return _fail(f"--output: cannot write {args.output}: {err.strerror}")
+        return _fail("calibrate", f"--output: cannot write {args.output}: {err.strerror}")
     print(f"N = {robot.n_modules}, period {params.period:g} s: mean thrust "
           f"{result.mean_thrust:.4f} N, gamma {result.gamma:.4g} N s/m, v_open "
           f"{result.v_open:.5f} m/s ({result.to_dict()['v_open_body_lengths_per_cycle']:.4f} "
@@ -106,9 +106,9 @@ def run_terrain(args: argparse.Namespace) -> int:
         terrain = Terrain.generate(spec)
         terrain.save(args.output)
     except ConfigError as err:
-        return _fail(err)
+        return _fail("terrain", err)
     except OSError as err:
-        return _fail(f"--output: cannot write {args.output}: {err.strerror}")
+        return _fail("terrain", f"--output: cannot write {args.output}: {err.strerror}")
     nx, ny = spec.shape
     print(f"{nx} x {ny} blocks of {spec.block_size:g} m, R_g {spec.rugosity:g} "
           f"({spec.distribution}, seed {spec.seed}), measured R_g "
@@ -122,8 +122,6 @@ def _params_option(parser: argparse.ArgumentParser) -> None:
                         help="params file (default: the installed config/matter_transport.yaml)")
 
 
-
-
-def _fail(message) -> int:
-    print(f"sim: {message}", file=sys.stderr)
+def _fail(command: str, message) -> int:
+    print(f"sim {command}: {message}", file=sys.stderr)
     return 2

@@ -92,13 +92,15 @@ def test_cli_errors_name_what_is_wrong(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"sim_bridge_node": {"ros__parameters": {"pacing": "x"}}}))
     assert cli(["sim", "calibrate", "--params", str(bad)]) == 2
-    assert "pacing = 'x' is not allowed" in capsys.readouterr().err
+    err = capsys.readouterr().err   # each command names itself, as bag info and the others
+    assert err.startswith("sim calibrate: ") and "pacing = 'x' is not allowed" in err
     with pytest.raises(SystemExit) as exit_info:
         cli(["sim", "calibrate", "--periods", "0"])
     assert exit_info.value.code == 2
     assert "--periods: '0' is not allowed" in capsys.readouterr().err
     assert cli(["sim", "terrain", "--rugosity", "-1", "--output", str(tmp_path / "t")]) == 2
-    assert "--rugosity = -1.0 is not allowed; expected" in capsys.readouterr().err
+    assert capsys.readouterr().err.startswith(
+        "sim terrain: --rugosity = -1.0 is not allowed; expected")
 
 
 def test_a_period_of_no_whole_number_of_commands_is_refused(tmp_path, capsys):

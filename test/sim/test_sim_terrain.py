@@ -176,7 +176,7 @@ def test_sim_terrain_overrides_are_held_to_the_bridges_ranges(tmp_path, capsys, 
     bridge would refuse as a parameter; now the option is refused, in the bridge's words."""
     output = tmp_path / "terrain.json"
     assert main(["sim", "terrain", "--output", str(output), option, value]) == 2
-    assert capsys.readouterr().err == (f"sim: {option} = {shown} is not allowed; expected "
+    assert capsys.readouterr().err == (f"sim terrain: {option} = {shown} is not allowed; expected "
                                        f"{SETTING[parameter].allowed()}\n")
     assert not output.exists()
 
