@@ -171,6 +171,14 @@ def bag_state(run) -> str | None:
     return f"bag {'damaged' if run.closed else 'not closed'}: read up to the {run.damage_text}"
 
 
+def _last_stamp(run) -> float | None:
+    """The latest header stamp of the robot's sample topics, s (None without any)."""
+    stamps = [float(series.stamps[-1]) * 1e-9
+              for series in (run.intended, run.measured, run.joint_states, run.odom)
+              if series is not None and len(series)]
+    return max(stamps) if stamps else None
+
+
 def summary_text(report: Report) -> str:
     """The few lines ``analyze`` prints."""
     run, loss, fit = report.run, report.loss, report.fit
@@ -178,8 +186,13 @@ def summary_text(report: Report) -> str:
     lines = [f"{run.path}: {run.message_count} messages" + (f" ({state})" if state else "")]
     if run.trial_summary:
         trial = run.trial_summary
-        lines.append(f"trial: {trial.get('outcome')} at t = {trial.get('sim_time', 0.0):.3f} s "
-                     f"(the simulator's trial_summary)")
+        line = (f"trial: {trial.get('outcome')} at t = {trial.get('sim_time', 0.0):.3f} s "
+                f"(the simulator's trial_summary")
+        end = _last_stamp(run)
+        if trial.get("outcome") == "running" and end is not None:
+            # its last summary was the start's: the recording was stopped before the trial
+            line += f", its last; the bag goes on to t = {end:.3f} s"
+        lines.append(line + ")")
     if report.bacs:
         lines.append(f"bacs: {len(report.bacs)} intended on {len(report.legs)} legs, "
                      f"{len(report.observed)} observed"

@@ -511,3 +511,27 @@ def test_nothing_to_analyse_says_why_the_recorded_topics_are_unusable(tmp_path, 
     assert ("contacts/intended recorded but none of its messages usable: no bacs and no "
             "cycles; odom recorded but none of its messages usable") in err
     assert "/odom: a nav_msgs/msg/Odometry message does not decode" in err
+
+
+def test_a_trial_still_running_when_the_recording_stopped_says_how_far_the_bag_goes(
+        placed_bag, tmp_path):
+    """A bag stopped with Ctrl-C holds only the bridge's start-of-trial summary: the line
+    read 'trial: running at t = 0.000 s' for a bag of many seconds."""
+    import json
+    from rosbags.typesys import Stores, get_typestore
+    from mt_robot.analysis.output import summary_text
+    store = get_typestore(Stores.ROS2_JAZZY)
+    text = bytes(store.serialize_cdr(store.types["std_msgs/msg/String"](
+        data=json.dumps({"outcome": "running", "sim_time": 0.0})), "std_msgs/msg/String"))
+    stopped = tmp_path / "stopped"
+    with BagReader(placed_bag) as reader, BagWriter(stopped) as writer:
+        summary = writer.add_topic(installed_topic("/trial_summary", "std_msgs/msg/String"))
+        writer.write(summary, text, 0)
+        channels = {}
+        for m in reader.messages():
+            if m.topic.name not in channels:
+                channels[m.topic.name] = writer.add_topic(m.topic)
+            writer.write(channels[m.topic.name], m.data, m.log_time)
+    lines = summary_text(analyze(load_run(stopped))).splitlines()
+    assert ("trial: running at t = 0.000 s (the simulator's trial_summary, its last; the bag "
+            "goes on to t = 7.000 s)") in lines
