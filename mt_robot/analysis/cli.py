@@ -34,7 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "bag's robot_description)")
     parser.add_argument("--v-open", type=positive_number, metavar="M_PER_S",
                         help="open-loop velocity [m/s] (default: from the bag, else the "
-                             "median velocity of the clean cycles)")
+                             "median velocity of the clean cycles, else the 90%% quantile "
+                             "of all cycles' velocities)")
     parser.add_argument("--distances", type=number_list(positive_number), metavar="D1,D2,...",
                         default=DEFAULT_DISTANCES,
                         help="distances [m] for the transport times T_[D] (default: "
