@@ -292,15 +292,19 @@ def test_a_reader_that_goes_away_gets_no_traceback(placed_bag, tmp_path, command
     assert process.returncode == 1
 
 
-def copy_bag(source, target, topics=None, chunk_size=None):
-    """A copy of ``source`` (only ``topics`` if given; chunks of ``chunk_size`` bytes)."""
+def copy_bag(source, target, topics=None, chunk_size=None, data=None):
+    """A copy of ``source`` (only ``topics`` if given; chunks of ``chunk_size`` bytes; each
+    message's bytes ``data(message)`` if given, the message left out where that is None)."""
     options = {} if chunk_size is None else {"chunk_size": chunk_size}
     with BagReader(source) as reader, BagWriter(target, **options) as writer:
         channels = {}
         for m in reader.messages(topics=topics):
+            payload = m.data if data is None else data(m)
+            if payload is None:
+                continue
             if m.topic.name not in channels:
                 channels[m.topic.name] = writer.add_topic(m.topic)
-            writer.write(channels[m.topic.name], m.data, m.log_time)
+            writer.write(channels[m.topic.name], payload, m.log_time)
     return target
 
 
@@ -365,13 +369,8 @@ def test_a_bag_compressed_message_by_message_is_read_as_its_messages(placed_bag,
     import yaml
     import zstandard
     from mt_robot.bag import metadata as bag_metadata
-    target = tmp_path / "per_message"
-    with BagReader(placed_bag) as reader, BagWriter(target) as writer:
-        channels = {}
-        for m in reader.messages():
-            if m.topic.name not in channels:
-                channels[m.topic.name] = writer.add_topic(m.topic)
-            writer.write(channels[m.topic.name], zstandard.compress(m.data), m.log_time)
+    target = copy_bag(placed_bag, tmp_path / "per_message",
+                      data=lambda m: zstandard.compress(m.data))
     meta = bag_metadata.read_metadata_yaml(target)
     meta.update(compression_mode="MESSAGE", compression_format="zstd")
     (target / "metadata.yaml").write_text(yaml.safe_dump({bag_metadata.ROOT_KEY: meta}))
@@ -443,15 +442,8 @@ def test_odometry_recorded_from_after_the_gait_start_gives_no_transport_times(pl
     assert full.t0 is not None and full.transport_times
     assert not any(item.startswith("odom starts") for item in full.missing)
     cut = full.t0 + 1_000_000_000
-    target = tmp_path / "late"
-    with BagReader(placed_bag) as reader, BagWriter(target) as writer:
-        channels = {}
-        for m in reader.messages():
-            if m.topic.name == "/odom" and m.log_time < cut:
-                continue
-            if m.topic.name not in channels:
-                channels[m.topic.name] = writer.add_topic(m.topic)
-            writer.write(channels[m.topic.name], m.data, m.log_time)
+    target = copy_bag(placed_bag, tmp_path / "late", data=lambda m: None if (
+        m.topic.name == "/odom" and m.log_time < cut) else m.data)
     late = analyze(load_run(target))
     assert late.transport_times == [] and late.partial
     [line] = [item for item in late.missing if item.startswith("odom starts")]
@@ -477,13 +469,8 @@ def test_header_stamps_that_step_back_are_reported(placed_bag, tmp_path):
         return bytes(store.serialize_cdr(msg, message.topic.type))
 
     for name, back_ns in (("stepped", 2_000_000_000), ("jitter", 30_000_000)):
-        with BagReader(placed_bag) as reader, BagWriter(tmp_path / name) as writer:
-            channels = {}
-            for m in reader.messages():
-                if m.topic.name not in channels:
-                    channels[m.topic.name] = writer.add_topic(m.topic)
-                data = shifted(m, back_ns) if m.topic.name == "/odom" else m.data
-                writer.write(channels[m.topic.name], data, m.log_time)
+        copy_bag(placed_bag, tmp_path / name, data=lambda m: shifted(m, back_ns)
+                 if m.topic.name == "/odom" else m.data)
     stepped = load_run(tmp_path / "stepped").problems
     [problem] = [p for p in stepped if p.startswith("/odom: header stamps go back by 1.99")]
     assert "a clock stepped back?" in problem
@@ -495,15 +482,8 @@ def test_nothing_to_analyse_says_why_the_recorded_topics_are_unusable(tmp_path, 
     """Every contacts/intended and odom message undecodable: the one line named them as
     absent ("no contacts/intended", "no odom") and never printed why."""
     source = write_synthetic_bag(tmp_path / "full", SyntheticRun(n_modules=1, cycles=3))
-    target = tmp_path / "undecodable"
-    with BagReader(source) as reader, BagWriter(target) as writer:
-        channels = {}
-        for m in reader.messages():
-            if m.topic.name not in channels:
-                channels[m.topic.name] = writer.add_topic(m.topic)
-            bad = m.topic.name in ("/odom", "/contacts/intended")
-            writer.write(channels[m.topic.name], b"\x00\x01\x00\x00\xff" if bad else m.data,
-                         m.log_time)
+    target = copy_bag(source, tmp_path / "undecodable", data=lambda m: b"\x00\x01\x00\x00\xff"
+                      if m.topic.name in ("/odom", "/contacts/intended") else m.data)
     assert cli.main(["analyze", str(target), "--out", str(tmp_path / "out"),
                      "--no-progress"]) == 2
     err = capsys.readouterr().err
