@@ -108,6 +108,7 @@ class _LiveChecks:
     def __init__(self, node: Node):
         self.doubles: dict[str, Parameter.Type] = {}
         self.choices: dict[str, ParamSpec] = {}
+        self.node = node
         node.add_pre_set_parameters_callback(
             lambda params: integers_as_doubles(params, self.doubles))
         node.add_on_set_parameters_callback(self.check_choices)
@@ -127,6 +128,12 @@ class _LiveChecks:
         for param in params:
             spec = self.choices.get(param.name)
             refusal = spec.refusal(param.value) if spec else None
+            if param.name == "use_sim_time" and \
+                    param.value != self.node.get_parameter("use_sim_time").value:
+                # rclpy lets it change live: a running gait's stamps and phase would jump
+                # between the sim clock and the wall clock without a ramp
+                refusal = (f"use_sim_time = {param.value} is not allowed while the node "
+                           "runs; it is fixed at start-up (-p use_sim_time:=...)")
             if refusal:
                 return SetParametersResult(successful=False, reason=refusal)
         return SetParametersResult(successful=True)
@@ -240,7 +247,10 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None = 
     try:
         try:
             init_ros(args)
-            node = make_node()
+            try:
+                node = make_node()
+            except InvalidParameterTypeException as err:   # rclpy's own parameters
+                raise StartupError(_type_refusal(err)) from None
             refuse_unknown_parameters(node)
             executor = SingleThreadedExecutor()
             executor.add_node(node)
@@ -268,6 +278,22 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None = 
             if spinner is not None:
                 spinner.join(timeout=SPINNER_JOIN_TIMEOUT)
     return getattr(node, "exit_code", 0)
+
+
+#: rclpy's words for an override of the wrong type given to a parameter it declares.
+_RCLPY_TYPE_ERROR = re.compile(r"Trying to set parameter '(?P<name>[^']*)' to '(?P<value>.*)' "
+                               r"of type '\w+', expecting type '(?P<expected>\w+)'")
+
+
+def _type_refusal(err: Exception) -> str:
+    """The vocabulary's one line for rclpy's refusal of an override of one of the
+    parameters rclpy declares itself (``-p use_sim_time:=maybe``: a traceback, exit 1)."""
+    match = _RCLPY_TYPE_ERROR.match(str(err))
+    if match is None:
+        return str(err)
+    expected = match["expected"]
+    allowed = "true or false" if expected == "BOOL" else f"a value of type {expected.lower()}"
+    return f"{match['name']} = {match['value']!r} is not allowed; expected {allowed}"
 
 
 @contextmanager

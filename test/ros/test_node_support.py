@@ -213,6 +213,22 @@ def test_arguments_outside_ros_args_are_refused_in_one_line(args):
         output
 
 
+@pytest.mark.parametrize("node, override, line", [
+    ("gait_node", "use_sim_time:=maybe",
+     "gait_node: use_sim_time = 'maybe' is not allowed; expected true or false"),
+    ("can_driver_node", "start_type_description_service:=1",
+     "can_driver_node: start_type_description_service = '1' is not allowed; expected true "
+     "or false")])
+def test_a_bad_value_for_a_parameter_rclpy_declares_is_one_line(node, override, line):
+    """rclpy declares use_sim_time itself, in Node.__init__: a value of the wrong type ended
+    every node in rclpy's traceback, exit 1."""
+    process = NodeProcess(node, "--ros-args", "-p", override)
+    code = process.wait(timeout=30)
+    output = process.output()
+    process.stop()
+    assert code == 2 and output.splitlines() == [line], output
+
+
 def test_rcls_logging_is_as_asked_once_the_arguments_are_good():
     """rcl's logger is quiet only while the arguments are checked: ``--log-level
     rcl:=debug`` still shows its lines."""
@@ -222,6 +238,26 @@ def test_rcls_logging_is_as_asked_once_the_arguments_are_good():
     output = process.output()
     process.stop()
     assert code == 2 and "[DEBUG]" in output and "[rcl]: Node initialized" in output, output
+
+
+def test_use_sim_time_cannot_change_while_a_node_runs():
+    """rclpy lets use_sim_time change live: a running gait_node's stamps jumped from the
+    sim clock to the wall clock, its phase with them, without a ramp. Refused, the old
+    value kept; setting the value in force is no change and passes."""
+    context = Context()
+    rclpy.init(context=context)
+    node = Node("tiny", context=context)
+    try:
+        declare_parameters(node, TINY)
+        [result] = node.set_parameters([Parameter("use_sim_time", value=True)])
+        assert not result.successful and result.reason == (
+            "use_sim_time = True is not allowed while the node runs; it is fixed at start-up "
+            "(-p use_sim_time:=...)")
+        assert node.get_parameter("use_sim_time").value is False
+        assert node.set_parameters([Parameter("use_sim_time", value=False)])[0].successful
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
 
 
 def test_ros2_param_set_with_an_integer_over_the_parameter_service():
