@@ -333,7 +333,7 @@ class BridgeLoop:
         counted and warned about (throttled), and changes nothing."""
         while (data := self.ports.take_command()) is not None:
             try:
-                self.filter.accept_serialized(data)
+                self.filter.accept_serialized(data, self.session.time_ns)
             except BadCommand as err:
                 self._rejection = str(err)
                 if self._warn.ready():

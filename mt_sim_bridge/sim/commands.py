@@ -20,6 +20,11 @@ from mt_robot.common import checks
 from mt_robot.ros.wire import JointStateReader
 
 
+#: How far after the sim clock a command's stamp may be: a commander on sim time stamps
+#: with the /clock value it last received, never after it.
+MAX_LEAD_NS = 1_000_000_000
+
+
 class BadCommand(ValueError):
     """A joint command was rejected; the message says why."""
 
@@ -75,14 +80,22 @@ class CommandFilter:
         self.command = JointTargets(new_positions, new_velocities, int(stamp_ns))
         return self.command
 
-    def accept_serialized(self, data: bytes) -> JointTargets:
+    def accept_serialized(self, data: bytes, now_ns: int | None = None) -> JointTargets:
         """:meth:`accept` for a serialized (CDR) JointState; a malformed one is a
-        :class:`BadCommand` too."""
+        :class:`BadCommand` too, and so is one stamped more than :data:`MAX_LEAD_NS` after
+        sim time ``now_ns`` (if given): its commander is on another clock (use_sim_time
+        off: the wall clock, 1.8e9 s), and lock-step, which waits for a command stamped for
+        the current time, would take it as current at every step and run free."""
         try:
             msg = self._reader.read(data)
         except ValueError as err:
             self.rejected += 1
             raise BadCommand(f"malformed message: {err}") from None
+        if now_ns is not None and msg.stamp_ns - now_ns > MAX_LEAD_NS:
+            self.rejected += 1
+            raise BadCommand(f"stamped t = {msg.stamp_ns * 1e-9:.3f} s, "
+                             f"{(msg.stamp_ns - now_ns) * 1e-9:.3f} s after the sim clock "
+                             f"(t = {now_ns * 1e-9:.3f} s): is its commander on use_sim_time?")
         return self.accept(msg.names, msg.position, msg.velocity, msg.stamp_ns)
 
     def _check(self, names, positions, velocities):

@@ -145,6 +145,29 @@ def test_fast_without_a_commander_runs_through_and_measures_from_the_gait_ramp(l
     assert ports.states == round(0.1 * 60) + 2     # at 60 Hz, at the start and at the end
 
 
+def test_lockstep_does_not_run_free_on_commands_stamped_on_the_wall_clock(loops):
+    """A commander with use_sim_time off answers every wait with a command stamped on the
+    wall clock (1.8e9 s): lock-step took it as current at every step, and sim time ran
+    ahead of the commands. Now each is rejected (counted, latched, warned about with its
+    likely cause), and the clock stands at the first tick, waiting for a command of its
+    own."""
+    ports = Ports()
+    loop = bridge(ports, pacing="lockstep", max_sim_time=0.05)
+    loops.append(loop)
+    wall_stamp = 1_798_171_990 * 1_000_000_000
+
+    def answer():
+        ports.commands.append(command(loop, wall_stamp))
+        if len(ports.waits) > 400:   # a commander that never gets it right: stop the loop
+            ports.alive = False
+    ports.on_wait = answer
+    loop.run()
+    assert ports.clocks[-1] == 12_500_000   # the first tick waits on for its own command
+    assert loop.filter.rejected > 0
+    assert "after the sim clock (t = 0.000 s): is its commander on use_sim_time?" in \
+        ports.warnings[0]
+
+
 def test_bad_commands_are_counted_warned_about_once_and_latched(loops):
     ports = Ports(commanders=0)
     loop = bridge(ports, pacing="fast", wait_for_commander=False, max_sim_time=0.05)

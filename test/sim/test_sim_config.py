@@ -153,6 +153,24 @@ def test_serialized_commands_are_decoded_checked_and_merged():
     assert commands.rejected == 2 and commands.command is command
 
 
+def test_a_command_stamped_on_another_clock_is_rejected():
+    """A commander with use_sim_time off stamps the wall clock (1.8e9 s): lock-step took
+    each such command as the one due at every step and ran free, saying nothing."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    commands = CommandFilter(JOINTS)
+    msg = JointState(name=["a"], position=[1.0])
+    msg.header.stamp.sec = 1_798_171_990
+    with pytest.raises(BadCommand, match=r"^stamped t = 1798171990\.000 s, 1798171980\.000 s "
+                                         r"after the sim clock \(t = 10\.000 s\): is its "
+                                         r"commander on use_sim_time\?$"):
+        commands.accept_serialized(serialize_message(msg), 10_000_000_000)
+    assert commands.rejected == 1 and commands.command.stamp_ns == -1
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 10, 900_000_000   # within 1 s: taken
+    assert commands.accept_serialized(serialize_message(msg), 10_000_000_000).stamp_ns == \
+        10_900_000_000
+
+
 def test_a_repeated_name_list_is_checked_once_but_a_changed_one_again():
     commands = CommandFilter(JOINTS)
     commands.accept(("a", "b"), [1.0, 2.0], [], 1)
