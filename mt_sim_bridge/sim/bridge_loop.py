@@ -18,7 +18,7 @@ import time
 from dataclasses import replace
 from typing import Any, Callable, Mapping, Protocol
 
-from mt_robot.contract.paramfile import ConfigError
+from mt_robot.contract.paramfile import ConfigError, SettingError
 from mt_sim_bridge.sim.commands import BadCommand, CommandFilter, Throttle
 from mt_sim_bridge.sim.config import SETTINGS, SimConfig, config_from_values
 from mt_sim_bridge.sim.gait_document import GaitDocument
@@ -209,6 +209,11 @@ class BridgeLoop:
             self._accepted = (dict(changes), *self._validated(changes))
         except ConfigError as err:
             self._accepted = None
+            if isinstance(err, SettingError) and err.name not in changes:
+                # a rule between two settings, worded from the one not changed: say which
+                # change broke it (contact_off_force above the contact_on_force in force)
+                asked = ", ".join(f"{name} = {value!r}" for name, value in changes.items())
+                return f"refused: {asked}: {err}"
             return f"refused: {err}"
         return None
 

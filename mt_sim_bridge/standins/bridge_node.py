@@ -11,6 +11,7 @@ callback group no executor runs. docs/sim.md lists every topic, parameter and se
 """
 from __future__ import annotations
 
+from array import array
 from dataclasses import replace
 
 from nav_msgs.msg import Odometry
@@ -150,8 +151,10 @@ class SimBridgeNode(Node):
 
 
 def _changes(parameters) -> dict:
-    """Parameter changes as a dict of names and values."""
-    return {parameter.name: parameter.value for parameter in parameters}
+    """Parameter changes as a dict of names and values, a list-of-numbers value as a list
+    (rclpy gives an ``array('d', ...)``, which a refusal would print as such)."""
+    return {parameter.name: list(parameter.value) if isinstance(parameter.value, array)
+            else parameter.value for parameter in parameters}
 
 
 def main(args: list[str] | None = None) -> int:

@@ -198,6 +198,10 @@ def test_live_changes_apply_at_once_or_at_the_next_reset(loops):
     refusal = loop.refusal({"friction": -1.0})
     assert refusal.startswith("refused: ") and "friction" in refusal
     assert loop.refusal({"use_sim_time": True, "max_sim_time": 2.0}) is None
+    # a rule between two settings names the change that broke it, not only the other one
+    assert loop.refusal({"contact_off_force": 0.5}) == (
+        "refused: contact_off_force = 0.5: contact_on_force = 0.3 is not allowed; expected a "
+        "finite number > contact_off_force (0.5) N")
     loop.apply({"max_sim_time": 2.0, "rugosity": 0.5})
     assert loop.session.config.max_sim_time == 2.0
     assert loop.session.config.terrain.rugosity == 0.0        # until the next reset

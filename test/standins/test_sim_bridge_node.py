@@ -256,6 +256,9 @@ def test_bad_commands_services_and_live_parameters(ros_node):
         assert not refused[0].successful and "friction" in refused[0].reason
         assert all(r.successful for r in set_parameters(ros_node, rugosity=0.32,
                                                         terrain_seed=5))
+        [short] = set_parameters(ros_node, terrain_extent=[-1.0, 5.0, -1.0])
+        assert not short.successful and short.reason.startswith(
+            "refused: terrain_extent = [-1.0, 5.0, -1.0] is not allowed")   # not array('d', ...)
         assert all(r.successful for r in set_parameters(   # rclpy hands it as array('d')
             ros_node, terrain_extent=[-1.3, 3.0, -0.8, 0.8]))
         before = now()
