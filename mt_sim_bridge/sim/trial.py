@@ -38,11 +38,12 @@ class TrialSummary:
 
     def line(self) -> str:
         """The one-line report the bridge logs at the end of a trial."""
-        cycles = "unknown gait period" if self.bl_per_cycle is None \
-            else f"{self.bl_per_cycle:.4f} body lengths per cycle"
+        cycles = " (body lengths per cycle unknown: no gait period)" \
+            if self.bl_per_cycle is None \
+            else f" = {self.bl_per_cycle:.4f} body lengths per cycle"
         speed = f"no steady speed (the trial ended before the gait's start ramp did, at " \
             f"t = {self.steady_from:.3f} s)" if self.speed is None else \
-            f"speed {self.speed:.5f} m/s = {cycles} (from t = {self.steady_from:.3f} s)"
+            f"speed {self.speed:.5f} m/s{cycles} (from t = {self.steady_from:.3f} s)"
         return (f"trial {self.outcome}: {self.sim_time:.3f} s sim, distance travelled "
                 f"{self.distance:.4f} m along x ({self.lateral:+.4f} m along y), {speed}, "
                 f"real-time factor {self.real_time_factor:.2f} "

@@ -131,7 +131,9 @@ def test_trial_meter_measures_the_steady_part():
     assert summary.real_time_factor == pytest.approx(10.0)
     assert summary.cpu_factor == pytest.approx(20.0)
     assert "0.4000 body lengths per cycle" in summary.line()
-    assert meter.summary(period=None, outcome="running").bl_per_cycle is None
+    unperiodic = meter.summary(period=None, outcome="running")
+    assert unperiodic.bl_per_cycle is None
+    assert "m/s (body lengths per cycle unknown: no gait period) (from t" in unperiodic.line()
 
 
 def test_serialized_commands_are_decoded_checked_and_merged():
