@@ -43,7 +43,7 @@ import zstandard
 from mt_robot.bag import metadata as bag_metadata
 from mt_robot.bag.qos import load_profiles
 from mt_robot.bag.topic import Topic
-from mt_robot.contract.paramfile import NotText
+from mt_robot.contract.paramfile import NotText, yaml_error_text
 
 MAGIC = b"\x89MCAP0\r\n"
 FOOTER_LENGTH = 1 + 8 + 8 + 8 + 4  # opcode, length, summary start, summary offset start, crc
@@ -215,7 +215,7 @@ def _read_metadata(directory: Path) -> dict | None:
     except (ValueError, OSError) as err:
         raise BagError(str(err)) from None
     except yaml.YAMLError as err:   # its text spans lines: where, the line, a caret
-        raise BagError(f"{path} is not valid YAML: {' '.join(str(err).split())}") from None
+        raise BagError(f"{path} is not valid YAML: {yaml_error_text(err)}") from None
     if meta is not None:
         _check_metadata(path, meta)
     return meta

@@ -49,6 +49,12 @@ def read_text(path: str | Path) -> str:
 SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
+def yaml_error_text(err: yaml.YAMLError) -> str:
+    """PyYAML's message on one line, without the name of the stream it parsed (``in
+    "<unicode string>",``: the caller names the file)."""
+    return " ".join(str(err).replace(' in "<unicode string>",', " at").split())
+
+
 def read_yaml(path: str | Path) -> Any:
     """Parse a YAML file, turning I/O, encoding and syntax errors into :class:`ConfigError`."""
     try:
@@ -58,7 +64,7 @@ def read_yaml(path: str | Path) -> Any:
     except NotText as err:
         raise ConfigError(f"{path} is {err}") from None
     except yaml.YAMLError as err:   # its text spans lines (where, the line, a caret)
-        raise ConfigError(f"{path} is not valid YAML: {' '.join(str(err).split())}") from None
+        raise ConfigError(f"{path} is not valid YAML: {yaml_error_text(err)}") from None
 
 
 def node_parameters(path: str | Path, node_name: str = "") -> dict[str, Any]:

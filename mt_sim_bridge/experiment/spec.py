@@ -43,6 +43,7 @@ import yaml
 from mt_gait.gait import GaitParams
 from mt_robot.common import checks
 from mt_robot.contract.description import MAX_MODULES, MIN_MODULES
+from mt_robot.contract.paramfile import yaml_error_text
 from mt_sim_bridge.sim.config import SETTING
 from mt_sim_bridge.sim.terrain import DISTRIBUTIONS
 
@@ -126,7 +127,7 @@ def load_spec(source: str) -> Spec:
     try:
         return parse_spec(yaml.load(text, Loader=_UniqueKeyLoader))
     except yaml.YAMLError as err:
-        raise SpecError(f"{where}: not valid YAML: {' '.join(str(err).split())}") from None
+        raise SpecError(f"{where}: not valid YAML: {yaml_error_text(err)}") from None
     except SpecError as err:
         raise SpecError(f"{where}: {err}") from None
 

@@ -51,8 +51,10 @@ def test_a_params_file_that_is_not_yaml_is_one_line(tmp_path):
     path.write_text("gait_node:\n  ros__parameters: {period: [1\n")
     with pytest.raises(ConfigError) as info:
         read_yaml(path)
-    assert str(info.value).startswith(f"{path} is not valid YAML: while parsing a flow")
-    assert "\n" not in str(info.value)
+    # the rest is the parser's (libyaml's or PyYAML's own: "did not find expected ','")
+    assert str(info.value).startswith(f"{path} is not valid YAML: while parsing a flow "
+                                      "sequence at line 2, column 29 ")
+    assert "\n" not in str(info.value) and "<unicode string>" not in str(info.value)
 
 
 def test_params_files_read_as_pyyaml_s_safe_loader_reads_them(tmp_path):
