@@ -53,7 +53,7 @@ def test_a_params_file_that_is_not_yaml_is_one_line(tmp_path):
         read_yaml(path)
     # the rest is the parser's (libyaml's or PyYAML's own: "did not find expected ','")
     assert str(info.value).startswith(f"{path} is not valid YAML: while parsing a flow "
-                                      "sequence at line 2, column 29 ")
+                                      "sequence at line 2, column 29")
     assert "\n" not in str(info.value) and "<unicode string>" not in str(info.value)
 
 
