@@ -60,7 +60,7 @@ PARAMETERS = (
     ParamSpec("autostart", True, "start the gait as soon as the clock runs", read_only=True),
     ParamSpec("period", DEFAULTS.period, "gait period tau", "s", 0.2, 20.0),
     ParamSpec("body_amplitude", DEFAULTS.body_amplitude, "body wave amplitude A_b", "rad",
-              0.0, 1.5),
+              0.0, 1.5, also="at most the body yaw joints' limit (robot description)"),
     ParamSpec("phase_lag", DEFAULTS.phase_lag, "phase lag dphi between consecutive modules",
               "rad", 0.0, TWO_PI),
     ParamSpec("body_waves", DEFAULTS.body_waves, "waves on the body k; > 0 sets "
@@ -68,9 +68,11 @@ PARAMETERS = (
     ParamSpec("duty_factor", DEFAULTS.duty_factor, "fraction D of the period in stance", "",
               0.05, 0.95),
     ParamSpec("lift_amplitude", DEFAULTS.lift_amplitude, "lift angle A_l at mid-swing", "rad",
-              0.0, 1.5),
+              0.0, 1.5, also="at most the lift joints' upper limit (robot description)"),
     ParamSpec("vertical_amplitude", DEFAULTS.vertical_amplitude, "contact modulation: "
-              "amplitude A_v of the vertical body wave on the pitch joints", "rad", 0.0, 1.5),
+              "amplitude A_v of the vertical body wave on the pitch joints", "rad", 0.0, 1.5,
+              also="at most the body pitch joints' limit (robot description) and, with "
+              "feedback, feedback_max_amplitude"),
     ParamSpec("vertical_phase", DEFAULTS.vertical_phase, "phase phi_v of the vertical body "
               "wave against the stepping", "rad", -3.141592653589793, 3.141592653589793),
     ParamSpec("direction", DEFAULTS.direction, "1 forward, -1 backward", "", -1, 1, step=2),
@@ -95,7 +97,8 @@ PARAMETERS = (
     ParamSpec("feedback_reference_slope", FEEDBACK.reference_slope, "fall of the flat-ground "
               "contact ratio per rad of A_v", "1/rad", 0.0, 10.0, read_only=True),
     ParamSpec("feedback_max_amplitude", FEEDBACK.max_amplitude, "largest A_v the feedback "
-              "sets", "rad", 0.0, 1.5, read_only=True),
+              "sets", "rad", 0.0, 1.5, read_only=True,
+              also="at most the body pitch joints' limit (robot description)"),
     ParamSpec("feedback_rate_limit", FEEDBACK.rate_limit, "fastest change of A_v", "rad/s",
               0.001, 1.0, read_only=True),
     ParamSpec("feedback_timeout", FEEDBACK.timeout, "time without contact data after which "

@@ -50,9 +50,11 @@ def driver_parameters(robot: RobotDescription) -> tuple[ParamSpec, ...]:
         ParamSpec("rate_hz", DEFAULTS.rate_hz, "command frames per actuator per second",
                   "Hz", 1.0, 1000.0, read_only=True),
         ParamSpec("command_timeout", DEFAULTS.command_timeout, "joint_commands older than "
-                  "this: hold the last position with damping", "s", 0.001, 10.0),
+                  "this: hold the last position with damping", "s", 0.001, 10.0,
+                  also="at least one command period, 1 / rate_hz"),
         ParamSpec("limp_timeout", DEFAULTS.limp_timeout, "joint_commands older than this: "
-                  "go limp (must exceed command_timeout)", "s", 0.002, 60.0),
+                  "go limp (must exceed command_timeout)", "s", 0.002, 60.0,
+                  also="above command_timeout"),
         ParamSpec("kp", DEFAULTS.kp, "position gain while following and holding",
                   "N*m/rad", 0.0, kp_max),
         ParamSpec("kd", DEFAULTS.kd, "velocity gain (damping) while following and holding",
@@ -68,9 +70,10 @@ def driver_parameters(robot: RobotDescription) -> tuple[ParamSpec, ...]:
         ParamSpec("stale_cycles", DEFAULTS.stale_cycles, "cycles without a reply before a "
                   "joint is stale (limp, reported)", "", 1, 1000),
         ParamSpec("backoff_initial", DEFAULTS.backoff_initial, "first wait before reopening "
-                  "a failed bus; doubles per failure", "s", 0.001, 10.0),
+                  "a failed bus; doubles per failure", "s", 0.001, 10.0,
+                  also="at most backoff_max"),
         ParamSpec("backoff_max", DEFAULTS.backoff_max, "longest wait before reopening a "
-                  "failed bus", "s", 0.001, 60.0),
+                  "failed bus", "s", 0.001, 60.0, also="at least backoff_initial"),
         ParamSpec("probe_timeout", 0.5, "how long a handshake (configure, activate, E-stop "
                   "reset) retries and waits for every actuator's reply", "s", 0.01, 10.0),
         ParamSpec("reply_id", 0, "arbitration id the actuators reply on (master id); no "

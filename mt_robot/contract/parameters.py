@@ -21,7 +21,9 @@ ANY_STRING = checks.Rule("a string", lambda value: isinstance(value, str))
 class ParamSpec:
     """One declared parameter: default (its type is the parameter's type), documentation,
     an optional inclusive range [low, high] with an optional integer step, the allowed
-    string values ``choices`` (empty: any), read-only flag."""
+    string values ``choices`` (empty: any), read-only flag, and ``also``: a rule the node
+    checks beyond these, against the robot or another parameter, in words (the
+    descriptor's range alone would promise more than the node takes)."""
 
     name: str
     default: Any
@@ -32,6 +34,7 @@ class ParamSpec:
     step: int | None = None
     read_only: bool = False
     choices: tuple[str, ...] = ()
+    also: str = ""
 
     def rule(self) -> checks.Rule:
         """The values this parameter allows: its default's type, range, step and choices."""

@@ -61,8 +61,9 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     """The rclpy descriptor of ``spec``: its text, read-only flag and range, which rclpy
     enforces for live changes."""
     text = f"{spec.description}{f' [{spec.unit}]' if spec.unit else ''}"
+    also = f"; also {spec.also}" if spec.also else ""
     described = ParameterDescriptor(description=text, read_only=spec.read_only,
-                                    additional_constraints=f"allowed: {spec.allowed()}")
+                                    additional_constraints=f"allowed: {spec.allowed()}{also}")
     if spec.low is not None and isinstance(spec.default, float):
         described.floating_point_range = [FloatingPointRange(
             from_value=float(spec.low), to_value=float(spec.high), step=0.0)]

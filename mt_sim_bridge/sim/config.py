@@ -84,13 +84,14 @@ SETTINGS = (
     Setting("friction", _WORLD.friction, "Coulomb friction coefficient robot-terrain", "",
             0.01, 10.0),
     Setting("tracking_time_constant", _WORLD.tracking_time_constant, "first-order time "
-            "constant of the joints' position control", "s", 1e-4, 1.0),
+            "constant of the joints' position control", "s", 1e-4, 1.0,
+            also="at least time_step"),
     Setting("knee_damping", _WORLD.knee_damping, "viscous damping of the passive knees",
             "N*m*s/rad", 0.0, 0.1),
     Setting("contact_on_force", _WORLD.contact_on_force, "a leg enters contact above this "
-            "normal force", "N", 0.0, 100.0),
+            "normal force", "N", 0.0, 100.0, also="above contact_off_force"),
     Setting("contact_off_force", _WORLD.contact_off_force, "a leg leaves contact below this "
-            "normal force", "N", 0.0, 100.0),
+            "normal force", "N", 0.0, 100.0, also="below contact_on_force"),
 )
 SETTING = {setting.name: setting for setting in SETTINGS}
 # Parameter name of each TerrainSpec / WorldSettings field, for error messages.

@@ -56,6 +56,19 @@ def test_descriptors_say_what_a_list_holds_and_which_choices(tiny_node):
                            "period": "allowed: a number from 0.2 to 20.0 s"}
 
 
+def test_a_descriptor_names_what_the_node_checks_beyond_the_range():
+    """``ros2 param describe /gait_node body_amplitude`` promised 0 to 1.5 rad; the node
+    takes no more than the yaw joints' limit (0.8 rad)."""
+    from mt_gait.gait_node import PARAMETERS
+    from mt_robot.ros.node_support import descriptor
+    [body] = [spec for spec in PARAMETERS if spec.name == "body_amplitude"]
+    assert descriptor(body).additional_constraints == (
+        "allowed: a number from 0.0 to 1.5 rad; also at most the body yaw joints' limit "
+        "(robot description)")
+    assert descriptor(ParamSpec("x", 1.0, "d", "s", 0.0, 2.0)).additional_constraints == \
+        "allowed: a number from 0.0 to 2.0 s"
+
+
 def test_a_choice_outside_the_list_is_refused_at_start_up_and_live(tiny_node):
     with pytest.raises(StartupError, match=r"parameter pacing = 'fastest' is not allowed; "
                                            r"expected one of \['fast', 'realtime', 'lockstep'\]"):
