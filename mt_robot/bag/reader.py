@@ -8,8 +8,10 @@ killed has no summary and ends in a partial record; reading stops before the fir
 that is incomplete or whose chunk fails its CRC or decompression, so every complete chunk
 is read and :attr:`BagReader.damage` says what was left. :meth:`BagReader.count_messages`
 takes a complete file's counts from its summary (channels, schemas, statistics) without
-decompressing anything. This is the one reader behind ``bag info``, ``bag recover`` and the
-analysis.
+decompressing anything. A message rosbag2 compressed by itself (``compression_mode:
+message``, zstd) is decompressed as it is read. A bag split into several files is read one
+file at a time (:func:`bag_file_paths` lists them in order; the analysis reads them all).
+This is the one reader behind ``bag info``, ``bag recover`` and the analysis.
 
 Why not mcap's own reader: a thin layer over ``mcap.stream_reader.StreamReader`` (which
 raises at the damage after yielding every good record) was measured against this reader in
@@ -120,10 +122,7 @@ def resolve_bag(path: str | Path) -> tuple[Path, Path, dict | None]:
         return path.parent, path, meta
     meta = _read_metadata(path)
     if meta is not None:
-        storage = meta.get("storage_identifier")
-        if storage != bag_metadata.STORAGE_ID:
-            raise BagError(f"{path} is a rosbag2 bag with storage {storage!r}; only MCAP "
-                           "bags are supported")
+        _check_storage(path, meta)
         files = meta.get("relative_file_paths") or []
         if not files:
             raise BagError(f"{path}: its metadata.yaml lists no bag file")
@@ -180,11 +179,16 @@ def split_files(path: str | Path) -> list[Path] | None:
     files = (meta or {}).get("relative_file_paths") or []
     if len(files) < 2:
         return None
+    _check_storage(path, meta)
+    return [path / name for name in files]
+
+
+def _check_storage(path: Path, meta: dict) -> None:
+    """:class:`BagError` unless the bag folder ``path``'s metadata says MCAP storage."""
     storage = meta.get("storage_identifier")
     if storage != bag_metadata.STORAGE_ID:
         raise BagError(f"{path} is a rosbag2 bag with storage {storage!r}; only MCAP "
                        "bags are supported")
-    return [path / name for name in files]
 
 
 def bag_file_paths(path: str | Path) -> list[Path]:
