@@ -112,7 +112,7 @@ class _LiveChecks:
         self.node = node
         node.add_pre_set_parameters_callback(
             lambda params: integers_as_doubles(params, self.doubles))
-        node.add_on_set_parameters_callback(self.check_choices)
+        node.add_on_set_parameters_callback(self.check)
 
     @classmethod
     def of(cls, node: Node) -> "_LiveChecks":
@@ -125,7 +125,8 @@ class _LiveChecks:
                             if (kind := _double_type(spec)))
         self.choices.update((spec.name, spec) for spec in specs if spec.choices)
 
-    def check_choices(self, params: list[Parameter]) -> SetParametersResult:
+    def check(self, params: list[Parameter]) -> SetParametersResult:
+        """A live change's refusal: a value outside its choices, or use_sim_time changed."""
         for param in params:
             spec = self.choices.get(param.name)
             refusal = spec.refusal(param.value) if spec else None
