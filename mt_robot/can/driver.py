@@ -478,7 +478,11 @@ class Driver:
             for link in self.links.values():
                 self._receive(link, now)
             for channel in self.channels:
-                self._track_replies(channel)
+                if self._track_replies(channel) and not self.estopped:
+                    # back after stale_cycles without a reply: it may have rebooted, in rest
+                    # mode (an MIT reply does not say), and would follow nothing; enter
+                    # motor mode is harmless to one that stayed in it
+                    channel.link.send(self._enter_frame(channel), now)
                 channel.link.send(self._frame(channel, now), now)
             if self._unsent_command is not None and not self.estopped:
                 self.latencies.append(self.clock() - self._unsent_command)
@@ -649,11 +653,14 @@ class Driver:
         channel.replies += 1
         link.confirm()
 
-    def _track_replies(self, channel: Channel) -> None:
+    def _track_replies(self, channel: Channel) -> bool:
+        """Count the cycle's reply or its absence; True when ``channel`` replied again after
+        being stale (its setpoint resynced to where it is)."""
+        back = False
         if channel.replied:
             channel.missed = 0
             if channel.stale:
-                channel.stale = False
+                channel.stale, back = False, True
                 channel.setpoint = channel.feedback.position
         else:
             channel.missed += 1
@@ -661,6 +668,7 @@ class Driver:
                 channel.stale = True
                 channel.stale_events += 1
         channel.replied = False
+        return back
 
     def _frame(self, channel: Channel, now: float) -> can.Message:
         if self.estopped:
@@ -692,9 +700,7 @@ class Driver:
         # max_extrapolation past its stamp or at a joint limit the velocity points past
         # (sent anyway, kd * velocity pushed the joint on: 0.05 rad past the upper limit for
         # 2 rad/s with the default gains, 0.2 rad for 8 rad/s)
-        if 0.0 < settings.max_extrapolation <= age \
-                or (velocity > 0.0 and position >= joint.upper) \
-                or (velocity < 0.0 and position <= joint.lower):
+        if 0.0 < settings.max_extrapolation <= age or _outward(velocity, position, joint):
             velocity = 0.0
         limit = min(settings.rate_limit, joint.velocity)
         step = limit / settings.rate_hz
@@ -705,4 +711,13 @@ class Driver:
         else:
             channel.setpoint += math.copysign(step, error)
             velocity = math.copysign(limit, error)
+        # nor a feed-forward torque pointing past the limit the setpoint is at (25 N*m
+        # outward at the yaw's 0.8 rad limit held the joint at 0.8 + t / kp = 2.06 rad)
+        if _outward(torque, channel.setpoint, joint):
+            torque = 0.0
         return Command(channel.setpoint, velocity, settings.kp, settings.kd, torque)
+
+
+def _outward(value: float, setpoint: float, joint: Joint) -> bool:
+    """True when a velocity or torque ``value`` points past the limit ``setpoint`` is at."""
+    return (value > 0.0 and setpoint >= joint.upper) or (value < 0.0 and setpoint <= joint.lower)

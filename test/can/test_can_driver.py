@@ -229,6 +229,55 @@ def test_the_velocity_sent_is_that_of_the_target(rig):
     assert r.driver.channels[r.index(joint)].mode == JointMode.FOLLOW
 
 
+def test_no_feed_forward_torque_pushes_a_joint_past_its_limit(rig):
+    """A torque pointing past the limit the setpoint is at was sent as given: 25 N*m at the
+    yaw's 0.8 rad limit held the emulated joint at 0.8 + t / kp = 2.06 rad. It is dropped
+    there; pointing back inwards, or away from any limit, it goes out as commanded."""
+    joint = "body_0_yaw"   # limits -0.8..0.8 rad, effort 25 N*m
+    r = rig().start()
+    r.cycle(60, position={joint: 0.8})
+    r.sent()
+    for torque in (25.0, -5.0):
+        for _ in range(5):
+            r.driver.set_commands([joint], [0.8], [], [torque])
+            r.cycle()
+        assert r.commands(joint, r.sent())[-1].torque == pytest.approx(
+            0.0 if torque > 0 else torque, abs=0.02)
+    r.cycle(100, position={joint: 0.8})
+    for _ in range(200):
+        r.driver.set_commands([joint], [0.8], [], [25.0])
+        r.cycle()
+    assert r.driver.channels[r.index(joint)].feedback.position <= 0.8 + 1e-3
+    r.cycle(60, position={joint: 0.2})
+    r.sent()
+    r.driver.set_commands([joint], [0.2], [], [3.0])
+    r.cycle()
+    assert r.commands(joint, r.sent())[-1].torque == pytest.approx(3.0, abs=0.02)
+
+
+def test_an_actuator_back_from_silence_is_put_in_motor_mode_again(rig):
+    """Silent for stale_cycles, then replying again: it may have rebooted into rest mode
+    (an MIT reply does not say). It was never sent enter motor mode again: it followed
+    nothing, at diagnostics level OK. Now it is, and the move commanded after is made."""
+    joint = "body_0_yaw"
+    r = rig(settings=DriverSettings(stale_cycles=3)).start()
+    r.cycle(20, position={joint: 0.3})
+    actuator = r.emulator.actuator(joint)
+    actuator.faults.silent = True
+    r.cycle(10, position={joint: 0.3})
+    actuator.motor_mode, actuator.command = False, None   # power back: firmware in rest mode
+    actuator.faults.silent = False
+    r.sent()
+    r.cycle(150, position={joint: 0.6})
+    motor_id = r.robot.joint(joint).actuator.motor_id
+    enters = [f for f in r.sent() if f.arbitration_id == motor_id
+              and special_frame(f.data) == "enter"]
+    assert len(enters) == 1 and actuator.motor_mode
+    channel = r.driver.channels[r.index(joint)]
+    assert channel.feedback.position == pytest.approx(0.6, abs=0.02)
+    assert r.status(joint).level is Level.OK
+
+
 def test_no_extrapolation_holds_the_commanded_position(rig):
     joint = "body_0_yaw"
     r = rig(settings=DriverSettings(max_extrapolation=0.0)).start()
