@@ -178,6 +178,18 @@ def test_not_reached_trials_are_censored_where_they_stopped():
     assert (times.minimum, times.maximum) == (12, 50)
 
 
+def test_outcomes_are_counted_at_the_tables_distance():
+    """A trial that reached 30 cm and stalled short of 60 cm reached the 30 cm table's
+    distance: it was counted stalled there too (2 trials: 2 reached, 1 stalled)."""
+    def trial(seed, to_30, to_60, outcome):
+        return report.Trial(f"t{seed}", "default", 3, 0.32, seed, outcome, 15.5,
+                            {0.3: to_30, 0.6: to_60}, 0.1, "bags/x")
+    trials = [trial(0, 2.0, 9.0, "reached"), trial(1, 2.6, None, "stalled")]
+    at_30, at_60 = report.trial_times(trials, 0.3), report.trial_times(trials, 0.6)
+    assert (at_30.reached, at_30.outcomes) == (2, {"reached": 2})
+    assert (at_60.reached, at_60.outcomes) == (1, {"reached": 1, "stalled": 1})
+
+
 def test_a_quantile_below_every_censored_value_is_exact():
     # 1..7 reached, one stalled at 50: q25 (position 1.75, neighbours 2 and 3) is exact,
     # q75 (position 5.25, neighbours 6 and 7) too, the max-side ones would not be
