@@ -209,16 +209,19 @@ def _unreadable(path: Path, error: Exception) -> str:
 
 @dataclass(frozen=True)
 class Quantity:
-    """A statistic and whether censored values move it (then it is a lower bound, or for a
-    standard deviation, that of the censored sample)."""
+    """A statistic and whether censored values move it: then it is a lower bound (a mean,
+    a quantile: ``≥``), or with ``bound`` False (a standard deviation) that of the censored
+    sample, which the true one may be above or below (``≈``)."""
 
     value: float | None
     censored: bool = False
+    bound: bool = True
 
     def text(self, digits: int = 3) -> str:
         if self.value is None:
             return "–"
-        return ("≥ " if self.censored else "") + f"{self.value:.{digits}g}"
+        mark = ("≥ " if self.bound else "≈ ") if self.censored else ""
+        return mark + f"{self.value:.{digits}g}"
 
 
 @dataclass(frozen=True)
@@ -280,7 +283,7 @@ def transport_times(times: list[float | None], caps: list[float],
     sd = None if n == 1 else float(values.std(ddof=1)) if values[0] != values[-1] else 0.0
     return TransportTimes(
         n, int(n - censored.sum()), Quantity(float(values.mean()), any_censored),
-        Quantity(sd, any_censored), _quantile(values, first, 0.5),
+        Quantity(sd, any_censored, bound=False), _quantile(values, first, 0.5),
         _quantile(values, first, 0.25), _quantile(values, first, 0.75), dict(counts),
         float(values[0]), float(values[-1]))
 
@@ -684,7 +687,8 @@ CENSORING_NOTE = (
     "T_[D] is in gait periods from the gait's start. A trial that did not reach D (stalled at "
     "the period cap, rolled over, left the terrain) is counted under *not reached* and enters "
     "the statistics at the periods it ran (censored there): a figure marked ≥ is then a "
-    "lower bound of the true one, and an sd marked ≥ is that of the censored sample.")
+    "lower bound of the true one, and an sd marked ≈ is that of the censored sample, which "
+    "the true one may be above or below.")
 
 
 def write_summary(path: Path, title: str, sections: list[tuple[str, str]]) -> Path:

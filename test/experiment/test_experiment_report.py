@@ -175,6 +175,8 @@ def test_not_reached_trials_are_censored_where_they_stopped():
     assert times.median.value == pytest.approx(25.0) and times.median.censored
     assert times.q25.censored and times.q75.censored
     assert times.mean.text() == "≥ 28"
+    # the censored sample's sd may be above or below the true one: not a bound
+    assert times.sd.text() == f"≈ {np.sqrt(808 / 3):.3g}"
     assert (times.minimum, times.maximum) == (12, 50)
 
 
