@@ -216,7 +216,12 @@ def _compared(simulated: TransportTimes, modelled: TransportTimes,
     sim_sd, model_sd = simulated.sd.value, modelled.sd.value
     noise = np.sqrt(sim_sd ** 2 / simulated.n + model_sd ** 2 / modelled.n)
     close = abs(modelled.mean.value - simulated.mean.value) <= 2.0 * noise
-    words = ["means agree within noise" if close else _differs(mean)]
+    # a lower bound above the other mean: the true gap is at least the one measured, so
+    # being within the noise of it shows no agreement (sim >= 10.2 against a model's 3.61)
+    beyond = any(high.mean.censored and low.mean.value < high.mean.value
+                 for low, high in ((modelled, simulated), (simulated, modelled)))
+    words = ["means agree within noise" if close and not beyond
+             else _differs(mean) + (" at least" if beyond else "")]
     if sim_sd > 0:
         ratio = model_sd / sim_sd
         words.append("about the same spread" if SAME_SPREAD[0] <= ratio <= SAME_SPREAD[1]
@@ -437,4 +442,6 @@ COMPARISON_NOTE = (
     "one bac of half a gait period, gamma and v_open of the calibration and b = b-hat of the "
     "gait and R_g, run to the same period cap and censored there like the simulation. "
     "Relative differences are (model - simulation) / simulation of the mean and the sd of "
-    "T_[D]; means agree within noise when they differ by at most 2 standard errors.")
+    "T_[D]; means agree within noise when they differ by at most 2 standard errors, unless "
+    "one is a lower bound (censored) above the other: the gap is then 'at least' the one "
+    "measured.")

@@ -158,10 +158,16 @@ def test_discrepancy_names_a_slower_model_and_its_spread():
 
 
 def test_discrepancy_within_noise_and_with_censoring():
-    d = prediction.discrepancy(times([10, 12, 14, None], [10, 12, 14, 50]),
-                               times([11, 12, 13, 40]))
+    # the simulation's mean is a lower bound (>= 13) the model's 13.5 is above: agreement
+    d = prediction.discrepancy(times([10, 12, 14, None], [10, 12, 14, 16]),
+                               times([12, 13, 14, 15]))
     assert d.words.startswith("means agree within noise")
     assert "simulation's figures are lower bounds (1 of 4 did not reach D)" in d.words
+    # a lower bound (>= 21.5) above the model's 19: the gap is at least the one measured,
+    # within the noise or not (it was called agreement)
+    beyond = prediction.discrepancy(times([10, 12, 14, None], [10, 12, 14, 50]),
+                                    times([11, 12, 13, 40]))
+    assert beyond.words.startswith("model 12% faster at least; ")
     flat = prediction.discrepancy(times([3.2, 3.2]), times([3.0, 3.5, 4.0]))
     assert flat.spread is None
     assert flat.words.endswith("the simulation has no spread, the model an sd of 0.5 periods")
