@@ -101,7 +101,9 @@ class BusLink:
             return False
         try:
             self.bus.send(msg, timeout=SEND_TIMEOUT)
-        except can.CanError as err:
+        # any error, as open_bus takes any: an interface that raises OSError (not every
+        # plugin wraps it in CanOperationError) escaped the cycle and the E-stop every cycle
+        except Exception as err:  # noqa: BLE001 - counted, and the link taken down
             self.counters.send_errors += 1
             self._fail(now, f"send failed: {err}")
             return False
@@ -116,7 +118,7 @@ class BusLink:
         while self.up and len(frames) < limit:
             try:
                 msg = self.bus.recv(timeout=0.0)
-            except can.CanError as err:
+            except Exception as err:  # noqa: BLE001 - as in send()
                 self.counters.receive_errors += 1
                 self._fail(now, f"receive failed: {err}")
                 break

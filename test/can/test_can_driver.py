@@ -547,6 +547,39 @@ def test_failing_sends_back_off_doubling_and_recover(rig):
     assert r.driver.joint_states()[0] == pytest.approx([0.1] * len(r.names), abs=3e-3)
 
 
+class OSErrorBus(VirtualBus):
+    """A virtual bus whose interface raises OSError itself, as a plugin may (python-can's
+    own wrap it in CanOperationError)."""
+
+    failing = False
+
+    def send(self, msg, timeout=None):
+        if OSErrorBus.failing:
+            raise OSError(105, "No buffer space available")
+        super().send(msg, timeout)
+
+    def _recv_internal(self, timeout):
+        if OSErrorBus.failing:
+            raise OSError(100, "Network is down")
+        return super()._recv_internal(timeout)
+
+
+def test_an_interface_error_that_is_not_a_can_error_takes_the_bus_down(rig):
+    """An OSError from send or recv escaped the cycle every cycle (the link still up) and
+    the E-stop after latching; it is a bus failure like any other."""
+    r = rig(opener=lambda config: OSErrorBus(channel=config.channel)).start()
+    link = r.driver.links["can0"]
+    OSErrorBus.failing = True
+    try:
+        r.cycle(position=0.1)
+        assert link.state is LinkState.BACKOFF
+        assert link.counters.receive_errors == 1 and "Network is down" in link.last_error
+        report = r.driver.estop()
+        assert r.driver.estopped and report.unsent
+    finally:
+        OSErrorBus.failing = False
+
+
 def test_unopenable_bus_fails_open_and_retries_in_back_off(rig):
     calls = []
 
