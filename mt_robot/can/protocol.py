@@ -132,8 +132,11 @@ class ActuatorCodec(ABC):
     #: Name of the family in the motor table's ``protocol`` column.
     family: ClassVar[str]
 
-    def __init__(self, motor: MotorModel):
+    def __init__(self, motor: MotorModel, reply_id: int = 0):
+        """``reply_id``: the arbitration id the actuators reply on (the firmware's master
+        id; :func:`codec_for` passes the driver's ``reply_id`` to every family)."""
         self.motor = motor
+        self.reply_id = reply_id
 
     @abstractmethod
     def enable(self, motor_id: int) -> can.Message:
@@ -176,10 +179,9 @@ class MitCodec(ActuatorCodec):
     family = "mit"
 
     def __init__(self, motor: MotorModel, reply_id: int = 0):
-        super().__init__(motor)
         if not 0 <= reply_id <= 0x7FF:
             raise ValueError(f"reply_id {reply_id} is not an 11-bit CAN id")
-        self.reply_id = reply_id
+        super().__init__(motor, reply_id)
         self._p = (-motor.p_max, motor.p_max)
         self._v = (-motor.v_max, motor.v_max)
         self._kp = (0.0, motor.kp_max)

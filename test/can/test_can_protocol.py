@@ -125,6 +125,21 @@ def test_codec_registry_and_motor_table_protocol_column(tmp_path):
         codec_for(odrive)
 
 
+def test_a_family_with_the_interfaces_constructor_plugs_into_the_registry(monkeypatch):
+    """A second family written to ActuatorCodec's interface (its __init__ untouched) could
+    not be registered: codec_for passes the reply id, which only MitCodec took."""
+    from mt_robot.can.protocol import ActuatorCodec
+
+    class Silent(ActuatorCodec):
+        family = "silent"
+        enable = disable = probe = command = lambda self, motor_id, *args: None
+        reply_source = decode = error_name = lambda self, *args: None
+
+    monkeypatch.setitem(PROTOCOLS, "silent", Silent)
+    codec = codec_for(MotorModel("S1", 1.0, 1.0, 1.0, 1.0, 1.0, protocol="silent"), 0x12)
+    assert isinstance(codec, Silent) and codec.reply_id == 0x12
+
+
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
 
 
