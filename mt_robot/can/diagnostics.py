@@ -131,7 +131,7 @@ def cycle_status(stats: "CycleStats") -> Status:
     """Achieved rate, share of cycles on time, cycle duration and CPU time."""
     summary = stats.summary()
     level = Level.OK
-    if stats.errors:
+    if stats.failing:   # a failure long past stays counted, no longer an ERROR
         level = Level.ERROR
     elif summary["cycles"] and summary["on_time_percent"] < 95.0:
         level = Level.WARN

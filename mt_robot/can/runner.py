@@ -27,6 +27,7 @@ class CycleStats:
         self.skipped = 0
         self.errors = 0
         self.last_error = ""
+        self.last_error_cycle = 0   # cycles recorded when the last failure came
         self._starts: deque[float] = deque(maxlen=WINDOW)
         self._late: deque[float] = deque(maxlen=WINDOW)
         self._durations: deque[float] = deque(maxlen=WINDOW)
@@ -41,6 +42,11 @@ class CycleStats:
         self._durations.append(duration)
         self._cpu.append(cpu)
         self._on_time.append(on_time)
+
+    @property
+    def failing(self) -> bool:
+        """True when a cycle failed within the last :data:`WINDOW` cycles."""
+        return self.errors > 0 and self.cycles - self.last_error_cycle < WINDOW
 
     def summary(self) -> dict[str, float]:
         """Figures over the last :data:`WINDOW` cycles (times in milliseconds)."""
@@ -114,3 +120,4 @@ class CycleRunner:
         except Exception as err:  # noqa: BLE001 - a failing cycle must not stop the cycle
             self.stats.errors += 1
             self.stats.last_error = f"{type(err).__name__}: {err}"
+            self.stats.last_error_cycle = self.stats.cycles

@@ -1000,3 +1000,23 @@ def test_a_handshake_ends_at_once_when_the_process_stops(rig):
     r.emulator.poll()
     assert not r.driver.enabled
     assert not any(r.emulator.actuator(name).motor_mode for name in r.names)
+
+
+def test_a_failed_cycle_is_an_error_while_recent_and_counted_after():
+    """One failure kept the cycle status at ERROR for the rest of the activation."""
+    from mt_robot.can.diagnostics import cycle_status
+    from mt_robot.can.runner import WINDOW, CycleRunner
+
+    def step(now):
+        if now == 1.0:
+            raise RuntimeError("one bad cycle")
+    runner = CycleRunner(step, 100.0)
+    for k in range(WINDOW + 1):
+        now = float(k)
+        runner._step(now)
+        runner.stats.record(now, 0.0, 0.001, 0.001, True)
+        status = cycle_status(runner.stats)
+        if k == 1:
+            assert status.level is Level.ERROR and "1 failed cycles, last: RuntimeError: " \
+                "one bad cycle" in status.message
+    assert status.level is Level.OK and "1 failed cycles" in status.message
