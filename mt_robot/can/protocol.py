@@ -9,8 +9,9 @@ motor table's ``protocol`` column; the driver does not change.
 MIT mode
 --------
 The protocol of the Mini Cheetah motor controller (Ben Katz's reference firmware), also
-spoken by CubeMars AK-series, T-motor and Damiao actuators. All frames are classic CAN with
-an 11-bit identifier.
+spoken by CubeMars AK-series actuators with pre-V3 firmware and T-motor's (not Damiao's,
+whose replies carry a state in byte 0 and temperatures in bytes 6-7: docs/can.md). All
+frames are classic CAN with an 11-bit identifier.
 
 * Special frames, sent to the motor's id: enter motor mode ``FF FF FF FF FF FF FF FC``, exit
   motor mode ``... FD``, set the current position as zero ``... FE``. The firmware answers
