@@ -118,7 +118,8 @@ def fig4c(results: report.Results, predictions: Predictions, out: Path) -> list[
                 model = [predictions[key].times(d) for d in distances]
                 rows += [_time_row("model", key, d, t) for d, t in zip(distances, model)]
                 _band(ax, distances, model, f"C{i}", "--", f"N = {n}: model")
-        ax.plot([], [], "^", color="k", mfc="none", label="median is a lower bound")
+        ax.plot([], [], "^", color="k", mfc="none",
+                label="a lower bound (median; small: a quartile)")
         ax.set(xlabel="D (m)", ylabel="T_[D] (gait periods)",
                title=f"4C: {gait}, R_g = {rugosity:g}")
         ax.legend(fontsize=7)
@@ -140,6 +141,10 @@ def _band(ax, distances, times: list[report.TransportTimes], color: str, style: 
     bound = np.array([t.median.censored for t in times])
     ax.plot(distances[~bound], median[~bound], "o", color=color, ms=4)
     ax.plot(distances[bound], median[bound], "^", color=color, ms=6, mfc="none")
+    # a quartile that censored trials move is a lower bound too: the band's edge says so
+    for edge, quartile in ((low, "q25"), (high, "q75")):
+        censored = np.array([getattr(t, quartile).censored for t in times])
+        ax.plot(distances[censored], edge[censored], "^", color=color, ms=4, mfc="none")
 
 
 def _box_stats(times: report.TransportTimes) -> dict:

@@ -436,3 +436,21 @@ def test_the_fit_to_g_allows_for_the_contact_samples_step(results_dir):
     rows = read_csv(results_dir / "report" / "b_hat.csv")
     assert rows and all(float(r["ks_resolution"]) == pytest.approx(1 / 60) for r in rows)
     assert all(float(r["ks_p_value_sampled"]) >= float(r["ks_p_value"]) for r in rows)
+
+
+def test_fig4c_marks_a_censored_quartile_as_a_lower_bound():
+    """4C drew the IQR band of a cell whose q75 censored trials move as if exact; only the
+    median had its hollow triangle."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots()
+    # 7 of 10 reached: q25 and the median exact, q75 moved by the three censored at 40
+    times = [report.transport_times([3, 4, 4, 5, 5, 6, 7, None, None, None],
+                                    [3, 4, 4, 5, 5, 6, 7, 40, 40, 40])] * 2
+    figures._band(ax, np.array([0.3, 0.6]), times, "C0", "-", "N = 3")
+    hollow = [line for line in ax.lines if line.get_marker() == "^"]
+    marked = sorted(float(y) for line in hollow for y in line.get_ydata())
+    assert not times[0].median.censored and times[0].q75.censored
+    assert marked == [times[0].q75.value] * 2
+    plt.close(fig)
