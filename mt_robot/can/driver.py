@@ -710,7 +710,11 @@ class Driver:
             velocity = max(-limit, min(limit, velocity))
         else:
             channel.setpoint += math.copysign(step, error)
-            velocity = math.copysign(limit, error)
+            # the setpoint's own speed over the next cycle: full rate, less before the last,
+            # partial step (full rate there sent 8 rad/s with a setpoint 0.1 mrad short of a
+            # limit it then stopped at: kd * v pushed the joint past it for a cycle)
+            remaining = abs(position - channel.setpoint)
+            velocity = math.copysign(min(limit, remaining * settings.rate_hz), error)
         # nor a feed-forward torque pointing past the limit the setpoint is at (25 N*m
         # outward at the yaw's 0.8 rad limit held the joint at 0.8 + t / kp = 2.06 rad)
         if _outward(torque, channel.setpoint, joint):

@@ -173,6 +173,10 @@ def test_rate_limit_moves_the_setpoint_smoothly(rig):
         assert setpoints[-1] == pytest.approx(target, abs=1e-3)
         assert commands[0].velocity == pytest.approx(limit, abs=0.03)   # slewing
         assert commands[-1].velocity == pytest.approx(0.0, abs=0.03)    # arrived
+        # the velocity sent is the setpoint's next move: never more than the distance left
+        # per cycle (full rate before a last, partial step overshot for a cycle)
+        for command in commands:
+            assert abs(command.velocity) <= abs(target - command.position) * 150.0 + 0.03
 
 
 def test_a_followed_command_is_carried_along_its_velocity_from_its_stamp(rig):
