@@ -184,7 +184,11 @@ def fig4e(results: report.Results, distance: float, predictions: Predictions,
         ax.set_xticks(range(len(sizes)), [str(n) for n in sizes])
         ax.set(xlabel="N (leg pairs)", ylabel=f"T_[D = {distance * 100:g} cm] (gait periods)",
                title=f"4E: R_g = {rugosity:g}")
-        ax.legend(fontsize=7)
+        low, high = ax.get_ylim()   # room above the tallest box for its reached/trials label
+        ax.set_ylim(low, high + 0.08 * (high - low))
+        # below the panel: inside it, wherever it stood, it covered some N's boxes
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2,
+                  frameon=False)
     return _write(fig, out, "fig4e", TIME_HEADER, rows)
 
 

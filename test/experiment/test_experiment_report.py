@@ -454,3 +454,21 @@ def test_fig4c_marks_a_censored_quartile_as_a_lower_bound():
     assert not times[0].median.censored and times[0].q75.censored
     assert marked == [times[0].q75.value] * 2
     plt.close(fig)
+
+
+def test_fig4e_keeps_its_legend_off_the_boxes(results_dir, tmp_path, monkeypatch):
+    """The legend sat inside each panel, over some N's boxes (a model box at R_g = 0.32 was
+    hidden under it); it is below the panel now, and the panel has room above its tallest
+    box for the reached/trials label."""
+    saved = []
+    monkeypatch.setattr(figures, "_write", lambda fig, *args: saved.append(fig) or [])
+    results = report.load_results(results_dir)
+    figures.fig4e(results, max(results.distances), {}, tmp_path)
+    [fig] = saved
+    fig.canvas.draw()
+    for ax in fig.axes:
+        legend = ax.get_legend().get_window_extent()
+        assert legend.y1 <= ax.get_window_extent().y0   # under the axes, not over the data
+        tallest = max(line.get_ydata().max() for line in ax.lines if len(line.get_ydata()))
+        low, high = ax.get_ylim()   # more than matplotlib's own 5 % margin above it
+        assert high - tallest > 0.06 * (high - low)
