@@ -1,7 +1,8 @@
 """``matter-transport analyze BAG --out DIR``: the bac report of a recorded run.
 
 Exit codes: 0 full report; 1 partial report (a topic is missing, the gait never started,
-or the bag was not closed or is damaged; each reason is printed); 2 bad input (not a
+odometry begins after the gait's start, one file of a split bag read alone, or the bag was
+not closed or is damaged; each reason is printed); 2 bad input (not a
 rosbag2 MCAP bag, nothing in it to analyse, a --namespace without robot topics, an --out
 that cannot be made or a report file in it that cannot be written), with one line on
 stderr. A report that cannot be written whole leaves --out as it was.

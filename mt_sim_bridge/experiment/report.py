@@ -289,9 +289,9 @@ def transport_times(times: list[float | None], caps: list[float],
 
 
 def trial_times(trials: list[Trial], distance: float) -> TransportTimes:
-    """T_[distance] of simulated trials; their outcomes at that distance: ``reached`` where
-    they got there (a trial's own outcome is at its largest distance: one that got 30 cm
-    and stalled short of 60 cm counted as stalled at 30 cm too)."""
+    """T_[distance] of simulated trials, each one's outcome taken at that distance:
+    ``reached`` where it got there, else its own (which is at its largest distance: one
+    that got 30 cm and stalled short of 60 cm was counted stalled at 30 cm too)."""
     times = [t.periods_to.get(distance) for t in trials]
     return transport_times(times, [t.periods_run for t in trials],
                            [t.outcome if time is None else REACHED
