@@ -22,6 +22,7 @@ PROGRESS_MIN_BYTES = 8 * 1024 * 1024
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from mt_robot.analysis.report import CONTACT_SOURCES, DEFAULT_DISTANCES
+    from mt_robot.analysis.stretch import GAIT_START, MEASURE_FROM
     parser.add_argument("bag", type=Path, help="bag folder or .mcap file")
     parser.add_argument("--out", type=folder, required=True,
                         help="folder for the tables, plots and summary.json (created)")
@@ -41,6 +42,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         default=DEFAULT_DISTANCES,
                         help="distances [m] for the transport times T_[D] (default: "
                              f"{','.join(f'{d:g}' for d in DEFAULT_DISTANCES)})")
+    parser.add_argument("--measure-from", choices=MEASURE_FROM, default=GAIT_START,
+                        help="where the transport times, bacs and cycles count from: the "
+                             "gait's start (default), or pad_exit: once the head is the feet's "
+                             "reach past the simulator's flat start pad (sim_settings), so no "
+                             "foot can be on it (an experiment's protocol)")
     parser.add_argument("--namespace", default=None,
                         help="namespace of the robot to analyse (default: found from the "
                              "topic names)")
@@ -62,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"analyze: {err}", file=sys.stderr)
         return 2
     report = analyze(data, Options(args.contacts, args.effort_threshold, args.v_open,
-                                   args.distances))
+                                   args.distances, measure_from=args.measure_from))
     if not report.bacs and report.transport is None:
         state = output.bag_state(data)   # a cut or corrupt file may be why nothing is left
         print(f"analyze: nothing to analyse in {args.bag}: "   # no report holds problems

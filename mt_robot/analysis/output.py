@@ -23,6 +23,7 @@ import numpy as np
 from mt_robot.analysis import stats
 from mt_robot.analysis.bacs import contact_intervals, intended_windows
 from mt_robot.analysis.report import Report, find_value
+from mt_robot.analysis.stretch import GAIT_START
 from mt_robot.common.outputs import naming, write_all_or_none
 from mt_robot.model.transport import duration_cdf
 
@@ -115,6 +116,9 @@ def summary(report: Report) -> dict:
         "effort_threshold": report.contacts.threshold if report.contacts else None,
         "gait_start": _seconds(report.t0),
         "gait_start_source": report.t0_source or None,
+        "measured_from": {"rule": report.options.measure_from,
+                          "time": _seconds(report.stretch_start),
+                          "displacement": report.stretch_offset},
         "body_length": find_value(run.sim_settings, "body_length"),
         "period": _seconds(report.period),
         "period_source": report.period_source or None,
@@ -211,6 +215,11 @@ def summary_text(report: Report) -> str:
         r = report.velocity_ratio
         lines.append(f"v/v_open: median {r.median:.3f}, mean {r.mean:.3f} (v_open = "
                      f"{report.v_open:.4g} m/s from {report.v_open_source})")
+    if report.options.measure_from != GAIT_START and report.stretch_start is not None:
+        lines.append(f"measured from the start line past the start pad: t = "
+                     f"{_seconds(report.stretch_start):.3f} s, the head "
+                     f"{report.stretch_offset:.3f} m from its start (bacs, cycles and T[D] "
+                     "from there on)")
     if report.transport is not None and len(report.transport[0]):
         lines.append(f"transport: {report.transport[1][-1]:.3f} m in "
                      f"{report.transport[0][-1]:.1f} s" + "".join(
@@ -266,10 +275,18 @@ def write_plots(report: Report, out: Path) -> list[Path]:
     if report.transport is not None and len(report.transport[0]):
         figure, axes = plt.subplots(figsize=(6, 4))
         axes.plot(*report.transport)
+        # T_[D] counts from the measured stretch's start: the start line, with pad_exit
+        start = None if report.stretch_start is None or report.t0 is None else \
+            (report.stretch_start - report.t0) / NS
+        if start and start > 0:
+            axes.plot([start], [report.stretch_offset], "s", color="C2")
+            axes.annotate("start line", (start, report.stretch_offset),
+                          textcoords="offset points", xytext=(5, -12))
         for d, t in report.transport_times:
             if t is not None:
-                axes.plot([t], [d], "o", color="C1")
-                axes.annotate(f"$T_{{[{d:g}]}}$ = {t:.1f} s", (t, d),
+                at = (t + (start or 0.0), d + report.stretch_offset)
+                axes.plot(*([v] for v in at), "o", color="C1")
+                axes.annotate(f"$T_{{[{d:g}]}}$ = {t:.1f} s", at,
                               textcoords="offset points", xytext=(5, -12))
         axes.set(xlabel="T [s]", ylabel="$\\hat{D}(T)$ [m]",
                  title="displacement from the gait start")

@@ -23,7 +23,7 @@ from functools import cached_property
 
 import numpy as np
 
-from mt_robot.analysis import motion, stats
+from mt_robot.analysis import motion, stats, stretch
 from mt_robot.analysis.bacs import Bac, extract_bacs
 from mt_robot.analysis.contacts import (Contacts, default_effort_threshold, effort_contacts,
                                         measured_contacts)
@@ -44,6 +44,7 @@ class Options:
     v_open: float | None = None            # m/s; None: from the bag or measured
     distances: tuple[float, ...] = DEFAULT_DISTANCES  # m, for T_[D]
     confidence: float = 0.95
+    measure_from: str = stretch.GAIT_START  # or stretch.PAD_EXIT (mt_robot.analysis.stretch)
 
 
 @dataclass
@@ -67,6 +68,10 @@ class Report:
     v_open_source: str = ""
     transport: tuple[np.ndarray, np.ndarray] | None = None
     transport_times: list[tuple[float, float | None]] = field(default_factory=list)
+    # the measured stretch: its start (ns; None when it never started or is unknown) and
+    # the head's displacement from the gait's start there (m)
+    stretch_start: int | None = None
+    stretch_offset: float = 0.0
     loss: stats.LossRate | None = None
     velocity_ratio: stats.Distribution | None = None
     missing: list[str] = field(default_factory=list)
@@ -227,14 +232,63 @@ def _motion(report: Report) -> None:
         report.missing.append(f"odom starts {late:.3f} s after the gait's start (recorded "
                               "late?): the displacement counts from its first sample, and "
                               "there are no transport times")
-    else:
-        report.transport_times = list(zip(
-            report.options.distances,
-            motion.transport_times(times, displacement, list(report.options.distances))))
     if len(report.boundaries) > 1:
         report.cycles = motion.cycles(report.boundaries, run.odom, report.bacs,
                                       report.direction)
+    if report.options.measure_from == stretch.PAD_EXIT:
+        line_known = _from_pad_exit(report, t0, late is None)
+    else:
+        report.stretch_start, line_known = t0, True
+    if late is None and report.stretch_start is not None:
+        offset, start = report.stretch_offset, (report.stretch_start - t0) / motion.NS
+        report.transport_times = [
+            (d, None if t is None else t - start) for d, t in zip(
+                report.options.distances, motion.transport_times(
+                    times, displacement, [offset + d for d in report.options.distances]))]
+    elif late is None and line_known:   # the robot never reached the start line
+        report.transport_times = [(d, None) for d in report.options.distances]
     _v_open(report)
+
+
+def _from_pad_exit(report: Report, t0: int, start_known: bool) -> bool:
+    """Start the measured stretch where the head crosses the pad's start line
+    (:mod:`~mt_robot.analysis.stretch`), leaving out the bacs and cycles that start before
+    it; with no pad, URDF or start position to place the line, or no crossing, nothing
+    is measured. Returns whether the line could be placed."""
+    run, odom = report.run, report.run.odom
+    pad = stretch.settings_pad(run.sim_settings)
+    why, placed = None, False
+    if not start_known:
+        why = "the head's position at the gait's start is not known"
+    elif not report.legs:
+        why = "no legs known (no contacts/intended) to tell the feet's reach"
+    elif pad is None:
+        why = "sim_settings has no terrain pad (not a simulator's bag?)"
+    elif run.robot_description is None:
+        why = "the bag has no robot_description to tell the feet's reach"
+    else:
+        try:
+            reach = stretch.foot_reach(run.robot_description, report.legs)
+        except ValueError as err:
+            why = str(err)
+    if why is None:
+        x_start = float(np.interp(t0, odom.stamps, odom.x))
+        report.stretch_offset = offset = stretch.pad_exit_distance(
+            pad, reach, x_start, report.direction)
+        crossing = motion.transport_times(*report.transport, [offset])[0]
+        if crossing is not None:
+            report.stretch_start = start = t0 + round(crossing * motion.NS)
+            report.bacs = [b for b in report.bacs if b.start >= start]
+            report.cycles = [c for c in report.cycles if c.start >= start]
+            return True
+        placed = True
+        why = (f"the robot never left the start pad (its feet reach {reach:.3f} m behind the "
+               f"head: the head had to travel {offset:.3f} m, it travelled "
+               f"{float(np.max(report.transport[1], initial=0.0)):.3f} m)")
+    report.missing.append(f"--measure-from pad_exit: {why}: no bacs, cycles or transport "
+                          "times measured")
+    report.bacs, report.cycles = [], []
+    return placed
 
 
 def _v_open(report: Report) -> None:
