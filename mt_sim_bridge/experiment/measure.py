@@ -20,6 +20,7 @@ import numpy as np
 from mt_gait.gait import GaitParams
 from mt_robot.analysis.motion import period_mean
 from mt_robot.analysis.report import Options, Report, analyze
+from mt_robot.analysis.stretch import PAD_EXIT
 from mt_robot.bag.writer import default_file_name
 from mt_sim_bridge.experiment.spec import distance_label, periods_to_column
 from mt_sim_bridge.experiment.trial import SimResult, TrialSpec, build_stack, simulate
@@ -51,10 +52,10 @@ def run_job(trial: TrialSpec, out: str, v_open: float | None) -> dict:
     result = simulate(trial, stack, partial, default_file_name(final))
     report = analyze(result.run, Options(
         v_open=None if v_open is None else v_open / stack.gait.period,
-        distances=trial.distances))
+        distances=trial.distances, measure_from=trial.measure_from))
     period = stack.gait.period
     fields = reference_fields(report, stack.gait, stack.robot.body_length) if trial.reference \
-        else trial_fields(trial, result, report, period, v_open)
+        else trial_fields(trial, result, report, period, v_open, stack.robot.body_length)
     shutil.rmtree(final, ignore_errors=True)   # a bag of a trial whose row was lost
     partial.rename(final)
     fields["wall_s"] = time.perf_counter() - wall
@@ -82,10 +83,13 @@ def reference_fields(report: Report, gait: GaitParams, body_length: float) -> di
 
 
 def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: float,
-                 v_open: float | None) -> dict:
-    """The measured columns of a trial's row (see README.md, "Experiments")."""
+                 v_open: float | None, body_length: float) -> dict:
+    """The measured columns of a trial's row (see README.md, "Experiments"): the periods
+    run, to each D and the speed on the measured stretch (from the start line with
+    ``pad_exit``: a trial that never reached it ran 0 periods there), the rest from the
+    gait's start."""
     odom = report.run.odom
-    t0 = report.t0
+    t0, start = report.t0, report.stretch_start
     x0, y0 = (float(np.interp(t0, odom.stamps, series)) for series in (odom.x, odom.y))
     yaw = np.unwrap(odom.yaw)
     # y and heading at the end over the last gait period: the head swings with the wave
@@ -99,7 +103,9 @@ def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: fl
     fields = {
         "trial_id": trial.trial_id, "gait": trial.gait, "n_modules": trial.n_modules,
         "rugosity": trial.rugosity, "seed": trial.seed, "distribution": trial.distribution,
-        "outcome": result.outcome, "periods_run": (result.end_ns - t0) / (period * NS),
+        "outcome": result.outcome,
+        "periods_run": 0.0 if start is None else (result.end_ns - start) / (period * NS),
+        "run_up_periods": None if start is None else (start - t0) / (period * NS),
         "distance": float(odom.x[-1]) - x0,
     }
     for distance in trial.distances:
@@ -107,7 +113,8 @@ def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: fl
     fields.update({
         "b_hat": loss and loss.b_hat, "b_hat_low": loss and loss.low,
         "b_hat_high": loss and loss.high, "tau_u_ratio_mean": _mean(report.ratios),
-        "v_open": v_open, "speed_bl_per_cycle": result.summary.bl_per_cycle,
+        "v_open": v_open, "speed_bl_per_cycle": _stretch_speed(report, result, body_length,
+                                                               period),
         "v_over_v_open_mean": _mean(ratios),
         "lateral_drift": y_end - y0,
         "heading_change": wrap_angle(yaw_end - float(np.interp(t0, odom.stamps, yaw))),
@@ -116,6 +123,20 @@ def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: fl
         "periods_to": {distance_label(d): periods_to[d] for d in trial.distances},
     })
     return fields
+
+
+def _stretch_speed(report: Report, result: SimResult, body_length: float,
+                   period: float) -> float | None:
+    """Body lengths per gait cycle on the measured stretch: from the start line to the end
+    with ``pad_exit`` (None if never reached), else the bridge's figure from the end of
+    the start ramp (``trial_summary``)."""
+    if report.options.measure_from != PAD_EXIT:
+        return result.summary.bl_per_cycle
+    start = report.stretch_start
+    if start is None or result.end_ns <= start:
+        return None
+    moved = float(report.transport[1][-1]) - report.stretch_offset
+    return moved / body_length / ((result.end_ns - start) / (period * NS))
 
 
 def wrap_angle(angle: float) -> float:

@@ -36,12 +36,14 @@ from typing import Callable
 import numpy as np
 
 from mt_gait.gait import GaitParams
+from mt_robot.analysis.stretch import PAD_EXIT
 from mt_robot.model.calibration import load_calibration
 from mt_robot.model.profiles import TabulatedProfile
 from mt_robot.model.transport import TransportModel, simulate_bacs
 from mt_robot.contract.description import RobotDescription
 from mt_sim_bridge.experiment.report import (Loss, Results, TransportTimes, bag_path,
-                                             markdown_table, recorded_stack, transport_times)
+                                             markdown_table, measure_from, recorded_stack,
+                                             transport_times)
 from mt_sim_bridge.sim.world import WorldSettings
 
 #: Bacs each module makes per gait period (its left leg, then its right).
@@ -318,12 +320,15 @@ def _stack(spec: dict, gait: str, n_modules: int):
 
 
 def model_cap(spec: dict, params: GaitParams, trials) -> float:
-    """Gait periods the model may run: as many as a simulated trial had from the gait's
-    start, the start ramp and ``period_cap`` periods after it (without a spec, the longest
+    """Gait periods the model may run: as many as a simulated trial had on the measured
+    stretch, ``period_cap`` from the start line (``pad_exit``) or, from the gait's start,
+    the start ramp and ``period_cap`` periods after it (without a spec, the longest
     trial's)."""
     cap = spec.get("period_cap")
     if not cap:
         return max(t.periods_run for t in trials)
+    if measure_from(spec) == PAD_EXIT:
+        return float(cap)
     return float(cap) + params.ramp_time / params.period
 
 

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from mt_robot.analysis import stats
+from mt_robot.analysis.stretch import GAIT_START, PAD_EXIT
 from mt_robot.contract.paramfile import NotText, read_text
 from mt_sim_bridge.experiment.results import JSONL_FILE, SPEC_FILE, V_OPEN_FILE, read_rows
 from mt_sim_bridge.experiment.spec import SpecError, distance_label, load_spec
@@ -192,7 +193,7 @@ def _read_spec(path: Path) -> dict:
     if not path.exists():
         return {}
     try:
-        return load_spec(str(path)).as_dict()
+        return load_spec(str(path), in_force=True).as_dict()
     except SpecError as error:
         raise ResultsError(str(error)) from None
 
@@ -428,11 +429,21 @@ def speed_table(results: Results) -> str:
                            f"variance reduction vs {baseline}"], rows)
 
 
-SPEED_NOTE = (
-    "Speed: each trial's `speed_bl_per_cycle` (the bridge's steady speed after the start "
-    "ramp, until the trial ended, in body lengths per gait cycle); mean, sd and variance "
-    "across the seeds of a cell. The gain is mean / the baseline gait's mean − 1 and the "
-    "variance reduction 1 − variance / the baseline's, in the same R_g and N.")
+def measure_from(spec: dict) -> str:
+    """Where the sweep's D and period cap count from (without a spec.yaml, the gait's
+    start: the rows cannot say)."""
+    return spec.get("measure_from", GAIT_START)
+
+
+def speed_note(spec: dict) -> str:
+    """What the speed table's figures are."""
+    where = ("on the measured stretch, from the start line past the start pad until the "
+             "trial ended" if measure_from(spec) == PAD_EXIT else
+             "the bridge's steady speed after the start ramp, until the trial ended")
+    return (f"Speed: each trial's `speed_bl_per_cycle` ({where}, in body lengths per gait "
+            "cycle); mean, sd and variance across the seeds of a cell. The gain is mean / "
+            "the baseline gait's mean − 1 and the variance reduction 1 − variance / the "
+            "baseline's, in the same R_g and N.")
 
 
 #: The topic of gait_node's contact feedback state and where its A_v is (README.md).
@@ -675,7 +686,8 @@ def overview(results: Results) -> str:
         f"N = {', '.join(map(str, results.sizes))}; "
         f"R_g = {', '.join(f'{r:g}' for r in results.rugosities)}; "
         f"D = {', '.join(f'{d:g}' for d in results.distances)} m; "
-        f"period cap {spec.get('period_cap', 'unknown')} gait periods.",
+        f"period cap {spec.get('period_cap', 'unknown')} gait periods; measured from "
+        f"{MEASURED_FROM[measure_from(spec)]}.",
         "",
         "Outcomes: " + ", ".join(f"{outcomes.get(o, 0)} {o.replace('_', ' ')}"
                                  for o in OUTCOMES) + ".",
@@ -683,12 +695,21 @@ def overview(results: Results) -> str:
     return "\n".join(lines)
 
 
-CENSORING_NOTE = (
-    "T_[D] is in gait periods from the gait's start. A trial that did not reach D (stalled at "
-    "the period cap, rolled over, left the terrain) is counted under *not reached* and enters "
-    "the statistics at the periods it ran (censored there): a figure marked ≥ is then a "
-    "lower bound of the true one, and an sd marked ≈ is that of the censored sample, which "
-    "the true one may be above or below.")
+#: The start of the measured stretch, in words.
+MEASURED_FROM = {GAIT_START: "the gait's start",
+                 PAD_EXIT: "the start line, where no foot can be on the flat start pad any more"}
+
+
+def censoring_note(spec: dict) -> str:
+    """How T_[D] is counted and what a censored figure means."""
+    stalled = ("the period cap" if measure_from(spec) == GAIT_START else
+               "the period cap, or before the start line")
+    return (f"T_[D] is in gait periods from {MEASURED_FROM[measure_from(spec)]}. A trial that "
+            f"did not reach D (stalled at {stalled}, rolled over, left the terrain) is counted "
+            "under *not reached* and enters the statistics at the periods it ran from there "
+            "(censored there; 0 for a trial that never reached the start line): a figure "
+            "marked ≥ is then a lower bound of the true one, and an sd marked ≈ is that of "
+            "the censored sample, which the true one may be above or below.")
 
 
 def write_summary(path: Path, title: str, sections: list[tuple[str, str]]) -> Path:

@@ -151,11 +151,11 @@ def _sections(results, distance, losses, calibrations, comparisons, feedback, no
     sections = [
         ("Sweep", report.overview(results)),
         (f"Transport time T_[D = {label}] per gait, R_g and N (gait periods)",
-         report.CENSORING_NOTE + "\n\n" + report.time_table(results, distance)),
+         report.censoring_note(results.spec) + "\n\n" + report.time_table(results, distance)),
         ("Loss rate b-hat per gait and R_g (pooled over N and seeds)",
          report.loss_table(losses)),
         ("Open-loop speed v_open (flat ground, v_open.json)", report.v_open_table(results)),
-        ("Speed per gait, R_g and N", report.SPEED_NOTE + "\n\n" + report.speed_table(results)),
+        ("Speed per gait, R_g and N", report.speed_note(results.spec) + "\n\n" + report.speed_table(results)),
     ]
     if feedback:
         sections.append(("A_v of the feedback gaits (feedback/state in the bags)",

@@ -28,7 +28,7 @@ from mt_sim_bridge.experiment.spec import Spec, periods_to_column
 SPEC_FILE, CSV_FILE, JSONL_FILE, V_OPEN_FILE = ("spec.yaml", "trials.csv", "trials.jsonl",
                                                 "v_open.json")
 HEAD_COLUMNS = ("spec_hash", "trial_id", "gait", "n_modules", "rugosity", "seed",
-                "distribution", "outcome", "periods_run", "distance")
+                "distribution", "outcome", "periods_run", "run_up_periods", "distance")
 TAIL_COLUMNS = ("b_hat", "b_hat_low", "b_hat_high", "tau_u_ratio_mean", "v_open",
                 "speed_bl_per_cycle", "v_over_v_open_mean", "lateral_drift",
                 "heading_change", "wall_s", "cpu_s", "bag")

@@ -11,8 +11,14 @@ key                    meaning                                       default
 ``seeds``              list of terrain seeds                         ``[0]``
 ``gaits``              mapping gait name -> gait parameter overrides ``{default: {}}``
 ``distances``          list of transport distances D, m (along +x)   ``[0.6]``
-``period_cap``         gait periods after the start ramp before a    ``30``
-                       trial is ``stalled``
+``measure_from``       where D and the period cap count from:        ``pad_exit``
+                       ``pad_exit`` (the start line past the flat
+                       start pad) or ``gait_start``
+``period_cap``         gait periods a trial has on the measured      ``30``
+                       stretch before it is ``stalled`` (with
+                       ``gait_start``, after the start ramp; with
+                       ``pad_exit``, from the start line, and as many
+                       after the ramp to reach the line)
 ``distribution``       terrain height distribution                   ``uniform``
 ``reference_periods``  periods of the flat-ground v_open reference   ``6``
 =====================  ============================================  ==================
@@ -41,6 +47,7 @@ from typing import Any
 import yaml
 
 from mt_gait.gait import GaitParams
+from mt_robot.analysis.stretch import GAIT_START, MEASURE_FROM, PAD_EXIT
 from mt_robot.common import checks
 from mt_robot.contract.description import MAX_MODULES, MIN_MODULES
 from mt_robot.contract.paramfile import yaml_error_text
@@ -73,6 +80,7 @@ class Spec:
     seeds: tuple[int, ...]
     gaits: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...]   # (name, sorted overrides)
     distances: tuple[float, ...]
+    measure_from: str
     period_cap: int
     distribution: str
     reference_periods: int
@@ -82,7 +90,8 @@ class Spec:
         return {"name": self.name, "n_modules": list(self.n_modules),
                 "rugosity": list(self.rugosity), "seeds": list(self.seeds),
                 "gaits": {name: dict(overrides) for name, overrides in self.gaits},
-                "distances": list(self.distances), "period_cap": self.period_cap,
+                "distances": list(self.distances), "measure_from": self.measure_from,
+                "period_cap": self.period_cap,
                 "distribution": self.distribution,
                 "reference_periods": self.reference_periods}
 
@@ -104,9 +113,16 @@ class Spec:
         return dict(dict(self.gaits)[gait])
 
 
-def load_spec(source: str) -> Spec:
+#: The value of a key added to specs since a results folder's spec.yaml was written: the
+#: behaviour in force before the key existed.
+BEFORE_KEY = {"measure_from": GAIT_START}
+
+
+def load_spec(source: str, in_force: bool = False) -> Spec:
     """The spec of a built-in name (:data:`BUILT_IN`) or a YAML file path; raises
-    :class:`SpecError`."""
+    :class:`SpecError`. ``in_force``: the file is a results folder's spec.yaml, written with
+    every key then known, so a key it lacks takes its :data:`BEFORE_KEY` value rather than
+    the default of a new spec."""
     if source in BUILT_IN:
         text = resources.files(__package__).joinpath("specs", f"{source}.yaml").read_text(
             encoding="utf-8")
@@ -125,7 +141,10 @@ def load_spec(source: str) -> Spec:
         except OSError as err:
             raise SpecError(f"{where}: cannot be read ({err.strerror or err})") from None
     try:
-        return parse_spec(yaml.load(text, Loader=_UniqueKeyLoader))
+        document = yaml.load(text, Loader=_UniqueKeyLoader)
+        if in_force and isinstance(document, dict):
+            document = {**BEFORE_KEY, **document}
+        return parse_spec(document)
     except yaml.YAMLError as err:
         raise SpecError(f"{where}: not valid YAML: {yaml_error_text(err)}") from None
     except SpecError as err:
@@ -151,8 +170,8 @@ def parse_spec(document: Any) -> Spec:
     """Validate a spec mapping (defaults for missing keys); raises :class:`SpecError`."""
     if not isinstance(document, dict):
         raise SpecError(f"expected a mapping of spec keys, got {_show(document)}")
-    known = ("name", "n_modules", "rugosity", "seeds", "gaits", "distances", "period_cap",
-             "distribution", "reference_periods")
+    known = ("name", "n_modules", "rugosity", "seeds", "gaits", "distances", "measure_from",
+             "period_cap", "distribution", "reference_periods")
     unknown = [key for key in document if key not in known]
     if unknown:
         raise SpecError(f"key {unknown[0]!r} is unknown; known keys: {', '.join(known)}")
@@ -174,6 +193,8 @@ def parse_spec(document: Any) -> Spec:
         seeds=_integers("seeds", get("seeds", [0]), int(seed.low), int(seed.high)),
         gaits=_gaits(get("gaits", {"default": {}})),
         distances=_distances(get("distances", [0.6])),
+        measure_from=_check("measure_from", get("measure_from", PAD_EXIT),
+                            checks.one_of(MEASURE_FROM)),
         period_cap=_integer("period_cap", get("period_cap", 30), 1, MAX_PERIOD_CAP),
         distribution=distribution,
         reference_periods=_integer("reference_periods", get("reference_periods", 6), 2,

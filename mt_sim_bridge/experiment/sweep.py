@@ -16,6 +16,7 @@ from mt_robot.common import checks
 from mt_robot.contract.paramfile import ConfigError, SettingError
 from mt_sim_bridge.experiment.results import ResultsDir, v_open_key
 from mt_sim_bridge.experiment.spec import Spec
+from mt_robot.analysis.stretch import PAD_EXIT, foot_reach, pad_exit_distance
 from mt_sim_bridge.experiment.trial import TrialSpec, build_stack
 
 #: What v_open.json keeps of a reference (its bag stays in bags/v_open-<gait>-N<n>/).
@@ -30,7 +31,8 @@ MAX_TRIAL_SIM_TIME = 3600.0
 def trials_of(spec: Spec) -> list[TrialSpec]:
     """Every trial of the spec's grid."""
     return [TrialSpec(gait, tuple(sorted(spec.overrides(gait).items())), n, rugosity, seed,
-                      spec.distribution, spec.distances, spec.period_cap)
+                      spec.distribution, spec.distances, spec.period_cap,
+                      measure_from=spec.measure_from)
             for gait, n, rugosity, seed in spec.grid()]
 
 
@@ -46,27 +48,38 @@ def check_stacks(spec: Spec) -> None:
     """Build the stack of every (gait, N) once, so a gait the robot cannot follow, one
     whose trials would run longer than :data:`MAX_TRIAL_SIM_TIME`, or a distance beyond
     the terrain is refused before anything runs; raises ConfigError naming it."""
+    # with pad_exit a trial may take period_cap periods to reach the start line
+    caps = 2 if spec.measure_from == PAD_EXIT else 1
     for trial in references_of(spec):
         stack = build_stack(trial)
         gait = stack.gait
-        for key in ("reference_periods", "period_cap"):
-            periods = getattr(spec, key)
+        for key, periods in (("reference_periods", spec.reference_periods),
+                             ("period_cap", caps * spec.period_cap)):
             seconds = gait.ramp_time + periods * gait.period
             if seconds > MAX_TRIAL_SIM_TIME:
+                which = " (period_cap to reach the start line, period_cap from it)" \
+                    if key == "period_cap" and caps == 2 else ""
                 raise ConfigError(
-                    f"{key} = {periods} is not allowed for gait {trial.gait}: its trials "
-                    f"would run {seconds:g} s of sim time (the {gait.ramp_time:g} s ramp and "
-                    f"{periods} periods of {gait.period:g} s), at most "
+                    f"{key} = {getattr(spec, key)} is not allowed for gait {trial.gait}: its "
+                    f"trials would run {seconds:g} s of sim time (the {gait.ramp_time:g} s "
+                    f"ramp and {periods} periods of {gait.period:g} s{which}), at most "
                     f"{MAX_TRIAL_SIM_TIME:g} s allowed (a trial keeps what it records in "
                     "memory for its analysis)")
-    _check_distances(spec.distances, stack.config.load_terrain().spec.extent[1])
+        terrain = stack.config.load_terrain().spec
+        offset = 0.0 if spec.measure_from != PAD_EXIT else pad_exit_distance(
+            terrain.pad, foot_reach(stack.robot.to_urdf(), tuple(stack.robot.leg_names)),
+            0.0, 1.0)
+        _check_distances(spec.distances, terrain.extent[1], offset, trial.n_modules)
 
 
-def _check_distances(distances: tuple[float, ...], terrain_end: float) -> None:
-    """Every D short of ``terrain_end`` (the terrain's x_max, m): the head starts at the
+def _check_distances(distances: tuple[float, ...], terrain_end: float, offset: float,
+                     n_modules: int) -> None:
+    """Every D short of ``terrain_end`` (the terrain's x_max, m) less ``offset``, the start
+    line's distance from the head's start (N = ``n_modules``): the head starts at the
     origin, and a trial to a D past the terrain could only end ``left_terrain``."""
-    rule = checks.number(0.0, terrain_end, open_low=True, open_high=True, unit="m",
-                         high_name="terrain_extent's x_max").explained(
+    line = f" - the start line's {offset:.3f} m for N = {n_modules}" if offset > 0 else ""
+    rule = checks.number(0.0, terrain_end - offset, open_low=True, open_high=True, unit="m",
+                         high_name="terrain_extent's x_max" + line).explained(
         "the robot starts at x = 0 heading +x and leaves the terrain past its end")
     for k, distance in enumerate(distances):
         rule.check(f"distances[{k}]", distance, SettingError)

@@ -73,6 +73,7 @@ from mt_gait.feedback import (STATE_NAMES, ContactSource, FeedbackSettings, Gait
                                check_feedback_settings)
 from mt_gait.gait import GaitParams, GaitRunner, GaitSample, check_gait_params
 from mt_robot.analysis.run import RunData
+from mt_robot.analysis.stretch import GAIT_START, PAD_EXIT, foot_reach, pad_exit_distance
 from mt_robot.bag.qos import LATCHED, VOLATILE
 from mt_robot.bag.topic import installed_topic
 from mt_robot.bag.writer import BagWriter, MessageRows
@@ -117,6 +118,9 @@ class TrialSpec:
     is ``rugosity``, ``seed`` and ``distribution`` over the bridge's other settings.
     ``distances`` (m): the largest one ends the trial as ``reached`` (none for a
     ``reference`` trial, which measures v_open on flat ground over all its periods).
+    ``measure_from``: where the distances and the ``period_cap`` count from
+    (:data:`~mt_robot.analysis.stretch.MEASURE_FROM`): the gait's start, its first
+    ``ramp_time`` included, or the start pad's start line (:func:`simulate`).
     """
 
     gait: str
@@ -128,6 +132,7 @@ class TrialSpec:
     distances: tuple[float, ...]
     period_cap: int
     reference: bool = False
+    measure_from: str = GAIT_START
 
     @property
     def trial_id(self) -> str:
@@ -190,7 +195,10 @@ def build_stack(trial: TrialSpec, params: str | Path | None = None) -> Stack:
     rate_hz = float(values.get("rate_hz", 100.0))
     terrain = replace(config.terrain, rugosity=trial.rugosity, seed=trial.seed,
                       distribution=trial.distribution).validate()
-    duration = round(gait.ramp_time + trial.period_cap * gait.period, 6)  # bringup --periods
+    # bringup --periods; from the start line a trial also has period_cap periods to reach
+    # it (the session's monitor ends it earlier: _Watch)
+    caps = 2 if trial.measure_from == PAD_EXIT and not trial.reference else 1
+    duration = round(gait.ramp_time + caps * trial.period_cap * gait.period, 6)
     config = replace(config, terrain=terrain, terrain_file="", pacing="lockstep",
                      command_rate=rate_hz, max_sim_time=duration)
     return Stack(robot, gait, rate_hz, config, feedback)
@@ -465,7 +473,7 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path,
         gait.publish_parameters(0)
         bag.write("/sim_settings", string_message(
             settings_document(config, session.terrain, robot)), 0)
-        watch = _Watch(trial, session)
+        watch = _Watch(trial, stack, session)
         # with feedback on, gait_node takes the state messages one by one
         states = _LaidOut(bag, STATE_TOPICS, frames.pack_readings) if gait.feedback is None \
             else None
@@ -558,23 +566,49 @@ def summary_document(summary: TrialSummary) -> str:
 class _Watch:
     """Has the session, at the first state sample after the gait's start, also watch for
     the largest distance, counted from the start position the analysis takes (the odometry
-    interpolated at the gait's start time). A reference trial keeps the session's own
-    monitor: it runs all its periods."""
+    interpolated at the gait's start time), or with ``pad_exit`` from the start line
+    beyond it (:mod:`mt_robot.analysis.stretch`). Then the trial has ``period_cap``
+    periods after the start ramp to reach the line, and ``period_cap`` periods from the
+    time the head crosses it (linear between samples, as the analysis finds it). A
+    reference trial keeps the session's own monitor: it runs all its periods."""
 
-    def __init__(self, trial: TrialSpec, session: SimSession):
+    def __init__(self, trial: TrialSpec, stack: Stack, session: SimSession):
         self.distance = None if trial.reference else max(trial.distances)
+        self.pad_exit = trial.measure_from == PAD_EXIT
+        self.cap = trial.period_cap * stack.gait.period   # s
+        self.reach = _foot_reach(stack.robot) if self.pad_exit else 0.0
+        self.line: float | None = None   # x of the start line until the head crosses it
         self._previous = (session.time_ns, session.world.base_xy()[0])
 
     def sample(self, session: SimSession, start_ns: int | None) -> None:
         """The state sample just published (``start_ns``: the gait's start, None before)."""
-        if self.distance is None or session.outcome.outcome is not None:
+        if (self.distance is None and self.line is None) or session.outcome.outcome is not None:
             return
-        x, y = session.world.base_xy()
-        now = session.time_ns
+        # the position the state messages published (read once per step)
+        x, y, _ = session.world.state_reading().base_position
+        now, (before, x_before) = session.time_ns, self._previous
+        self._previous = (now, x)
         if start_ns is None:
-            self._previous = (now, x)
             return
-        x0 = float(np.interp(start_ns, [self._previous[0], now], [self._previous[1], x]))
-        session.watch_arrival(self.distance, x0)   # the session feeds it from now on
+        if self.distance is not None:   # the first sample since the gait's start
+            x0 = float(np.interp(start_ns, [before, now], [x_before, x]))
+            offset, deadline = 0.0, None
+            if self.pad_exit:
+                offset = pad_exit_distance(session.terrain.spec.pad, self.reach, x0, 1.0)
+                self.line, deadline = x0 + offset, session.config.max_sim_time - self.cap
+            session.watch_arrival(offset + self.distance, x0, deadline)   # fed from now on
+            self.distance = None
+        elif x < self.line:
+            return
+        else:   # the crossing: the stalled deadline moves to period_cap periods after it
+            crossing = before + (self.line - x_before) / (x - x_before) * (now - before)
+            session.outcome.deadline = crossing * 1e-9 + self.cap
+            self.line = None
         session.outcome.update(now * 1e-9, x, y, (session.world.lowest_up_z(),))  # this one too
-        self.distance = None
+
+
+@lru_cache(maxsize=16)
+def _foot_reach(robot: RobotDescription) -> float:
+    """:func:`~mt_robot.analysis.stretch.foot_reach` of ``robot``, once per robot in a
+    process (its URDF made and parsed: 1 to 3 ms)."""
+    return foot_reach(robot.to_urdf(), tuple(robot.leg_names))

@@ -120,11 +120,12 @@ class SimSession:
             self.outcome.update(now, x, y, (self.world.lowest_up_z(),))
         return publish
 
-    def watch_arrival(self, distance: float, x0: float) -> None:
+    def watch_arrival(self, distance: float, x0: float, deadline: float | None = None) -> None:
         """From now on the trial also ends as ``reached`` once the head's x displacement
-        from ``x0`` is at least ``distance`` (m): an experiment's trial, whose distance
-        counts from the gait's start."""
-        self.outcome = OutcomeMonitor(self.terrain.spec.extent, distance, None, x0)
+        from ``x0`` is at least ``distance`` (m), and as ``stalled`` at sim time
+        ``deadline`` (s; None: at ``max_sim_time`` only): an experiment's trial, whose
+        distance counts from the gait's start or a start line."""
+        self.outcome = OutcomeMonitor(self.terrain.spec.extent, distance, deadline, x0)
 
     def summary(self, period: float | None) -> TrialSummary:
         """The trial's figures up to now (``period``: the gait period, s, if known)."""

@@ -271,6 +271,24 @@ def test_summary_has_the_tables_with_the_counts(results_dir):
     assert "A_v of the feedback gaits" not in text      # the fixture has no feedback gait
 
 
+def test_the_summary_says_where_t_d_counts_from(results_dir):
+    """A spec written before ``measure_from`` existed measured from the gait's start; one
+    from the pad's exit says so beside every table it changes."""
+    report_cli.run(parse([str(results_dir), "--no-model"]))
+    text = (results_dir / "report" / "summary.md").read_text()
+    assert "period cap 50 gait periods; measured from the gait's start." in text
+    assert "T_[D] is in gait periods from the gait's start." in text
+    assert "the bridge's steady speed after the start ramp" in text
+    (results_dir / "spec.yaml").write_text(yaml.safe_dump({**SPEC, "measure_from": "pad_exit"}))
+    report_cli.run(parse([str(results_dir), "--no-model"]))
+    text = (results_dir / "report" / "summary.md").read_text()
+    line = "the start line, where no foot can be on the flat start pad any more"
+    assert f"period cap 50 gait periods; measured from {line}." in text
+    assert f"T_[D] is in gait periods from {line}. A trial" in text
+    assert "stalled at the period cap, or before the start line" in text
+    assert "on the measured stretch, from the start line past the start pad" in text
+
+
 def test_figure_csvs_hold_the_plotted_data(results_dir):
     report_cli.run(parse([str(results_dir), "--no-model", "--distance", "0.2"]))
     out = results_dir / "report"

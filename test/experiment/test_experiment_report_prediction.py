@@ -24,6 +24,18 @@ def constant_calibration(path: Path, thrust: float = 1.0, gamma: float = 10.0,
     return path
 
 
+def test_the_model_runs_as_many_periods_as_a_trial_had_on_its_stretch():
+    """From the gait's start a trial ran its start ramp and period_cap periods; from the
+    start line, period_cap periods (the model has no ramp to run)."""
+    from mt_gait.gait import GaitParams
+    params = GaitParams(period=2.0, ramp_time=1.0)
+    assert prediction.model_cap({"period_cap": 40}, params, []) == 40.5
+    assert prediction.model_cap({"period_cap": 40, "measure_from": "gait_start"}, params,
+                                []) == 40.5
+    assert prediction.model_cap({"period_cap": 40, "measure_from": "pad_exit"}, params,
+                                []) == 40.0
+
+
 # ---------------------------------------------------------------- the cache
 
 

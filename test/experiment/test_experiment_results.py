@@ -25,14 +25,14 @@ TINY = {"name": "tiny", "n_modules": [2, 3], "rugosity": [0.0, 0.17], "seeds": [
 def fields(trial_id: str, **extra) -> dict:
     return {"trial_id": trial_id, "gait": "default", "n_modules": 2, "rugosity": 0.0,
             "seed": 0, "distribution": "uniform", "outcome": "stalled", "periods_run": 3.0,
-            "distance": 0.1, "periods_to_30cm": None, "tau_u_ratio": [0.5], **extra}
+            "run_up_periods": 1.5, "distance": 0.1, "periods_to_30cm": None, "tau_u_ratio": [0.5], **extra}
 
 
 def test_columns_follow_the_schema():
     spec = parse_spec({**TINY, "distances": [0.3, 0.6]})
     assert columns(spec) == [
         "spec_hash", "trial_id", "gait", "n_modules", "rugosity", "seed", "distribution",
-        "outcome", "periods_run", "distance", "periods_to_30cm", "periods_to_60cm", "b_hat",
+        "outcome", "periods_run", "run_up_periods", "distance", "periods_to_30cm", "periods_to_60cm", "b_hat",
         "b_hat_low", "b_hat_high", "tau_u_ratio_mean", "v_open", "speed_bl_per_cycle",
         "v_over_v_open_mean", "lateral_drift", "heading_change", "wall_s", "cpu_s", "bag"]
 
@@ -52,7 +52,7 @@ def test_prepare_keeps_only_rows_in_both_tables_and_drops_torn_lines(tmp_path):
     assert results.prepare() == {"a", "b"}
     lines = (tmp_path / CSV_FILE).read_text().splitlines()
     assert len(lines) == 3 and lines[2].startswith(f"{spec.hash()},b,default,2,0.0,0,uniform,"
-                                                   "stalled,3.0,0.25,,")
+                                                   "stalled,3.0,1.5,0.25,,")
     documents = [json.loads(line) for line in (tmp_path / JSONL_FILE).read_text().splitlines()]
     assert [(d["trial_id"], d["tau_u_ratio"]) for d in documents] == [("a", [0.5]), ("b", [0.5])]
     assert not list((tmp_path / "bags").iterdir())

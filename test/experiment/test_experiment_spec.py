@@ -1,8 +1,11 @@
 """Experiment specs: validation with one-line errors (exit 2), defaults, canonical text,
 hash, built-in specs (mt_sim_bridge.experiment.spec, ``experiment run``)."""
+import re
+
 import pytest
 import yaml
 
+from mt_robot.contract.paramfile import ConfigError
 from mt_robot.tools.cli import main
 from mt_sim_bridge.experiment.spec import BUILT_IN, SpecError, load_spec, parse_spec
 from mt_sim_bridge.experiment.sweep import check_stacks, references_of, trials_of
@@ -57,23 +60,28 @@ def test_a_bad_spec_is_one_line_naming_it_and_exit_2(tmp_path, capsys, change, w
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize("change, words", [
-    ({"period_cap": 1800}, "period_cap = 1800 is not allowed for gait default: its trials "
-                           "would run 3601 s of sim time (the 1 s ramp and 1800 periods of 2 s),"
-                           " at most 3600 s allowed"),
+@pytest.mark.parametrize("change, words, fits", [
+    ({"period_cap": 1800, "measure_from": "gait_start"},
+     "period_cap = 1800 is not allowed for gait default: its trials would run 3601 s of sim "
+     "time (the 1 s ramp and 1800 periods of 2 s), at most 3600 s allowed", 1799),
+    # from the pad's exit a trial may take period_cap periods to reach the start line too
+    ({"period_cap": 900}, "period_cap = 900 is not allowed for gait default: its trials "
+                          "would run 3601 s of sim time (the 1 s ramp and 1800 periods of 2 s "
+                          "(period_cap to reach the start line, period_cap from it)), at most "
+                          "3600 s allowed", 899),
     ({"reference_periods": 400, "gaits": {"slow": {"period": 10.0}}},
-     "reference_periods = 400 is not allowed for gait slow: its trials would run 4001 s"),
+     "reference_periods = 400 is not allowed for gait slow: its trials would run 4001 s", 30),
 ])
 def test_trials_that_would_run_too_long_are_refused_before_anything_runs(
-        tmp_path, capsys, change, words):
+        tmp_path, capsys, change, words, fits):
     path = tmp_path / "spec.yaml"
     path.write_text(yaml.safe_dump({**MINIMAL, **change}))
     assert main(["experiment", "run", str(path), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and words in err
     assert not (tmp_path / "out").exists()
-    fits = {**MINIMAL, "period_cap": 1799}
-    assert check_stacks(parse_spec(fits)) is None
+    assert check_stacks(parse_spec({**MINIMAL, **change, "period_cap": fits,
+                                    "reference_periods": 6})) is None
 
 
 def test_missing_required_key_and_a_missing_file(tmp_path, capsys):
@@ -113,11 +121,12 @@ def test_defaults_canonical_text_and_hash():
     spec = parse_spec(MINIMAL)
     assert spec.as_dict() == {"name": "custom", "n_modules": [2, 3], "rugosity": [0.0, 0.17],
                               "seeds": [0], "gaits": {"default": {}}, "distances": [0.6],
-                              "period_cap": 30, "distribution": "uniform",
+                              "measure_from": "pad_exit", "period_cap": 30, "distribution": "uniform",
                               "reference_periods": 6}
     again = parse_spec(yaml.safe_load(spec.canonical()))
     assert again == spec and again.hash() == spec.hash() and len(spec.hash()) == 12
     assert parse_spec({**MINIMAL, "seeds": [0, 1]}).hash() != spec.hash()
+    assert parse_spec({**MINIMAL, "measure_from": "gait_start"}).hash() != spec.hash()
 
 
 def test_the_grid_trial_ids_and_references():
@@ -186,13 +195,38 @@ def test_negative_zero_is_zero():
 
 def test_a_distance_beyond_the_terrain_is_refused_before_anything_runs(tmp_path, capsys):
     """The terrain ends at x = 4.8 m (the params file's terrain_extent) and the robot starts
-    at the origin: a trial to D = 6 m could only end left_terrain."""
+    at the origin: a trial to D = 6 m could only end left_terrain. From the pad's exit D
+    counts from the start line, 0.2 m (the pad's end) plus the feet's reach (0.182 m for
+    N = 2, 0.255 m for N = 3) ahead."""
     path = tmp_path / "spec.yaml"
-    path.write_text(yaml.safe_dump({**MINIMAL, "distances": [0.6, 6.0]}))
+    path.write_text(yaml.safe_dump({**MINIMAL, "distances": [0.6, 6.0],
+                                    "measure_from": "gait_start"}))
     assert main(["experiment", "run", str(path), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert err == ("experiment run: distances[1] = 6.0 is not allowed; expected a number in "
                    "(0.0, terrain_extent's x_max (4.8)) m (the robot starts at x = 0 heading +x "
                    "and leaves the terrain past its end)")
     assert not (tmp_path / "out").exists()
-    assert check_stacks(parse_spec({**MINIMAL, "distances": [0.6, 4.7]})) is None
+    from_start = {**MINIMAL, "measure_from": "gait_start"}
+    assert check_stacks(parse_spec({**from_start, "distances": [0.6, 4.7]})) is None
+    with pytest.raises(ConfigError, match=re.escape(
+            "distances[1] = 4.4 is not allowed; expected a number in (0.0, terrain_extent's "
+            "x_max - the start line's 0.455 m for N = 3 (4.34516)) m")):
+        check_stacks(parse_spec({**MINIMAL, "distances": [0.6, 4.4]}))
+    assert check_stacks(parse_spec({**MINIMAL, "distances": [0.6, 4.3]})) is None
+
+
+def test_a_results_folders_spec_without_a_newer_key_keeps_the_old_behaviour(tmp_path):
+    """spec.yaml holds every key known when it was written: one from before measure_from
+    measured from the gait's start, while a new spec without the key measures from the
+    pad's exit."""
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump(MINIMAL))
+    assert load_spec(str(path)).measure_from == "pad_exit"
+    assert load_spec(str(path), in_force=True).measure_from == "gait_start"
+    path.write_text(yaml.safe_dump({**MINIMAL, "measure_from": "pad_exit"}))
+    assert load_spec(str(path), in_force=True).measure_from == "pad_exit"
+    path.write_text(yaml.safe_dump({**MINIMAL, "measure_from": "head"}))
+    with pytest.raises(SpecError, match=r"measure_from = 'head' is not allowed; expected one "
+                                        r"of \['gait_start', 'pad_exit'\]"):
+        load_spec(str(path))

@@ -98,10 +98,12 @@ def test_analyze_reads_an_experiment_bag(tmp_path, capsys):
     assert len(row["tau_u_ratio"]) > 0 and len(row["v_over_v_open"]) > 0
 
 
-def test_the_collected_run_is_what_load_run_reads_from_the_bag(tmp_path):
+@pytest.mark.parametrize("measure_from", ["gait_start", "pad_exit"])
+def test_the_collected_run_is_what_load_run_reads_from_the_bag(tmp_path, measure_from):
     """Rows are measured on the arrays collected while the bag was written; they must be
     what the analysis reads back from the bag itself."""
-    trial = TrialSpec("default", (), 2, 0.32, 2, "uniform", (0.25,), 2)
+    trial = TrialSpec("default", (), 3, 0.32, 2, "uniform", (0.25,), 3,
+                      measure_from=measure_from)
     stack = build_stack(trial)
     result = simulate(trial, stack, tmp_path / "bag")
     collected, from_bag = result.run, load_run(tmp_path / "bag")
@@ -116,10 +118,11 @@ def test_the_collected_run_is_what_load_run_reads_from_the_bag(tmp_path):
     for field in ("gait_parameters", "sim_settings", "trial_summary", "robot_description",
                   "message_count", "topics", "complete"):
         assert getattr(collected, field) == getattr(from_bag, field), field
-    options = Options(v_open=0.05, distances=trial.distances)
-    period = stack.gait.period
-    assert trial_fields(trial, result, analyze(collected, options), period, 0.1) == \
-        trial_fields(trial, result, analyze(from_bag, options), period, 0.1)
+    options = Options(v_open=0.05, distances=trial.distances, measure_from=measure_from)
+    period, length = stack.gait.period, stack.robot.body_length
+    row = trial_fields(trial, result, analyze(collected, options), period, 0.1, length)
+    assert row == trial_fields(trial, result, analyze(from_bag, options), period, 0.1, length)
+    assert row["periods_to"]["0.25"] is not None and row["b_hat"] is not None
 
 
 class OdomSource:
@@ -225,3 +228,39 @@ def test_a_references_v_open_is_its_steady_cycles_median_speed(tmp_path):
     assert len(velocities) == 4 and report.cycles[1].start >= report.t0 + gait.ramp_time * 1e9
     assert velocities[0] < 0.9 * min(velocities[1:])   # the ramp
     assert fields["v_open"] == pytest.approx(np.median(velocities[1:]) * gait.period)
+
+
+def test_from_the_pad_exit_the_cap_counts_from_the_start_line(tmp_path):
+    """With ``pad_exit`` the distances and the period cap count from the time the head
+    crosses the start line (the pad's end, 0.2 m, plus the feet's reach, 0.255 m for
+    N = 3): a robot that does not reach D stalls period_cap periods after the crossing,
+    and its row's figures are of the stretch from there."""
+    trial = TrialSpec("default", (), 3, 0.17, 0, "uniform", (4.0,), 4, measure_from="pad_exit")
+    stack = build_stack(trial)
+    row = run_job(trial, str(tmp_path), 0.1)
+    assert row["outcome"] == "stalled" and row["periods_to"] == {"4": None}
+    sample = 1 / (stack.config.publish_rate * stack.gait.period)   # periods
+    assert 4 <= row["periods_run"] < 4 + 1.01 * sample
+    report = analyze(load_run(tmp_path / row["bag"]),
+                     Options(distances=trial.distances, measure_from="pad_exit"))
+    assert report.stretch_offset == pytest.approx(0.2 + 0.25484, abs=1e-3)
+    assert row["run_up_periods"] == pytest.approx(
+        (report.stretch_start - report.t0) / (stack.gait.period * 1e9))
+    assert row["b_hat"] == report.loss.b_hat and len(row["tau_u_ratio"]) == report.loss.n
+    times, displacement = report.transport
+    moved = (displacement[-1] - report.stretch_offset) / stack.robot.body_length
+    assert row["speed_bl_per_cycle"] == pytest.approx(moved / row["periods_run"])
+
+
+def test_a_robot_that_never_reaches_the_start_line_stalls_with_nothing_measured(tmp_path):
+    """An N = 2 robot walks 0.25 m in its 3 periods after the ramp on R_g = 0.17, short of
+    its start line (0.38 m): stalled at the run-up's cap, 0 periods on the stretch."""
+    trial = TrialSpec("default", (), 2, 0.17, 2, "uniform", (0.25,), 3, measure_from="pad_exit")
+    stack = build_stack(trial)
+    row = run_job(trial, str(tmp_path), 0.1)
+    assert row["outcome"] == "stalled" and row["periods_run"] == 0.0
+    assert row["run_up_periods"] is None and row["periods_to"] == {"0.25": None}
+    assert row["b_hat"] is None and row["tau_u_ratio"] == [] and row["v_over_v_open"] == []
+    assert row["speed_bl_per_cycle"] is None and 0.2 < row["distance"] < 0.38
+    end = load_run(tmp_path / row["bag"]).odom.stamps[-1] / 1e9
+    assert stack.gait.ramp_time + 3 * stack.gait.period <= end < 7.0 + 1 / 60 + 1e-9

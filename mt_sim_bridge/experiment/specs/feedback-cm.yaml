@@ -14,6 +14,7 @@ gaits:
   Av030: {vertical_amplitude: 0.3}
   Av040: {vertical_amplitude: 0.4}
 distances: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.9, 1.2]   # as the feedback spec: 1.2 m ends a trial
+measure_from: gait_start   # as the feedback spec
 period_cap: 40          # as fig4
 distribution: uniform
 reference_periods: 6

@@ -8,6 +8,7 @@ gaits:
   default: {}
   CM: {vertical_amplitude: 0.3}
 distances: [0.3, 0.6]
+measure_from: pad_exit   # as fig4
 period_cap: 15
 distribution: uniform
 reference_periods: 4

@@ -10,6 +10,7 @@ gaits:
   default: {}
   CM: {vertical_amplitude: 0.3}   # the vertical body wave of the CM gait (docs/sim.md)
 distances: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]   # 60 cm for Fig. 4E; all of them for Fig. 4C
+measure_from: pad_exit   # D and the period cap count from the start line past the flat start pad
 period_cap: 40          # the capability protocol of docs/sim.md ("Crossing the paper's terrain")
 distribution: uniform
 reference_periods: 6
