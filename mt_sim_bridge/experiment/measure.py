@@ -128,12 +128,14 @@ def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: fl
 def _stretch_speed(report: Report, result: SimResult, body_length: float,
                    period: float) -> float | None:
     """Body lengths per gait cycle on the measured stretch: from the start line to the end
-    with ``pad_exit`` (None if never reached), else the bridge's figure from the end of
-    the start ramp (``trial_summary``)."""
+    with ``pad_exit`` (None if the trial had less than a gait period there: the head moves
+    in jerks within a cycle, so a shorter stretch says where in the cycle the trial ended;
+    a CM robot that rolled over 0.06 periods after the line gave -1.29), else the bridge's
+    figure from the end of the start ramp (``trial_summary``)."""
     if report.options.measure_from != PAD_EXIT:
         return result.summary.bl_per_cycle
     start = report.stretch_start
-    if start is None or result.end_ns <= start:
+    if start is None or result.end_ns - start < period * NS:
         return None
     moved = float(report.transport[1][-1]) - report.stretch_offset
     return moved / body_length / ((result.end_ns - start) / (period * NS))

@@ -264,3 +264,12 @@ def test_a_robot_that_never_reaches_the_start_line_stalls_with_nothing_measured(
     assert row["speed_bl_per_cycle"] is None and 0.2 < row["distance"] < 0.38
     end = load_run(tmp_path / row["bag"]).odom.stamps[-1] / 1e9
     assert stack.gait.ramp_time + 3 * stack.gait.period <= end < 7.0 + 1 / 60 + 1e-9
+
+
+def test_a_stretch_shorter_than_a_period_has_no_speed(tmp_path):
+    """On flat ground N = 3 walks 10 cm from the start line in half a period: a speed over
+    part of a cycle would say where in the cycle it arrived (the head moves in jerks)."""
+    trial = TrialSpec("default", (), 3, 0.0, 0, "uniform", (0.1,), 4, measure_from="pad_exit")
+    row = run_job(trial, str(tmp_path), 0.1)
+    assert row["outcome"] == "reached" and 0 < row["periods_run"] < 1
+    assert row["speed_bl_per_cycle"] is None
