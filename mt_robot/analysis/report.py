@@ -256,7 +256,7 @@ def _from_pad_exit(report: Report, t0: int, start_known: bool) -> bool:
     it; with no pad, URDF or start position to place the line, or no crossing, nothing
     is measured. Returns whether the line could be placed."""
     run, odom = report.run, report.run.odom
-    pad = stretch.settings_pad(run.sim_settings)
+    pad = stretch.flat_pad((run.sim_settings or {}).get("terrain"))
     why, placed = None, False
     if not start_known:
         why = "the head's position at the gait's start is not known"
@@ -282,7 +282,7 @@ def _from_pad_exit(report: Report, t0: int, start_known: bool) -> bool:
             report.cycles = [c for c in report.cycles if c.start >= start]
             return True
         placed = True
-        why = (f"the robot never left the start pad (its feet reach {reach:.3f} m behind the "
+        why = (f"the robot never reached the start line (its feet reach {reach:.3f} m from the "
                f"head: the head had to travel {offset:.3f} m, it travelled "
                f"{float(np.max(report.transport[1], initial=0.0)):.3f} m)")
     report.missing.append(f"--measure-from pad_exit: {why}: no bacs, cycles or transport "

@@ -9,15 +9,18 @@ for most of 60 cm, that is most of the bacs (docs/experiments.md). ``pad_exit`` 
 *measured stretch* once no foot can be on the pad any more, so that every bac, cycle and
 transport time measured is one on the terrain:
 
-* the **foot reach** (:func:`foot_reach`) is the largest horizontal distance from the head
-  (``base_link``, the odometry's frame) to the far side of a foot's sphere in the URDF's
-  zero pose (a straight body in the stance pose). However the body turns as one piece, no
-  foot is farther from the head than that; the body's wave bends it, which brings the rear
-  feet closer to the head along the heading, so the bound holds while the head swings.
+* the **feet's reach** (:func:`foot_reach`) is the length of the kinematic chain from the
+  head (``base_link``, the odometry's frame) to the far side of a foot's sphere: the sum of
+  the joint offsets on the way (the URDF's joint origins), the sphere's offset in its link
+  and its radius. However the joints turn, no foot is farther from the head than that (a
+  chain is never longer than its links laid end to end). The zero pose's distance is not a
+  bound: in pybullet the yaw wave, the passive knees' fold and the lifted legs put feet up
+  to 3.9 cm behind it (a review, 2026-12-25, for N = 3..8 on the three rugosities).
 * the **start line** (:func:`pad_exit_distance`) is the head's displacement from its
-  position at the gait's start at which it is the foot reach past the pad's far edge
-  (``x_max`` walking forward, ``x_min`` walking backward): from there on every foot is
-  beyond the pad's edge along x. A robot that leaves the pad sideways is not caught.
+  position at the gait's start at which it is the feet's reach past the far edge of the
+  pad's flat blocks (``x_max`` walking forward, ``x_min`` walking backward, rounded out to
+  the block grid: every block the pad overlaps is flat): from there on every foot is beyond
+  that edge along x. A robot that leaves the pad sideways is not caught.
 
 :mod:`mt_robot.analysis.report` finds the time the head crosses the start line in the
 odometry, linear between samples as the transport times are, and measures from there.
@@ -27,7 +30,6 @@ from __future__ import annotations
 import math
 import xml.etree.ElementTree as ET
 
-import numpy as np
 
 GAIT_START, PAD_EXIT = "gait_start", "pad_exit"
 #: Where the measured stretch may start (``--measure-from``, a spec's ``measure_from``).
@@ -35,29 +37,31 @@ MEASURE_FROM = (GAIT_START, PAD_EXIT)
 
 
 def foot_reach(urdf: str, legs: tuple[str, ...]) -> float:
-    """The largest horizontal distance (m) from ``base_link``'s origin to the far side of a
-    sphere of the links below each leg's lift joint ``<leg>_lift``, in the zero pose.
-    ValueError names what the URDF lacks (a lift joint, a foot sphere)."""
-    root = ET.fromstring(urdf)
+    """The largest length (m) of the chain from ``base_link``'s origin to the far side of a
+    sphere on a link below each leg's lift joint ``<leg>_lift`` (:func:`_chain_length`).
+    ValueError names what the URDF lacks or gets wrong (XML, a lift joint, a foot sphere,
+    a number)."""
+    try:
+        root = ET.fromstring(urdf)
+    except ET.ParseError as err:
+        raise ValueError(f"robot_description is not XML ({err})") from None
     joints = {joint.get("name"): joint for joint in root.iter("joint")}
     by_parent: dict[str, list[ET.Element]] = {}
     for joint in joints.values():
-        by_parent.setdefault(joint.find("parent").get("link"), []).append(joint)
+        by_parent.setdefault(_link_of(joint, "parent"), []).append(joint)
     links = {link.get("name"): link for link in root.iter("link")}
-    poses = _link_poses("base_link", np.eye(4), by_parent)
     reach = 0.0
     for leg in legs:
         lift = joints.get(f"{leg}_lift")
         if lift is None:
             raise ValueError(f"robot_description has no joint {leg}_lift")
-        spheres = [(poses[name] @ _origin(collision.find("origin")), float(sphere.get("radius")))
-                   for name in _below(lift.find("child").get("link"), by_parent)
-                   for collision in links[name].iter("collision")
+        spheres = [(length + _length(collision.find("origin")) + _number(sphere, "radius"))
+                   for name, length in _chain_lengths(lift, by_parent, joints).items()
+                   for collision in links.get(name, ET.Element("link")).iter("collision")
                    for sphere in collision.iter("sphere")]
         if not spheres:
             raise ValueError(f"robot_description has no foot sphere below {leg}_lift")
-        reach = max(reach, *(math.hypot(pose[0, 3], pose[1, 3]) + radius
-                             for pose, radius in spheres))
+        reach = max(reach, *spheres)
     return reach
 
 
@@ -70,46 +74,69 @@ def pad_exit_distance(pad: tuple[float, float, float, float], reach: float, x_st
     return max(edge + reach, 0.0)
 
 
-def settings_pad(sim_settings: dict | None) -> tuple[float, float, float, float] | None:
-    """The start pad of a bag's ``sim_settings`` (``terrain.pad``), or None when it has none
-    (not a simulator's bag, or an older one)."""
-    terrain = (sim_settings or {}).get("terrain")
-    pad = terrain.get("pad") if isinstance(terrain, dict) else None
-    if not isinstance(pad, list) or len(pad) != 4 or not all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-            for v in pad):
+def flat_pad(terrain: dict | None) -> tuple[float, float, float, float] | None:
+    """The flat blocks of a terrain's start pad (``x_min, x_max, y_min, y_max``): its
+    settings' ``pad`` rounded out to the block grid of ``extent`` and ``block_size``
+    (every block the pad overlaps is flat, :class:`~mt_sim_bridge.sim.terrain.Terrain`);
+    None when ``terrain`` (a bag's ``sim_settings["terrain"]``) does not say (not a
+    simulator's bag, or an older one)."""
+    if not isinstance(terrain, dict):
         return None
-    return tuple(float(v) for v in pad)
+    pad, extent, size = terrain.get("pad"), terrain.get("extent"), terrain.get("block_size")
+    if not (_numbers(pad, 4) and _numbers(extent, 4) and _numbers([size], 1) and size > 0):
+        return None
+    tolerance = 1e-9   # of a block, as Terrain's mask has it: a block edge is a sum of floats
+    x0, y0 = extent[0], extent[2]
+    return (x0 + size * math.floor((pad[0] - x0) / size + tolerance),
+            x0 + size * math.ceil((pad[1] - x0) / size - tolerance),
+            y0 + size * math.floor((pad[2] - y0) / size + tolerance),
+            y0 + size * math.ceil((pad[3] - y0) / size - tolerance))
 
 
-def _link_poses(link: str, pose: np.ndarray, by_parent: dict) -> dict[str, np.ndarray]:
-    """Each link's pose in ``link``'s frame ``pose``, every joint at 0."""
-    poses = {link: pose}
-    for joint in by_parent.get(link, []):
-        child = joint.find("child").get("link")
-        poses.update(_link_poses(child, pose @ _origin(joint.find("origin")), by_parent))
-    return poses
+def _numbers(values, count: int) -> bool:
+    return isinstance(values, list) and len(values) == count and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+        for v in values)
 
 
-def _below(link: str, by_parent: dict) -> list[str]:
-    """``link`` and every link below it."""
-    names = [link]
-    for joint in by_parent.get(link, []):
-        names.extend(_below(joint.find("child").get("link"), by_parent))
-    return names
+def _chain_lengths(lift: ET.Element, by_parent: dict, joints: dict) -> dict[str, float]:
+    """Each link at or below ``lift``'s child, with the summed length of the joint offsets
+    from ``base_link`` to it."""
+    above, parent = 0.0, _link_of(lift, "parent")
+    by_child = {_link_of(joint, "child"): joint for joint in joints.values()}
+    while parent in by_child:   # up to the root
+        joint = by_child[parent]
+        above += _length(joint.find("origin"))
+        parent = _link_of(joint, "parent")
+    lengths, stack = {}, [(lift, above)]
+    while stack:
+        joint, length = stack.pop()
+        child, length = _link_of(joint, "child"), length + _length(joint.find("origin"))
+        lengths[child] = length
+        stack.extend((below, length) for below in by_parent.get(child, []))
+    return lengths
 
 
-def _origin(origin: ET.Element | None) -> np.ndarray:
-    """The 4 x 4 transform of a URDF ``origin`` (xyz, then roll-pitch-yaw about fixed axes:
-    R = Rz(yaw) Ry(pitch) Rx(roll))."""
-    def values(key: str) -> list[float]:
-        text = origin.get(key) if origin is not None else None
-        return [float(v) for v in text.split()] if text else [0.0, 0.0, 0.0]
+def _link_of(joint: ET.Element, role: str) -> str:
+    element = joint.find(role)
+    if element is None or not element.get("link"):
+        raise ValueError(f"robot_description: joint {joint.get('name')} has no {role} link")
+    return element.get("link")
 
-    (x, y, z), (roll, pitch, yaw) = values("xyz"), values("rpy")
-    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch),
-                              math.sin(pitch), math.cos(yaw), math.sin(yaw))
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr, x],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr, y],
-                     [-sp, cp * sr, cp * cr, z],
-                     [0.0, 0.0, 0.0, 1.0]])
+
+def _length(origin: ET.Element | None) -> float:
+    """The length of a URDF ``origin``'s translation (0 without one)."""
+    text = origin.get("xyz") if origin is not None else None
+    try:
+        return math.hypot(*(float(v) for v in text.split())) if text else 0.0
+    except ValueError:
+        raise ValueError(f"robot_description: origin xyz {text!r} is not three numbers") \
+            from None
+
+
+def _number(element: ET.Element, name: str) -> float:
+    try:
+        return float(element.get(name))
+    except (TypeError, ValueError):
+        raise ValueError(f"robot_description: {element.tag} {name} {element.get(name)!r} is "
+                         "not a number") from None

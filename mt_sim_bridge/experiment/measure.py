@@ -96,7 +96,10 @@ def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: fl
     end, period_ns = int(odom.stamps[-1]), round(period * NS)
     y_end, yaw_end = (period_mean(odom.stamps, series, t0, end, period_ns)
                       for series in (odom.y, yaw))
-    periods_to = {d: (None if t is None else t / period) for d, t in report.transport_times}
+    # none known (a stretch that cannot be placed, late odometry): not reached, as a trial
+    # the analysis cannot measure is not one that reached D
+    periods_to = {d: None for d in trial.distances}
+    periods_to.update((d, None if t is None else t / period) for d, t in report.transport_times)
     loss = report.loss
     # against the flat-ground reference only: without one (it never moved forward) none
     ratios = report.velocity_ratios if v_open is not None else np.zeros(0)

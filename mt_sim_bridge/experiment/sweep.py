@@ -16,7 +16,7 @@ from mt_robot.common import checks
 from mt_robot.contract.paramfile import ConfigError, SettingError
 from mt_sim_bridge.experiment.results import ResultsDir, v_open_key
 from mt_sim_bridge.experiment.spec import Spec
-from mt_robot.analysis.stretch import PAD_EXIT, foot_reach, pad_exit_distance
+from mt_robot.analysis.stretch import PAD_EXIT, flat_pad, foot_reach, pad_exit_distance
 from mt_sim_bridge.experiment.trial import TrialSpec, build_stack
 
 #: What v_open.json keeps of a reference (its bag stays in bags/v_open-<gait>-N<n>/).
@@ -65,11 +65,15 @@ def check_stacks(spec: Spec) -> None:
                     f"ramp and {periods} periods of {gait.period:g} s{which}), at most "
                     f"{MAX_TRIAL_SIM_TIME:g} s allowed (a trial keeps what it records in "
                     "memory for its analysis)")
-        terrain = stack.config.load_terrain().spec
+        if gait.direction != 1:   # a spec may not set it; the params file might
+            raise ConfigError(f"gait {trial.gait}: direction = {gait.direction} (the params "
+                              "file's gait_node) is not allowed; experiments measure "
+                              "transport along +x, direction 1")
+        terrain = stack.config.load_terrain()
         offset = 0.0 if spec.measure_from != PAD_EXIT else pad_exit_distance(
-            terrain.pad, foot_reach(stack.robot.to_urdf(), tuple(stack.robot.leg_names)),
-            0.0, 1.0)
-        _check_distances(spec.distances, terrain.extent[1], offset, trial.n_modules)
+            flat_pad(terrain.settings()),
+            foot_reach(stack.robot.to_urdf(), tuple(stack.robot.leg_names)), 0.0, 1.0)
+        _check_distances(spec.distances, terrain.spec.extent[1], offset, trial.n_modules)
 
 
 def _check_distances(distances: tuple[float, ...], terrain_end: float, offset: float,

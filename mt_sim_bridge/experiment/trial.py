@@ -73,7 +73,8 @@ from mt_gait.feedback import (STATE_NAMES, ContactSource, FeedbackSettings, Gait
                                check_feedback_settings)
 from mt_gait.gait import GaitParams, GaitRunner, GaitSample, check_gait_params
 from mt_robot.analysis.run import RunData
-from mt_robot.analysis.stretch import GAIT_START, PAD_EXIT, foot_reach, pad_exit_distance
+from mt_robot.analysis.stretch import (GAIT_START, PAD_EXIT, flat_pad, foot_reach,
+                                        pad_exit_distance)
 from mt_robot.bag.qos import LATCHED, VOLATILE
 from mt_robot.bag.topic import installed_topic
 from mt_robot.bag.writer import BagWriter, MessageRows
@@ -88,6 +89,7 @@ from mt_sim_bridge.experiment.spec import rugosity_label
 from mt_sim_bridge.sim.outcome import STALLED
 from mt_sim_bridge.sim.session import COMPLETED, SimSession
 from mt_sim_bridge.sim.state_frames import StateFrames, reading_values, settings_document
+from mt_sim_bridge.sim.terrain import Terrain
 from mt_sim_bridge.sim.trial import TrialSummary
 
 GAIT_NODE, BRIDGE = "gait_node", "sim_bridge_node"
@@ -569,14 +571,16 @@ class _Watch:
     interpolated at the gait's start time), or with ``pad_exit`` from the start line
     beyond it (:mod:`mt_robot.analysis.stretch`). Then the trial has ``period_cap``
     periods after the start ramp to reach the line, and ``period_cap`` periods from the
-    time the head crosses it (linear between samples, as the analysis finds it). A
-    reference trial keeps the session's own monitor: it runs all its periods."""
+    time the head crosses it (linear between samples, as the analysis finds it); the watch
+    judges the run-up's end itself, after looking for the crossing, so a sample that
+    crosses the line is never the one that stalls the trial. A reference trial keeps the
+    session's own monitor: it runs all its periods."""
 
     def __init__(self, trial: TrialSpec, stack: Stack, session: SimSession):
         self.distance = None if trial.reference else max(trial.distances)
         self.pad_exit = trial.measure_from == PAD_EXIT
         self.cap = trial.period_cap * stack.gait.period   # s
-        self.reach = _foot_reach(stack.robot) if self.pad_exit else 0.0
+        self.run_up_end = stack.config.max_sim_time - self.cap   # s: the ramp and the cap
         self.line: float | None = None   # x of the start line until the head crosses it
         self._previous = (session.time_ns, session.world.base_xy()[0])
 
@@ -592,19 +596,28 @@ class _Watch:
             return
         if self.distance is not None:   # the first sample since the gait's start
             x0 = float(np.interp(start_ns, [before, now], [x_before, x]))
-            offset, deadline = 0.0, None
+            offset = 0.0
             if self.pad_exit:
-                offset = pad_exit_distance(session.terrain.spec.pad, self.reach, x0, 1.0)
-                self.line, deadline = x0 + offset, session.config.max_sim_time - self.cap
-            session.watch_arrival(offset + self.distance, x0, deadline)   # fed from now on
+                offset = pad_exit_distance(_flat_pad(session.terrain),
+                                           _foot_reach(session.robot), x0, 1.0)
+                self.line = x0 + offset
+            session.watch_arrival(offset + self.distance, x0)   # fed from now on
             self.distance = None
-        elif x < self.line:
-            return
-        else:   # the crossing: the stalled deadline moves to period_cap periods after it
+        elif x >= self.line:   # the crossing: period_cap periods from it
             crossing = before + (self.line - x_before) / (x - x_before) * (now - before)
             session.outcome.deadline = crossing * 1e-9 + self.cap
             self.line = None
+        elif now * 1e-9 >= self.run_up_end:   # the run-up's cap: stalled before the line
+            session.outcome.deadline = self.run_up_end
+        else:
+            return
         session.outcome.update(now * 1e-9, x, y, (session.world.lowest_up_z(),))  # this one too
+
+
+def _flat_pad(terrain: Terrain) -> tuple[float, float, float, float]:
+    """The flat blocks of ``terrain``'s start pad, as the analysis reads them from the bag's
+    ``sim_settings``."""
+    return flat_pad(terrain.settings())
 
 
 @lru_cache(maxsize=16)

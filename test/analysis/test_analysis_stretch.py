@@ -10,7 +10,7 @@ import pytest
 
 from mt_robot.analysis.report import Options, analyze
 from mt_robot.analysis.run import load_run
-from mt_robot.analysis.stretch import foot_reach, pad_exit_distance, settings_pad
+from mt_robot.analysis.stretch import flat_pad, foot_reach, pad_exit_distance
 from mt_robot.analysis.synthetic import SyntheticRun, write_synthetic_bag
 from mt_robot.contract.description import load_robot
 from mt_robot.tools import cli
@@ -26,27 +26,40 @@ def bag(tmp_path_factory):
 def on_pad_terrain(run, pad_x_max: float):
     """``run`` as if the simulator had recorded it on a terrain whose start pad ends at
     ``pad_x_max``."""
-    run.sim_settings = {"terrain": {"pad": [-1.3, pad_x_max, -0.3, 0.3]}}
+    run.sim_settings = {"terrain": {"pad": [pad_x_max - 5, pad_x_max, -1, 1], "block_size": 1.0,
+                                    "extent": [pad_x_max - 10, pad_x_max + 10, -5, 5]}}
     return run
 
 
 @pytest.mark.parametrize("n_modules", [2, 3, 8])
-def test_the_feet_reach_is_the_rear_foot_sphere_of_the_stance_pose(n_modules):
-    """Legs hang from the module's side at body mid-height, rolled outward by the sprawl;
-    the rear module's centre is N - 1 module lengths behind the head."""
+def test_the_feet_reach_is_the_chain_to_the_rear_foot_laid_end_to_end(n_modules):
+    """From the head: half a module to the first yaw joint, a module length to each next
+    one, half a module back and the side offset to the rear hip, the two halves of the leg
+    and the foot sphere's radius. No pose is longer (the zero pose's distance is not a
+    bound: pybullet put feet up to 3.9 cm behind it)."""
     robot = load_robot(n_modules)
     leg, module = robot.leg, robot.module
-    lateral = module.width / 2 + leg.radius + leg.length * math.sin(leg.sprawl)
-    expected = math.hypot((n_modules - 1) * module.length, lateral) + leg.foot_radius
+    hip = math.hypot(module.length / 2, module.width / 2 + leg.radius)
+    expected = (module.length / 2 + (n_modules - 2) * module.length + hip + leg.length
+                + leg.foot_radius)
     assert foot_reach(robot.to_urdf(), tuple(robot.leg_names)) == pytest.approx(expected)
     front = foot_reach(robot.to_urdf(), tuple(robot.leg_names[:2]))
-    assert front == pytest.approx(lateral + leg.foot_radius)
+    assert front == pytest.approx(module.width / 2 + leg.radius + leg.length
+                                  + leg.foot_radius)
+    stance = math.hypot((n_modules - 1) * module.length, module.width / 2 + leg.radius
+                        + leg.length * math.sin(leg.sprawl)) + leg.foot_radius
+    assert expected > stance + 0.05   # what the zero pose would have given
 
 
 def test_a_urdf_without_the_legs_parts_is_named():
     robot = load_robot(2)
     with pytest.raises(ValueError, match="robot_description has no joint leg_9_left_lift"):
         foot_reach(robot.to_urdf(), ("leg_9_left",))
+    with pytest.raises(ValueError, match=r"robot_description is not XML \(no element found"):
+        foot_reach(robot.to_urdf()[:-20], ("leg_0_left",))
+    with pytest.raises(ValueError, match="robot_description: sphere radius 'big' is not a "
+                                         "number"):
+        foot_reach(robot.to_urdf().replace('radius="0.012"', 'radius="big"'), ("leg_0_left",))
     no_spheres = robot.to_urdf().replace('<sphere radius="0.012"', '<box size="0.01 0.01 0.01"')
     with pytest.raises(ValueError, match="no foot sphere below leg_0_left_lift"):
         foot_reach(no_spheres, ("leg_0_left",))
@@ -60,13 +73,20 @@ def test_the_start_line_is_the_reach_past_the_pads_far_edge():
     assert pad_exit_distance(pad, 0.25, 0.6, 1.0) == 0.0                   # already past
 
 
-@pytest.mark.parametrize("settings, pad", [
-    (None, None), ({}, None), ({"terrain": "flat"}, None), ({"terrain": {"pad": [0, 1]}}, None),
-    ({"terrain": {"pad": [0, 1, True, 2]}}, None), ({"terrain": {"pad": [0, 1, 0, "x"]}}, None),
-    ({"terrain": {"pad": [-1.3, 0.2, -0.3, 0.3]}}, (-1.3, 0.2, -0.3, 0.3)),
+GRID = {"extent": [-1.3, 4.8, -0.8, 0.8], "block_size": 0.1}
+
+
+@pytest.mark.parametrize("terrain, pad", [
+    (None, None), ("flat", None), ({**GRID, "pad": [0, 1]}, None),
+    ({**GRID, "pad": [0, 1, True, 2]}, None), ({**GRID, "pad": [0, 1, 0, "x"]}, None),
+    ({"pad": [-1.3, 0.2, -0.3, 0.3]}, None), ({**GRID, "block_size": 0, "pad": [0, 1, 0, 1]}, None),
+    ({**GRID, "pad": [-1.3, 0.2, -0.3, 0.3]}, (-1.3, 0.2, -0.3, 0.3)),
+    # every block the pad overlaps is flat: its edges go out to the block grid
+    ({**GRID, "pad": [-1.25, 0.14, -0.25, 0.31]}, (-1.3, 0.2, -0.3, 0.4)),
 ])
-def test_the_pad_is_read_from_sim_settings(settings, pad):
-    assert settings_pad(settings) == pad
+def test_the_flat_pad_is_read_from_the_terrain_settings(terrain, pad):
+    found = flat_pad(terrain)
+    assert found == pad if pad is None else found == pytest.approx(pad, abs=1e-12)
 
 
 def test_from_the_pad_exit_only_what_follows_the_start_line_is_measured(bag):
@@ -95,8 +115,8 @@ def test_a_robot_that_never_left_the_pad_has_nothing_measured(bag):
     assert report.bacs == [] and report.cycles == [] and report.stretch_start is None
     assert report.transport_times == [(0.05, None)]
     assert len(report.missing) == 1 and report.missing[0].startswith(
-        "--measure-from pad_exit: the robot never left the start pad (its feet reach 0.182 m "
-        "behind the head: the head had to travel 2.182 m, it travelled 0.")
+        "--measure-from pad_exit: the robot never reached the start line (its feet reach "
+        "0.245 m from the head: the head had to travel 2.245 m, it travelled 0.")
 
 
 def test_without_a_pad_the_stretch_is_unknown_and_said_so(bag, tmp_path, capsys):

@@ -196,8 +196,8 @@ def test_negative_zero_is_zero():
 def test_a_distance_beyond_the_terrain_is_refused_before_anything_runs(tmp_path, capsys):
     """The terrain ends at x = 4.8 m (the params file's terrain_extent) and the robot starts
     at the origin: a trial to D = 6 m could only end left_terrain. From the pad's exit D
-    counts from the start line, 0.2 m (the pad's end) plus the feet's reach (0.182 m for
-    N = 2, 0.255 m for N = 3) ahead."""
+    counts from the start line, 0.2 m (the pad's end) plus the feet's reach (0.245 m for
+    N = 2, 0.345 m for N = 3) ahead."""
     path = tmp_path / "spec.yaml"
     path.write_text(yaml.safe_dump({**MINIMAL, "distances": [0.6, 6.0],
                                     "measure_from": "gait_start"}))
@@ -210,10 +210,10 @@ def test_a_distance_beyond_the_terrain_is_refused_before_anything_runs(tmp_path,
     from_start = {**MINIMAL, "measure_from": "gait_start"}
     assert check_stacks(parse_spec({**from_start, "distances": [0.6, 4.7]})) is None
     with pytest.raises(ConfigError, match=re.escape(
-            "distances[1] = 4.4 is not allowed; expected a number in (0.0, terrain_extent's "
-            "x_max - the start line's 0.455 m for N = 3 (4.34516)) m")):
-        check_stacks(parse_spec({**MINIMAL, "distances": [0.6, 4.4]}))
-    assert check_stacks(parse_spec({**MINIMAL, "distances": [0.6, 4.3]})) is None
+            "distances[1] = 4.3 is not allowed; expected a number in (0.0, terrain_extent's "
+            "x_max - the start line's 0.545 m for N = 3 (4.2552)) m")):
+        check_stacks(parse_spec({**MINIMAL, "distances": [0.6, 4.3]}))
+    assert check_stacks(parse_spec({**MINIMAL, "distances": [0.6, 4.25]})) is None
 
 
 def test_a_results_folders_spec_without_a_newer_key_keeps_the_old_behaviour(tmp_path):
@@ -230,3 +230,22 @@ def test_a_results_folders_spec_without_a_newer_key_keeps_the_old_behaviour(tmp_
     with pytest.raises(SpecError, match=r"measure_from = 'head' is not allowed; expected one "
                                         r"of \['gait_start', 'pad_exit'\]"):
         load_spec(str(path))
+
+
+def test_a_params_file_walking_backward_is_refused(monkeypatch):
+    """A spec may not set direction, but the params file's gait_node might: the start line
+    and the distances are along +x."""
+    from dataclasses import replace
+
+    from mt_sim_bridge.experiment import sweep
+    build = sweep.build_stack
+
+    def backward(trial):
+        stack = build(trial)
+        return replace(stack, gait=replace(stack.gait, direction=-1))
+
+    monkeypatch.setattr(sweep, "build_stack", backward)
+    with pytest.raises(ConfigError, match=r"gait default: direction = -1 \(the params file's "
+                                          r"gait_node\) is not allowed; experiments measure "
+                                          r"transport along \+x, direction 1"):
+        check_stacks(parse_spec(MINIMAL))

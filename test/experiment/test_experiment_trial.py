@@ -102,7 +102,7 @@ def test_analyze_reads_an_experiment_bag(tmp_path, capsys):
 def test_the_collected_run_is_what_load_run_reads_from_the_bag(tmp_path, measure_from):
     """Rows are measured on the arrays collected while the bag was written; they must be
     what the analysis reads back from the bag itself."""
-    trial = TrialSpec("default", (), 3, 0.32, 2, "uniform", (0.25,), 3,
+    trial = TrialSpec("default", (), 3, 0.17, 2, "uniform", (0.25,), 4,
                       measure_from=measure_from)
     stack = build_stack(trial)
     result = simulate(trial, stack, tmp_path / "bag")
@@ -232,7 +232,7 @@ def test_a_references_v_open_is_its_steady_cycles_median_speed(tmp_path):
 
 def test_from_the_pad_exit_the_cap_counts_from_the_start_line(tmp_path):
     """With ``pad_exit`` the distances and the period cap count from the time the head
-    crosses the start line (the pad's end, 0.2 m, plus the feet's reach, 0.255 m for
+    crosses the start line (the pad's end, 0.2 m, plus the feet's reach, 0.345 m for
     N = 3): a robot that does not reach D stalls period_cap periods after the crossing,
     and its row's figures are of the stretch from there."""
     trial = TrialSpec("default", (), 3, 0.17, 0, "uniform", (4.0,), 4, measure_from="pad_exit")
@@ -243,7 +243,7 @@ def test_from_the_pad_exit_the_cap_counts_from_the_start_line(tmp_path):
     assert 4 <= row["periods_run"] < 4 + 1.01 * sample
     report = analyze(load_run(tmp_path / row["bag"]),
                      Options(distances=trial.distances, measure_from="pad_exit"))
-    assert report.stretch_offset == pytest.approx(0.2 + 0.25484, abs=1e-3)
+    assert report.stretch_offset == pytest.approx(0.2 + 0.3448, abs=1e-3)
     assert row["run_up_periods"] == pytest.approx(
         (report.stretch_start - report.t0) / (stack.gait.period * 1e9))
     assert row["b_hat"] == report.loss.b_hat and len(row["tau_u_ratio"]) == report.loss.n
@@ -254,14 +254,14 @@ def test_from_the_pad_exit_the_cap_counts_from_the_start_line(tmp_path):
 
 def test_a_robot_that_never_reaches_the_start_line_stalls_with_nothing_measured(tmp_path):
     """An N = 2 robot walks 0.25 m in its 3 periods after the ramp on R_g = 0.17, short of
-    its start line (0.38 m): stalled at the run-up's cap, 0 periods on the stretch."""
+    its start line (0.44 m): stalled at the run-up's cap, 0 periods on the stretch."""
     trial = TrialSpec("default", (), 2, 0.17, 2, "uniform", (0.25,), 3, measure_from="pad_exit")
     stack = build_stack(trial)
     row = run_job(trial, str(tmp_path), 0.1)
     assert row["outcome"] == "stalled" and row["periods_run"] == 0.0
     assert row["run_up_periods"] is None and row["periods_to"] == {"0.25": None}
     assert row["b_hat"] is None and row["tau_u_ratio"] == [] and row["v_over_v_open"] == []
-    assert row["speed_bl_per_cycle"] is None and 0.2 < row["distance"] < 0.38
+    assert row["speed_bl_per_cycle"] is None and 0.2 < row["distance"] < 0.44
     end = load_run(tmp_path / row["bag"]).odom.stamps[-1] / 1e9
     assert stack.gait.ramp_time + 3 * stack.gait.period <= end < 7.0 + 1 / 60 + 1e-9
 
@@ -273,3 +273,25 @@ def test_a_stretch_shorter_than_a_period_has_no_speed(tmp_path):
     row = run_job(trial, str(tmp_path), 0.1)
     assert row["outcome"] == "reached" and 0 < row["periods_run"] < 1
     assert row["speed_bl_per_cycle"] is None
+
+
+def test_a_crossing_on_the_run_ups_last_sample_starts_the_stretch(tmp_path, monkeypatch):
+    """The watch looks for the crossing before it ends the run-up: with the run-up cut to
+    end on the very sample where the head crosses the start line, the trial goes on for
+    period_cap periods from the crossing instead of stalling there."""
+    trial = TrialSpec("default", (), 3, 0.17, 2, "uniform", (4.0,), 4, measure_from="pad_exit")
+    first = run_job(trial, str(tmp_path / "first"), 0.1)
+    run = load_run(tmp_path / "first" / first["bag"])
+    crossing = analyze(run, Options(distances=(4.0,), measure_from="pad_exit")).stretch_start
+    stamps = run.odom.stamps
+    crossing_sample = int(stamps[stamps >= crossing][0]) * 1e-9   # the first sample past it
+    watch_init = trial_module._Watch.__init__
+
+    def short_run_up(self, *args):
+        watch_init(self, *args)
+        self.run_up_end = crossing_sample
+
+    monkeypatch.setattr(trial_module._Watch, "__init__", short_run_up)
+    row = run_job(trial, str(tmp_path / "cut"), 0.1)
+    assert row["run_up_periods"] == first["run_up_periods"]
+    assert row["periods_run"] == pytest.approx(first["periods_run"])

@@ -15,7 +15,7 @@ gaits:
 # T_[D = 60 cm] for Fig. 4E; a trial runs on to 1.2 m so that the speed is measured mostly
 # after the controller has settled (it needs about 3 periods to move A_v by 0.3 rad)
 distances: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.9, 1.2]
-measure_from: gait_start   # as the runs of docs/feedback.md (fig4 measures from the pad's exit)
+measure_from: gait_start   # as the runs of docs/experiments.md, "Contact feedback against open loop"
 period_cap: 40          # as fig4
 distribution: uniform
 reference_periods: 6
