@@ -134,7 +134,9 @@ class SimSession:
 
     def trial_outcome(self) -> str:
         """How the trial stands: ``rolled_over`` or ``left_terrain`` (the trial ended
-        there), ``completed`` (``max_sim_time`` reached) or ``running``."""
+        there), ``completed`` (``max_sim_time`` reached) or ``running``; with an
+        experiment's :meth:`watch_arrival` also ``reached``, and ``stalled`` at a deadline
+        the experiment set."""
         if self.outcome.outcome is not None:
             return self.outcome.outcome
         return COMPLETED if self._time_is_up() else RUNNING
