@@ -52,6 +52,8 @@ STOP_TIMEOUT = 10.0
 #: How long, once the nodes have stopped, bring-up waits in all for the rest of their output
 #: to reach the logs; bounded, as a node's grandchild may hold its stdout open.
 LOG_TIMEOUT = 5.0
+#: The recorder's node name (``--record``), which the bridge waits for.
+RECORDER = "recorder_node"
 #: The params file bring-up writes into the log folder (its own settings).
 OVERRIDES_FILE = "bringup_overrides.yaml"
 #: Exit codes of nodes bring-up stopped itself: a clean stop, not a failure.
@@ -132,11 +134,13 @@ def plan_launches(params: Path, sim: bool, record: Path | None, periods: int | N
         # the recorder's own rule for its output, checked before any node starts rather
         # than by the recorder once the others run
         NEW_BAG_FOLDER.check("--record", str(record), SettingError)
-        launches.append(NodeLaunch("recorder_node", overrides={"output": str(record)}))
+        launches.append(NodeLaunch(RECORDER, overrides={"output": str(record)}))
     if sim:
         bridge = NodeLaunch("sim_bridge_node")
         if periods is not None:
             bridge.overrides["max_sim_time"] = trial_duration(params, periods)
+        if record is not None:   # sim time stays 0 until the recorder has every topic
+            bridge.overrides["wait_for_recorder"] = RECORDER
         launches.append(bridge)
     if can:
         launches.append(NodeLaunch("can_driver_node", overrides={"autostart": True}))

@@ -61,6 +61,10 @@ class BridgePorts(Protocol):
     def warning(self, text: str) -> None:
         """Log a warning."""
 
+    def wait_for_recording(self) -> None:
+        """Return once the trial may start: at once, or when the recorder the bridge was
+        told to wait for records what the stack publishes (the node: ``wait_for_recorder``)."""
+
     def take_command(self) -> bytes | None:
         """The next serialized ``joint_commands`` message, or None."""
 
@@ -256,6 +260,7 @@ class BridgeLoop:
     def run(self) -> None:
         """The physics loop until the trial ends or the ports shut down."""
         session, timer = self.session, TrialTimer()
+        self.ports.wait_for_recording()   # a recording that misses the start lacks t = 0
         self._publish_start()
         while self.ports.ok():
             session.trial.add_time(*timer.lap(self._trial_counts()))

@@ -11,6 +11,7 @@ callback group no executor runs. docs/sim.md lists every topic, parameter and se
 """
 from __future__ import annotations
 
+import time
 from array import array
 from dataclasses import replace
 
@@ -25,6 +26,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from mt_robot.contract.description import load_robot
+from mt_robot.contract.parameters import ParamSpec
 from mt_robot.contract.paramfile import ConfigError
 from mt_robot.ros.direct_take import MessageWaiter, TakenByOwner, no_callback, take_serialized
 from mt_robot.ros.node_support import (StartupError, declare_parameters,
@@ -36,11 +38,21 @@ from mt_sim_bridge.sim.session import SimSession
 
 #: Wall seconds the end of a trial waits for subscribers to acknowledge the last messages.
 FLUSH_TIMEOUT = 2.0
+#: Wall seconds the start waits at most for ``wait_for_recorder``; then it warns and starts.
+RECORDER_TIMEOUT = 30.0
+#: Wall seconds between two looks at the graph while waiting for the recorder.
+RECORDER_POLL = 0.05
+#: Topics every node publishes: not the stack's data, so not waited for.
+EVERY_NODES_TOPICS = ("/rosout", "/parameter_events")
 
 PARAMETERS = (
     *robot_parameters(),
     *(replace(s, description=f"{s.description} (applied at the next ~/reset)")
       if s.applies == "reset" else s for s in SETTINGS),
+    ParamSpec("wait_for_recorder", "", "name of a recorder node: the trial starts (sim time "
+              "0, the first /clock and state) once it subscribes to every topic the bridge "
+              "and the nodes publishing joint_commands publish (at most 30 s); empty: at "
+              "once", read_only=True),
 )
 
 
@@ -73,6 +85,7 @@ class SimBridgeNode(Node):
             String(data=robot.to_urdf()))
         self._commands = self.create_subscription(JointState, "joint_commands", no_callback,
                                                   10, callback_group=TakenByOwner(), raw=True)
+        self._recorder = values["wait_for_recorder"]
         self._command_waiter = MessageWaiter(self, self._commands)
         self.loop = BridgeLoop(session, values, self)
         self.create_subscription(String, "gait_parameters",
@@ -126,6 +139,40 @@ class SimBridgeNode(Node):
 
     def warning(self, text: str) -> None:
         self.get_logger().warning(text)
+
+    def wait_for_recording(self) -> None:
+        """Hold the start until ``wait_for_recorder`` records the stack's topics (a
+        recorder discovers topics every half second or so, and the simulation, faster than
+        real time, would be seconds in by then: ``make demo`` once lost its first 0.54 s of
+        odometry)."""
+        if not self._recorder:
+            return
+        deadline, missing = time.monotonic() + RECORDER_TIMEOUT, ["joint_commands"]
+        while self.context.ok() and time.monotonic() < deadline:
+            missing = self._unrecorded()
+            if not missing:
+                self.get_logger().info(f"{self._recorder} records every topic: starting")
+                return
+            time.sleep(RECORDER_POLL)
+        if self.context.ok():
+            self.get_logger().warning(
+                f"{self._recorder} did not record {', '.join(missing)} within "
+                f"{RECORDER_TIMEOUT:g} s: starting anyway, the recording may miss the start")
+
+    def _unrecorded(self) -> list[str]:
+        """The topics of the bridge and of joint_commands' publishers that the recorder does
+        not subscribe to yet (``joint_commands`` itself while nothing publishes it)."""
+        commands = self._commands.topic_name
+        publishers = self.get_publishers_info_by_topic(commands)
+        if not publishers:
+            return [commands]
+        nodes = {(NODE_NAME, self.get_namespace())} | {
+            (info.node_name, info.node_namespace) for info in publishers}
+        topics = {name for node, namespace in nodes
+                  for name, _ in self.get_publisher_names_and_types_by_node(node, namespace)}
+        return sorted(topic for topic in topics - set(EVERY_NODES_TOPICS)
+                      if not any(info.node_name == self._recorder for info in
+                                 self.get_subscriptions_info_by_topic(topic)))
 
     def take_command(self) -> bytes | None:
         return take_serialized(self._commands)

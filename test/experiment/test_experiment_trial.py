@@ -58,14 +58,11 @@ def test_in_process_trial_gives_the_nodes_odometry_bit_for_bit(tmp_path):
 
     topics, recorded = messages(nodes_bag)
     own_topics, own = messages(tmp_path / "in_process")
-    # A live recording misses what was published before the recorder subscribed (the
-    # start of the trial); everything it has must be ours, byte for byte.
+    # The bridge held sim time at 0 until the recorder had every topic (wait_for_recorder):
+    # the recording has the whole trial, byte for byte ours.
     for name in ("/odom", "/joint_commands", "/joint_states", "/contacts/intended",
                  "/contacts/measured"):
-        by_stamp = {m.data[4:12]: m.data for m in own[name]}   # header.stamp
-        assert all(by_stamp[m.data[4:12]] == m.data for m in recorded[name]), name
-        assert recorded[name][-1].data == own[name][-1].data, name
-        assert len(recorded[name]) >= 0.5 * len(own[name]), name
+        assert [m.data for m in recorded[name]] == [m.data for m in own[name]], name
     for name in ("/robot_description", "/gait_parameters", "/sim_settings"):
         ours = [m.data for m in own[name]]   # latched: the recorder has the last, or all
         assert recorded[name][-1].data == ours[-1], name

@@ -60,6 +60,9 @@ class Ports:
     def warning(self, text: str) -> None:
         self.warnings.append(text)
 
+    def wait_for_recording(self) -> None:
+        self.recording_waited = not self.clocks   # before anything is published
+
     def take_command(self) -> bytes | None:
         return self.commands.popleft() if self.commands else None
 
@@ -116,6 +119,7 @@ def test_lockstep_waits_at_each_command_tick_for_its_command(loops):
     loops.append(loop)
     ports.on_wait = lambda: ports.commands.append(command(loop, ports.clocks[-1]))
     loop.run()
+    assert ports.recording_waited   # asked before anything was published
     at_zero = [timeout for at, timeout in ports.waits if at == 0]
     # waits of CLOCK_REPEAT each, until the wall clock (their float sum) reached the grace
     assert COMMANDER_GRACE <= sum(at_zero) < COMMANDER_GRACE + CLOCK_REPEAT

@@ -112,6 +112,11 @@ def test_launch_plan_for_a_recorded_simulated_trial(tmp_path):
     assert [launch.overrides.get("n_modules") for launch in launches] == [None, 8, 8]
     assert launches[0].overrides["output"] == str(tmp_path / "bag")
     assert launches[1].overrides["max_sim_time"] == trial_duration(params, 20)
+    # the bridge holds sim time at 0 until the recorder has subscribed to every topic
+    assert launches[1].overrides["wait_for_recorder"] == "recorder_node"
+    plain = plan_launches(params, sim=True, record=None, periods=20, n_modules=8,
+                          namespace="")
+    assert "wait_for_recorder" not in plain[0].overrides
     assert trial_duration(params, 20) == pytest.approx(1.0 + 20 * 2.0)
 
 
