@@ -18,6 +18,7 @@ from dataclasses import replace
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from rclpy.parameter import Parameter as RclpyParameter
 from rosgraph_msgs.msg import Clock
@@ -164,12 +165,16 @@ class SimBridgeNode(Node):
         not subscribe to yet (``joint_commands`` itself while nothing publishes it)."""
         commands = self._commands.topic_name
         publishers = self.get_publishers_info_by_topic(commands)
-        if not publishers:
+        # an endpoint seen before its node is (discovery tells them apart) has no namespace
+        if not publishers or not all(info.node_namespace.startswith("/") for info in publishers):
             return [commands]
         nodes = {(NODE_NAME, self.get_namespace())} | {
             (info.node_name, info.node_namespace) for info in publishers}
-        topics = {name for node, namespace in nodes
-                  for name, _ in self.get_publisher_names_and_types_by_node(node, namespace)}
+        try:
+            topics = {name for node, namespace in nodes for name, _ in
+                      self.get_publisher_names_and_types_by_node(node, namespace)}
+        except RCLError:   # a node not discovered yet, or gone (NodeNameNonExistentError)
+            return [commands]
         return sorted(topic for topic in topics - set(EVERY_NODES_TOPICS)
                       if not any(info.node_name == self._recorder for info in
                                  self.get_subscriptions_info_by_topic(topic)))
