@@ -89,7 +89,6 @@ from mt_sim_bridge.experiment.spec import rugosity_label
 from mt_sim_bridge.sim.outcome import STALLED
 from mt_sim_bridge.sim.session import COMPLETED, SimSession
 from mt_sim_bridge.sim.state_frames import StateFrames, reading_values, settings_document
-from mt_sim_bridge.sim.terrain import Terrain
 from mt_sim_bridge.sim.trial import TrialSummary
 
 GAIT_NODE, BRIDGE = "gait_node", "sim_bridge_node"
@@ -598,7 +597,8 @@ class _Watch:
             x0 = float(np.interp(start_ns, [before, now], [x_before, x]))
             offset = 0.0
             if self.pad_exit:
-                offset = pad_exit_distance(_flat_pad(session.terrain),
+                # the pad as the analysis reads it from the bag's sim_settings
+                offset = pad_exit_distance(flat_pad(session.terrain.settings()),
                                            _foot_reach(session.robot), x0, 1.0)
                 self.line = x0 + offset
             session.watch_arrival(offset + self.distance, x0)   # fed from now on
@@ -612,12 +612,6 @@ class _Watch:
         else:
             return
         session.outcome.update(now * 1e-9, x, y, (session.world.lowest_up_z(),))  # this one too
-
-
-def _flat_pad(terrain: Terrain) -> tuple[float, float, float, float]:
-    """The flat blocks of ``terrain``'s start pad, as the analysis reads them from the bag's
-    ``sim_settings``."""
-    return flat_pad(terrain.settings())
 
 
 @lru_cache(maxsize=16)
