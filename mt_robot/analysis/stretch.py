@@ -38,7 +38,7 @@ MEASURE_FROM = (GAIT_START, PAD_EXIT)
 
 def foot_reach(urdf: str, legs: tuple[str, ...]) -> float:
     """The largest length (m) of the chain from ``base_link``'s origin to the far side of a
-    sphere on a link below each leg's lift joint ``<leg>_lift`` (:func:`_chain_length`).
+    sphere on a link below each leg's lift joint ``<leg>_lift`` (:func:`_chain_lengths`).
     ValueError names what the URDF lacks or gets wrong (XML, a lift joint, a foot sphere,
     a number)."""
     try:
@@ -49,6 +49,7 @@ def foot_reach(urdf: str, legs: tuple[str, ...]) -> float:
     by_parent: dict[str, list[ET.Element]] = {}
     for joint in joints.values():
         by_parent.setdefault(_link_of(joint, "parent"), []).append(joint)
+    by_child = {_link_of(joint, "child"): joint for joint in joints.values()}
     links = {link.get("name"): link for link in root.iter("link")}
     reach = 0.0
     for leg in legs:
@@ -56,7 +57,7 @@ def foot_reach(urdf: str, legs: tuple[str, ...]) -> float:
         if lift is None:
             raise ValueError(f"robot_description has no joint {leg}_lift")
         spheres = [(length + _length(collision.find("origin")) + _number(sphere, "radius"))
-                   for name, length in _chain_lengths(lift, by_parent, joints).items()
+                   for name, length in _chain_lengths(lift, by_parent, by_child).items()
                    for collision in links.get(name, ET.Element("link")).iter("collision")
                    for sphere in collision.iter("sphere")]
         if not spheres:
@@ -99,11 +100,11 @@ def _numbers(values, count: int) -> bool:
         for v in values)
 
 
-def _chain_lengths(lift: ET.Element, by_parent: dict, joints: dict) -> dict[str, float]:
+def _chain_lengths(lift: ET.Element, by_parent: dict, by_child: dict) -> dict[str, float]:
     """Each link at or below ``lift``'s child, with the summed length of the joint offsets
-    from ``base_link`` to it."""
+    from ``base_link`` to it (``by_parent``: the joints below each link; ``by_child``: the
+    joint above each)."""
     above, parent = 0.0, _link_of(lift, "parent")
-    by_child = {_link_of(joint, "child"): joint for joint in joints.values()}
     while parent in by_child:   # up to the root
         joint = by_child[parent]
         above += _length(joint.find("origin"))
