@@ -147,6 +147,10 @@ def summary(report: Report) -> dict:
             else 0.0,
             "T_D": [{"D": d, "T": t} for d, t in report.transport_times],
         },
+        "joint_limits": None if report.limits is None else {
+            "largest_excursion": report.limits.largest,
+            "share_past": report.limits.share, "tolerance": report.limits.tolerance,
+            "samples": report.limits.samples},
         "outcome": run.trial_summary.get("outcome") if run.trial_summary else None,
         "trial_summary": run.trial_summary,
         "gait_parameters": gait,
@@ -226,6 +230,11 @@ def summary_text(report: Report) -> str:
                          f"{'; ' if k == 0 else ', '}T[{d:g} m] = "
                          + ("not reached" if t is None else f"{t:.1f} s")
                          for k, (d, t) in enumerate(report.transport_times)))
+    if report.limits is not None:
+        name, largest = report.limits.worst
+        lines.append(f"joints past their limits: {report.limits.share:.1%} of the "
+                     f"{report.limits.samples} joint_states samples more than "
+                     f"{report.limits.tolerance:g}; furthest {name}, {largest:.3f}")
     for item in report.missing:
         lines.append(f"missing: {item}")
     for item in run.problems:

@@ -24,6 +24,7 @@ from functools import cached_property
 import numpy as np
 
 from mt_robot.analysis import motion, stats, stretch
+from mt_robot.analysis.limits import LimitExcursions, limit_excursions
 from mt_robot.analysis.bacs import Bac, extract_bacs
 from mt_robot.analysis.contacts import (Contacts, default_effort_threshold, effort_contacts,
                                         measured_contacts)
@@ -74,6 +75,7 @@ class Report:
     stretch_offset: float = 0.0
     loss: stats.LossRate | None = None
     velocity_ratio: stats.Distribution | None = None
+    limits: LimitExcursions | None = None   # the joints past their URDF limits
     missing: list[str] = field(default_factory=list)
 
     @property
@@ -144,7 +146,20 @@ def analyze(run: RunData, options: Options = Options()) -> Report:
         _bacs(report, gait)
     _motion(report)
     _statistics(report)
+    _limits(report)
     return report
+
+
+def _limits(report: Report) -> None:
+    """The joints past their limits, where the bag has the positions and a URDF to read
+    the limits from."""
+    run = report.run
+    if run.joint_states is None or run.robot_description is None:
+        return
+    try:
+        report.limits = limit_excursions(run.robot_description, run.joint_states)
+    except ValueError as err:
+        report.missing.append(f"{err}: joint limits not available")
 
 
 def _absent(run: RunData, kind: str) -> str:

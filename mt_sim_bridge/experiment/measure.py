@@ -100,7 +100,7 @@ def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: fl
     # the analysis cannot measure is not one that reached D
     periods_to = {d: None for d in trial.distances}
     periods_to.update((d, None if t is None else t / period) for d, t in report.transport_times)
-    loss = report.loss
+    loss, limits = report.loss, report.limits
     # against the flat-ground reference only: without one (it never moved forward) none
     ratios = report.velocity_ratios if v_open is not None else np.zeros(0)
     fields = {
@@ -121,6 +121,9 @@ def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: fl
         "v_over_v_open_mean": _mean(ratios),
         "lateral_drift": y_end - y0,
         "heading_change": wrap_angle(yaw_end - float(np.interp(t0, odom.stamps, yaw))),
+        # over the whole trial, the start pad too: a stop does not hold better there
+        "past_limit_max": limits and limits.worst[1],
+        "past_limit_share": limits and limits.share,
         "v_over_v_open": ratios.tolist(),
         "tau_u_ratio": report.ratios.tolist(),
         "periods_to": {distance_label(d): periods_to[d] for d in trial.distances},

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from mt_robot.analysis import stats
+from mt_robot.analysis.limits import TOLERANCE as LIMIT_TOLERANCE
 from mt_robot.analysis.stretch import GAIT_START, PAD_EXIT
 from mt_robot.contract.paramfile import NotText, read_text
 from mt_sim_bridge.experiment.results import JSONL_FILE, SPEC_FILE, V_OPEN_FILE, read_rows
@@ -62,6 +63,10 @@ class Trial:
     v_over_v_open: tuple[float, ...] = ()
     tau_u_ratio: tuple[float, ...] = ()
     speed_bl_per_cycle: float | None = None   # the bridge's steady speed, body lengths/cycle
+    # the largest excursion of a joint past its URDF limit (rad or m) and the share of the
+    # samples with one past by more than the tolerance (None in results from before)
+    past_limit_max: float | None = None
+    past_limit_share: float | None = None
 
     @property
     def group(self) -> tuple[str, float, int]:
@@ -123,7 +128,9 @@ def _trial(document: dict, distances: tuple[float, ...], path: Path) -> Trial:
             bag=document.get("bag") or "",
             v_over_v_open=tuple(float(v) for v in document.get("v_over_v_open") or ()),
             tau_u_ratio=tuple(float(v) for v in document.get("tau_u_ratio") or ()),
-            speed_bl_per_cycle=_float(document.get("speed_bl_per_cycle")))
+            speed_bl_per_cycle=_float(document.get("speed_bl_per_cycle")),
+            past_limit_max=_float(document.get("past_limit_max")),
+            past_limit_share=_float(document.get("past_limit_share")))
     except (KeyError, TypeError, ValueError) as error:
         raise ResultsError(f"{path}: trial {document.get('trial_id')!r}: bad or missing value "
                            f"({type(error).__name__}: {error})") from None
@@ -427,6 +434,36 @@ def speed_table(results: Results) -> str:
     return markdown_table(["gait", "R_g", "N", "trials", "mean speed (bl per cycle)", "sd",
                            "variance", f"speed vs {baseline}",
                            f"variance reduction vs {baseline}"], rows)
+
+
+LIMIT_COLUMNS = ["gait", "rugosity", "N", "trials", "median_past_limit_max",
+                 "largest_past_limit_max", "mean_past_limit_share"]
+
+
+def limit_rows(results: Results) -> list[list]:
+    """Per gait, R_g and N with the figures: the trials, the median and largest of their
+    largest excursion past a joint limit, the mean share of samples past one (LIMIT_COLUMNS);
+    none for results from before the figures were kept."""
+    rows = []
+    for (gait, rugosity, n_modules), trials in results.groups().items():
+        known = [t for t in trials if t.past_limit_max is not None]
+        if known:
+            largest = [t.past_limit_max for t in known]
+            rows.append([gait, rugosity, n_modules, len(known), float(np.median(largest)),
+                         max(largest), float(np.mean([t.past_limit_share for t in known]))])
+    return rows
+
+
+def limit_table(rows: list[list]) -> str:
+    """The markdown table of :func:`limit_rows`."""
+    return (f"A joint past its URDF limit by more than {LIMIT_TOLERANCE:g} (rad or m) counts "
+            "as past; the figures are of the whole trial, the start pad too (docs/sim.md, "
+            "\"The knees' hard stop\").\n\n" + markdown_table(
+                ["gait", "R_g", "N", "trials", "largest excursion: median", "largest",
+                 "samples past a limit (mean share)"],
+                [[gait, f"{rugosity:g}", n, count, _fmt(median, 3), _fmt(largest, 3),
+                  f"{100 * share:.1f} %"]
+                 for gait, rugosity, n, count, median, largest, share in rows]))
 
 
 def measure_from(spec: dict) -> str:

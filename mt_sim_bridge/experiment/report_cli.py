@@ -124,6 +124,10 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
                                         report.time_rows(results, distance)))
     made.files.append(report.write_rows(out / "b_hat.csv", report.LOSS_COLUMNS,
                                         report.loss_rows(losses)))
+    limits = report.limit_rows(results)
+    if limits:
+        made.files.append(report.write_rows(out / "joint_limits.csv", report.LIMIT_COLUMNS,
+                                            limits))
     comparisons = [prediction.compare(key, report.trial_times(trials, distance),
                                       predictions[key], distance)
                    for key, trials in results.groups().items() if key in predictions]
@@ -135,7 +139,7 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
                                             prediction.COMPARISON_COLUMNS,
                                             [c.row() for c in comparisons]))
     sections = _sections(results, distance, losses, calibrations, comparisons, feedback,
-                         args.no_model, made.notes, made.files)
+                         limits, args.no_model, made.notes, made.files)
     made.files.append(report.write_summary(out / "summary.md",
                                            f"Sweep report: "
                                            f"{results.spec.get('name', results.folder.name)}",
@@ -143,8 +147,8 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
     return made
 
 
-def _sections(results, distance, losses, calibrations, comparisons, feedback, no_model,
-              notes, files) -> list[tuple[str, str]]:
+def _sections(results, distance, losses, calibrations, comparisons, feedback, limits,
+              no_model, notes, files) -> list[tuple[str, str]]:
     """The sections of summary.md."""
     from mt_sim_bridge.experiment import prediction
     label = f"{distance * 100:g} cm"
@@ -157,6 +161,9 @@ def _sections(results, distance, losses, calibrations, comparisons, feedback, no
         ("Open-loop speed v_open (flat ground, v_open.json)", report.v_open_table(results)),
         ("Speed per gait, R_g and N", report.speed_note(results.spec) + "\n\n" + report.speed_table(results)),
     ]
+    if limits:
+        sections.append(("Joints past their limits per gait, R_g and N",
+                         report.limit_table(limits)))
     if feedback:
         sections.append(("A_v of the feedback gaits (feedback/state in the bags)",
                          report.feedback_table(feedback)))

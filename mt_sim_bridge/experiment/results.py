@@ -31,7 +31,8 @@ HEAD_COLUMNS = ("spec_hash", "trial_id", "gait", "n_modules", "rugosity", "seed"
                 "distribution", "outcome", "periods_run", "run_up_periods", "distance")
 TAIL_COLUMNS = ("b_hat", "b_hat_low", "b_hat_high", "tau_u_ratio_mean", "v_open",
                 "speed_bl_per_cycle", "v_over_v_open_mean", "lateral_drift",
-                "heading_change", "wall_s", "cpu_s", "bag")
+                "heading_change", "past_limit_max", "past_limit_share", "wall_s", "cpu_s",
+                "bag")
 
 
 class ResultsError(ValueError):

@@ -271,6 +271,29 @@ def test_summary_has_the_tables_with_the_counts(results_dir):
     assert "A_v of the feedback gaits" not in text      # the fixture has no feedback gait
 
 
+def test_joints_past_their_limits_are_tabled_where_the_trials_have_the_figures(results_dir):
+    report_cli.run(parse([str(results_dir), "--no-model"]))
+    assert "Joints past their limits" not in (results_dir / "report" / "summary.md").read_text()
+    assert not (results_dir / "report" / "joint_limits.csv").exists()   # results from before
+    documents = trial_documents()
+    for k, document in enumerate(documents):
+        if (document["gait"], document["n_modules"], document["rugosity"]) == ("default", 2, 0.3):
+            document.update(past_limit_max=[0.2, 0.6, 0.4, 1.1][k % 4],
+                            past_limit_share=[0.01, 0.03, 0.02, 0.1][k % 4])
+    folder = write_results(results_dir.parent / "with_limits", documents)
+    report_cli.run(parse([str(folder), "--no-model"]))
+    rows = read_csv(folder / "report" / "joint_limits.csv")
+    assert len(rows) == 1   # the only cell whose trials have the figures
+    row = rows[0]
+    assert (row["gait"], row["rugosity"], row["N"], row["trials"]) == ("default", "0.3", "2", "4")
+    assert float(row["median_past_limit_max"]) == pytest.approx(0.5)
+    assert float(row["largest_past_limit_max"]) == pytest.approx(1.1)
+    assert float(row["mean_past_limit_share"]) == pytest.approx(0.04)
+    text = (folder / "report" / "summary.md").read_text()
+    assert "## Joints past their limits per gait, R_g and N" in text
+    assert "| default | 0.3 | 2 | 4 | 0.5 | 1.1 | 4.0 % |" in text
+
+
 def test_the_summary_says_where_t_d_counts_from(results_dir):
     """A spec written before ``measure_from`` existed measured from the gait's start; one
     from the pad's exit says so beside every table it changes."""

@@ -34,7 +34,8 @@ def test_columns_follow_the_schema():
         "spec_hash", "trial_id", "gait", "n_modules", "rugosity", "seed", "distribution",
         "outcome", "periods_run", "run_up_periods", "distance", "periods_to_30cm", "periods_to_60cm", "b_hat",
         "b_hat_low", "b_hat_high", "tau_u_ratio_mean", "v_open", "speed_bl_per_cycle",
-        "v_over_v_open_mean", "lateral_drift", "heading_change", "wall_s", "cpu_s", "bag"]
+        "v_over_v_open_mean", "lateral_drift", "heading_change", "past_limit_max",
+        "past_limit_share", "wall_s", "cpu_s", "bag"]
 
 
 def test_prepare_keeps_only_rows_in_both_tables_and_drops_torn_lines(tmp_path):

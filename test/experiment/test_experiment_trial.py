@@ -189,6 +189,21 @@ def test_on_flat_ground_the_row_has_no_turn_though_the_head_swings(tmp_path):
     assert abs(row["lateral_drift"]) < 0.04   # m, over 0.6 m of travel (N = 3: 0.023)
 
 
+def test_the_row_says_how_far_the_joints_went_past_their_limits(tmp_path):
+    """On rough ground the simulator's knees are pushed past their stop at 0 (docs/sim.md,
+    "The knees' hard stop"): the row's figures are those of the bag's joint_states against
+    the bag's URDF, recomputed here from the knees alone, the joints that go past."""
+    trial = TrialSpec("default", (), 3, 0.32, 0, "uniform", (4.0,), 3)
+    row = run_job(trial, str(tmp_path), 0.1)
+    run = load_run(tmp_path / row["bag"])
+    robot = build_stack(trial).robot
+    states = run.joint_states
+    knees = states.position[:, [states.names.index(n) for n in robot.knee_joint_names]]
+    past = np.maximum(-knees, knees - robot.leg.compliance_upper)
+    assert row["past_limit_max"] == pytest.approx(past.max()) and past.max() > 0.05
+    assert row["past_limit_share"] == pytest.approx(np.mean((past > 0.05).any(axis=1)))
+
+
 def test_a_trial_whose_world_cannot_be_made_leaves_its_bag_closed(tmp_path, monkeypatch):
     """A worker runs trial after trial: one that fails before it steps (the terrain or the
     world cannot be made) must not keep its bag's file open."""

@@ -156,6 +156,25 @@ def test_knees_fold_backward_only():
     assert np.all(folds[+1.0] <= robot.leg.compliance_upper + 0.02)
 
 
+@pytest.mark.xfail(strict=True, reason="known defect (docs/sim.md, 'The knees' hard stop'): "
+                   "with pybullet's split impulse a joint limit loses its position correction")
+def test_the_knee_stop_holds_while_walking_on_rough_ground():
+    """Feet landing on block edges load the knees against their stop at 0 hard and often;
+    the stop must hold there as on flat ground. It does not yet: the knees sit past it in
+    half the samples of this walk, up to 0.51 rad; with split impulse off and erp 0.8
+    they do so in 5 % of them, up to 0.20 rad."""
+    robot = load_robot(3)
+    with World(robot, Terrain.generate(SMALL_RUGOSE)) as world:
+        deepest = []
+        for _ in range(round(4.0 / world.settings.time_step / 2)):
+            world.command(*wave(robot, world.time))
+            world.step(2)
+            deepest.append(world.knee_positions().min())
+    deepest = np.array(deepest)
+    assert np.mean(deepest < -0.05) < 0.1
+    assert deepest.min() > -0.3
+
+
 @pytest.mark.parametrize("friction, slides", [(1.0, False), (0.1, True)])
 def test_friction_is_configurable(friction, slides):
     robot = load_robot(3)
