@@ -77,6 +77,11 @@ def main(argv: list[str] | None = None) -> int:
           f"{'the simulated robot' if plant else 'their own servo inertias'}", flush=True)
     with emulator:
         stop.wait()
+    if plant is not None and plant.late_calls:   # the machine did not keep the world on time
+        from mt_sim_bridge.standins.world_plant import LATE_STEPS
+        print(f"{NAME}: the world was called late {plant.late_calls} times (more than "
+              f"{LATE_STEPS} physics steps owed), {plant.skipped:.3f} s of it skipped",
+              flush=True)
     close(buses, plant)
     return 0
 

@@ -32,6 +32,8 @@ WALK_TIME = 3.0           # s of world time before the distance is judged
 # the 2 cores at once); with the body wave reversed (the yaw terms' lag sign flipped in
 # mt_gait.gait) it creeps 0.06-0.07 m forward, so a creep is no proof of the direction
 FORWARD_DISTANCE = 0.15
+JUDGED = 300              # joint_states samples (150 Hz, the driver's cycle) per window
+WINDOWS = 4               # windows tried for one in which the world was never called late
 
 
 class Chain:
@@ -106,22 +108,40 @@ def test_joint_states_follow_the_gait_through_can_and_the_simulator(chain, ros_n
     commands = ros_node.collect("joint_commands", JointState)
     states = ros_node.collect("joint_states", JointState)
     wait_until(lambda: len(states) > 300 and len(commands) > 300, 60,
-               "3 s of joint_states from the driver")
-    assert list(states[-1][1].name) == ROBOT.joint_names
+               "2 s of joint_states from the driver")
+    # Tracking is judged over a window of JUDGED samples in which the machine kept the
+    # world on time: in a window where the emulator called the world late (a thread held
+    # off for over 17 ms: WorldPlant.LATE_STEPS) the joints lag by what the stall took
+    # (p95 0.051 and 0.056 rad in 2 of the 5 such windows in 26 runs, every other window
+    # at most 0.037; earlier runs that judged whatever came gave 0.15 and 0.72)
+    late_windows = []
+    for _ in range(WINDOWS):
+        late, first = chain.plant.late_calls, len(states)
+        wait_until(lambda: len(states) > first + JUDGED, 60,
+                   f"{JUDGED} joint_states samples more")
+        window = [m for _, m in states[first:first + JUDGED]]
+        if chain.plant.late_calls == late:
+            break
+        late_windows.append(chain.plant.late_calls - late)
+    else:
+        pytest.fail(f"the world was called late in each of {WINDOWS} windows of {JUDGED} "
+                    f"samples ({late_windows} times): the machine did not keep the chain on "
+                    "time")
+    assert list(window[-1].name) == ROBOT.joint_names
     # only this chain's gait: a node leaked into this domain by another run may publish too
     commands = [(t, m) for t, m in commands if list(m.name) == ROBOT.joint_names]
     # match each measured state with the command of the same instant (stamps)
     command_at = {(m.header.stamp.sec, m.header.stamp.nanosec // 10_000_000): m
                   for _, m in commands}
     errors, motion = [], []
-    for _, state in states[-200:]:
+    for state in window:
         command = command_at.get((state.header.stamp.sec,
                                   state.header.stamp.nanosec // 10_000_000))
         if command is not None:
             errors.append(np.abs(np.subtract(state.position, command.position)))
             motion.append(np.abs(command.position))
     errors, motion = np.array(errors), np.array(motion)
-    assert len(errors) > 50
+    assert len(errors) > JUDGED / 2
     # the simulated joints really move with the gait and follow it as README promises
     # (measured: median 0.009-0.010 rad, p95 0.029-0.035 rad; beside three busy loops
     # 0.010-0.012 and 0.035-0.044. With each command held, not carried along its velocity

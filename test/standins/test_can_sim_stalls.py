@@ -96,3 +96,25 @@ def test_the_simulated_robot_survives_the_chains_stalls(seed):
     assert top_speed < TOP_SPEED and top_height < TOP_HEIGHT, \
         f"blown up: joints at {top_speed:.1f} rad/s, body {top_height:.2f} m high"
     assert walked > WALKED
+
+
+def test_the_plant_counts_the_calls_that_came_late_and_the_time_it_skipped():
+    """A user running the chain in real time learns from these whether the machine kept
+    the world on time (actuator_emulator prints them; test_can_sim_chain judges tracking
+    only while there were none)."""
+    from mt_robot.can.protocol import Command
+    from mt_sim_bridge.standins.world_plant import LATE_STEPS, MAX_CATCH_UP
+    robot = load_robot(N)
+    with World(robot, Terrain.generate(TerrainSpec())) as world:
+        plant = WorldPlant(world)
+        step, joint = world.settings.time_step, robot.joint_names[0]
+        plant.command(joint, Command(0.0, 0.0, 20.0, 1.0, 0.0), 10.0)   # the clock starts
+        plant.sample(joint, 10.0 + LATE_STEPS * step)         # on time: LATE_STEPS owed
+        assert (plant.late_calls, plant.skipped) == (0, 0.0)
+        plant.sample(joint, 10.0 + (2 * LATE_STEPS + 1.5) * step)   # LATE_STEPS + 1 owed
+        assert (plant.late_calls, plant.skipped) == (1, 0.0)
+        before = world.step_count
+        plant.sample(joint, 11.0)                             # a stall: the rest of 1 s
+        assert plant.late_calls == 2 and world.step_count - before == MAX_CATCH_UP
+        owed = round(1.0 / step) - before
+        assert plant.skipped == pytest.approx((owed - MAX_CATCH_UP) * step, abs=step)
