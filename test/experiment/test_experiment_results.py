@@ -59,6 +59,35 @@ def test_prepare_keeps_only_rows_in_both_tables_and_drops_torn_lines(tmp_path):
     assert not list((tmp_path / "bags").iterdir())
 
 
+def test_a_folder_from_before_the_later_columns_resumes_with_them_empty(tmp_path):
+    """A sweep interrupted before trials.csv had past_limit_max and past_limit_share (the
+    same spec) resumes: its rows are kept, the header gains the columns, the old rows'
+    cells are empty. Another header is still refused."""
+    spec = parse_spec(TINY)
+    results = ResultsDir(tmp_path, spec)
+    results.prepare()
+    results.append(fields("a", past_limit_max=0.4, past_limit_share=0.1))
+    old = [c for c in columns(spec) if c not in ("past_limit_max", "past_limit_share")]
+    with open(tmp_path / CSV_FILE, newline="") as stream:
+        row = next(r for r in csv.DictReader(stream))
+    with open(tmp_path / CSV_FILE, "w", newline="") as stream:
+        writer = csv.writer(stream, lineterminator="\n")
+        writer.writerow(old)
+        writer.writerow([row[c] for c in old])
+    documents = [json.loads(line) for line in (tmp_path / JSONL_FILE).read_text().splitlines()]
+    for document in documents:
+        del document["past_limit_max"], document["past_limit_share"]
+    (tmp_path / JSONL_FILE).write_text("".join(json.dumps(d) + "\n" for d in documents))
+    assert results.prepare() == {"a"}
+    with open(tmp_path / CSV_FILE, newline="") as stream:
+        rows = list(csv.DictReader(stream))
+    assert list(rows[0]) == columns(spec) and rows[0]["past_limit_max"] == ""
+    with open(tmp_path / CSV_FILE, "w", newline="") as stream:
+        csv.writer(stream, lineterminator="\n").writerow(old[:-1])
+    with pytest.raises(ResultsError, match="has other columns"):
+        results.prepare()
+
+
 @pytest.mark.parametrize("table", [CSV_FILE, JSONL_FILE])
 def test_a_table_that_is_not_utf8_is_refused_and_left_as_it_was(tmp_path, table):
     """A damaged byte in a table: resuming ended in a traceback (NotText); now one line
