@@ -78,9 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     with emulator:
         stop.wait()
     if plant is not None and plant.late_calls:   # the machine did not keep the world on time
-        from mt_sim_bridge.standins.world_plant import LATE_STEPS
+        from mt_sim_bridge.standins.world_plant import LATE_TIME
         print(f"{NAME}: the world was called late {plant.late_calls} times (more than "
-              f"{LATE_STEPS} physics steps owed), {plant.skipped:.3f} s of it skipped",
+              f"{1000 * LATE_TIME:g} ms of it owed), {plant.skipped:.3f} s of it skipped",
               flush=True)
     close(buses, plant)
     return 0

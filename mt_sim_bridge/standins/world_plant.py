@@ -28,11 +28,11 @@ from mt_sim_bridge.sim.world import World
 #: Most physics steps one call may take: after a stall (a paused process, a loaded
 #: machine) the world skips time instead of racing to catch up while the caller waits.
 MAX_CATCH_UP = 48
-#: A call that owes the world more physics steps than this came late (at 240 Hz, more
-#: than 17 ms after the last: the driver's cycle is 6.7 ms): the world then steps a motor
-#: law held that long, and the joints lag the gait (late calls came with every tracking
-#: error over 0.05 rad at the 95th percentile in 26 runs of the CAN chain test).
-LATE_STEPS = 4
+#: A call that owes the world more physical time than this, s, came late (the driver's
+#: cycle is 6.7 ms): the world then steps a motor law held that long, and the joints lag
+#: the gait (late calls came with every tracking error over 0.05 rad at the 95th
+#: percentile in 26 runs of the CAN chain test; at 240 Hz, more than 4 steps owed).
+LATE_TIME = 0.017
 
 
 class WorldPlant:
@@ -49,7 +49,7 @@ class WorldPlant:
         self._law_changed = False
         self._origin: float | None = None  # emulator time at world time 0
         self._sample: tuple[int, MotorSample] | None = None  # (step_count, world sample)
-        self.late_calls = 0      # calls that owed more than LATE_STEPS steps
+        self.late_calls = 0      # calls that owed the world more than LATE_TIME
         self.skipped = 0.0       # world time skipped after stalls, s
         self._lock = threading.Lock()
         world.servo(self._law)
@@ -100,7 +100,7 @@ class WorldPlant:
             return
         step = self.world.settings.time_step
         due = int((now - self._origin) / step) - self.world.step_count
-        if due > LATE_STEPS:
+        if due * step > LATE_TIME:
             self.late_calls += 1
         if due > MAX_CATCH_UP:
             self._origin += (due - MAX_CATCH_UP) * step

@@ -156,8 +156,9 @@ def test_knees_fold_backward_only():
     assert np.all(folds[+1.0] <= robot.leg.compliance_upper + 0.02)
 
 
-@pytest.mark.xfail(strict=True, reason="known defect (docs/sim.md, 'The knees' hard stop'): "
-                   "with pybullet's split impulse a joint limit loses its position correction")
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="known defect (docs/sim.md, 'The knees' hard stop'): with pybullet's "
+                          "split impulse a joint limit loses its position correction")
 def test_the_knee_stop_holds_while_walking_on_rough_ground():
     """Feet landing on block edges load the knees against their stop at 0 hard and often;
     the stop must hold there as on flat ground. It does not yet: the knees sit past it in

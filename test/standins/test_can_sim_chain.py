@@ -34,6 +34,7 @@ WALK_TIME = 3.0           # s of world time before the distance is judged
 FORWARD_DISTANCE = 0.15
 JUDGED = 300              # joint_states samples (150 Hz, the driver's cycle) per window
 WINDOWS = 4               # windows tried for one in which the world was never called late
+MARGIN = 30               # samples (0.2 s) before a window that must be on time as well
 
 
 class Chain:
@@ -111,14 +112,15 @@ def test_joint_states_follow_the_gait_through_can_and_the_simulator(chain, ros_n
                "2 s of joint_states from the driver")
     # Tracking is judged over a window of JUDGED samples in which the machine kept the
     # world on time: in a window where the emulator called the world late (a thread held
-    # off for over 17 ms: WorldPlant.LATE_STEPS) the joints lag by what the stall took
+    # off for over 17 ms: WorldPlant.LATE_TIME) the joints lag by what the stall took
     # (p95 0.051 and 0.056 rad in 2 of the 5 such windows in 26 runs, every other window
-    # at most 0.037; earlier runs that judged whatever came gave 0.15 and 0.72)
+    # at most 0.037; earlier runs that judged whatever came gave 0.15 and 0.72), and
+    # for a while after it: MARGIN samples before the window must be on time too
     late_windows = []
     for _ in range(WINDOWS):
-        late, first = chain.plant.late_calls, len(states)
+        late, first = chain.plant.late_calls, len(states) + MARGIN
         wait_until(lambda: len(states) > first + JUDGED, 60,
-                   f"{JUDGED} joint_states samples more")
+                   f"{MARGIN + JUDGED} joint_states samples more")
         window = [m for _, m in states[first:first + JUDGED]]
         if chain.plant.late_calls == late:
             break

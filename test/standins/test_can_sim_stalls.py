@@ -103,15 +103,16 @@ def test_the_plant_counts_the_calls_that_came_late_and_the_time_it_skipped():
     the world on time (actuator_emulator prints them; test_can_sim_chain judges tracking
     only while there were none)."""
     from mt_robot.can.protocol import Command
-    from mt_sim_bridge.standins.world_plant import LATE_STEPS, MAX_CATCH_UP
+    from mt_sim_bridge.standins.world_plant import LATE_TIME, MAX_CATCH_UP
     robot = load_robot(N)
     with World(robot, Terrain.generate(TerrainSpec())) as world:
         plant = WorldPlant(world)
         step, joint = world.settings.time_step, robot.joint_names[0]
+        on_time = int(LATE_TIME / step)   # steps: 4 at 240 Hz
         plant.command(joint, Command(0.0, 0.0, 20.0, 1.0, 0.0), 10.0)   # the clock starts
-        plant.sample(joint, 10.0 + LATE_STEPS * step)         # on time: LATE_STEPS owed
+        plant.sample(joint, 10.0 + (on_time + 0.5) * step)    # on time: LATE_TIME owed
         assert (plant.late_calls, plant.skipped) == (0, 0.0)
-        plant.sample(joint, 10.0 + (2 * LATE_STEPS + 1.5) * step)   # LATE_STEPS + 1 owed
+        plant.sample(joint, 10.0 + (2 * on_time + 1.5) * step)   # one step more owed
         assert (plant.late_calls, plant.skipped) == (1, 0.0)
         before = world.step_count
         plant.sample(joint, 11.0)                             # a stall: the rest of 1 s
