@@ -3,9 +3,10 @@
 A joint beyond its limit is a fault on a robot (a broken stop, a slipped horn) and, in the
 simulator, a solver that does not hold the stop (docs/sim.md, "The knees' hard stop"). From
 the bag's ``robot_description`` (the ``<limit lower upper>`` of each revolute and prismatic
-joint) and its ``joint_states`` positions, :func:`limit_excursions` gives each limited
-joint's largest excursion past either limit (rad or m) and the share of the samples in
-which some joint was more than :data:`TOLERANCE` past its limit.
+joint) and its ``joint_states`` positions from a start time on (the analysis's measured
+stretch), :func:`limit_excursions` gives each limited joint's largest excursion past either
+limit (rad or m) and the share of the samples in which some joint was more than
+:data:`TOLERANCE` past its limit.
 """
 from __future__ import annotations
 
@@ -17,9 +18,9 @@ import numpy as np
 
 from mt_robot.analysis.run import JointSeries
 
-#: Excursion (rad or m) a sample may have before it counts as past the limit: solvers and
-#: joint encoders are never exact at a stop (the simulator's knees rest up to 0.05 rad past
-#: theirs on flat ground).
+#: Excursion (rad or m) a sample may have before it counts as past the limit: 0.05 rad,
+#: 3 degrees, about what a stop gives and a hobby servo's gear backlash. (The simulator's
+#: knees on flat ground go past theirs by 0.03 to 0.09 rad for N = 4..8, 0.15 for N = 3.)
 TOLERANCE = 0.05
 LIMITED_TYPES = ("revolute", "prismatic")
 
@@ -63,19 +64,21 @@ def joint_limits(urdf: str) -> tuple[tuple[str, float, float], ...]:
     return tuple(limits)
 
 
-def limit_excursions(urdf: str, states: JointSeries,
+def limit_excursions(urdf: str, states: JointSeries, start_ns: int | None = None,
                      tolerance: float = TOLERANCE) -> LimitExcursions | None:
-    """The excursions of the ``states`` positions past the limits of ``urdf``; None when no
-    limited joint of the URDF is in the states or there is no sample."""
+    """The excursions of the ``states`` positions (those stamped at ``start_ns`` or later;
+    None: all) past the limits of ``urdf``; None when no limited joint of the URDF is in
+    the states or there is no such sample."""
     limits = [limit for limit in joint_limits(urdf) if limit[0] in states.names]
-    if not limits or not len(states):
+    rows = np.ones(len(states), dtype=bool) if start_ns is None else states.stamps >= start_ns
+    if not limits or not rows.any():
         return None
     names, lower, upper = zip(*limits)
-    positions = states.position[:, [states.names.index(name) for name in names]]
+    positions = states.position[rows][:, [states.names.index(name) for name in names]]
     # NaN (a message without that joint's value) is within its limits
     past = np.nan_to_num(np.maximum(np.array(lower) - positions, positions - np.array(upper)),
                          nan=0.0)
     past = np.maximum(past, 0.0)
     largest = dict(zip(names, past.max(axis=0).tolist()))
     share = float(np.mean(np.any(past > tolerance, axis=1)))
-    return LimitExcursions(largest, share, len(states), tolerance)
+    return LimitExcursions(largest, share, len(positions), tolerance)

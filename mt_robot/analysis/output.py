@@ -234,7 +234,8 @@ def summary_text(report: Report) -> str:
         name, largest = report.limits.worst
         lines.append(f"joints past their limits: {report.limits.share:.1%} of the "
                      f"{report.limits.samples} joint_states samples more than "
-                     f"{report.limits.tolerance:g}; furthest {name}, {largest:.3f}")
+                     f"{report.limits.tolerance:g} rad; "
+                     + (f"furthest {name}, {largest:.3f} rad" if largest > 0 else "none past"))
     for item in report.missing:
         lines.append(f"missing: {item}")
     for item in run.problems:

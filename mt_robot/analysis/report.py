@@ -151,13 +151,18 @@ def analyze(run: RunData, options: Options = Options()) -> Report:
 
 
 def _limits(report: Report) -> None:
-    """The joints past their limits, where the bag has the positions and a URDF to read
-    the limits from."""
+    """The joints past their limits on the measured stretch (from the start line with
+    ``pad_exit``, none if it was never reached; else from the gait's start, or the whole
+    bag when that is not known), where the bag has the positions and a URDF to read the
+    limits from."""
     run = report.run
-    if run.joint_states is None or run.robot_description is None:
+    pad_exit = report.options.measure_from == stretch.PAD_EXIT
+    start = report.stretch_start if pad_exit else report.t0
+    if run.joint_states is None or run.robot_description is None or \
+            (pad_exit and start is None):
         return
     try:
-        report.limits = limit_excursions(run.robot_description, run.joint_states)
+        report.limits = limit_excursions(run.robot_description, run.joint_states, start)
     except ValueError as err:
         report.missing.append(f"{err}: joint limits not available")
 

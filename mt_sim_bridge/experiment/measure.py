@@ -121,9 +121,9 @@ def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: fl
         "v_over_v_open_mean": _mean(ratios),
         "lateral_drift": y_end - y0,
         "heading_change": wrap_angle(yaw_end - float(np.interp(t0, odom.stamps, yaw))),
-        # over the whole trial, the start pad too: a stop does not hold better there
-        "past_limit_max": limits and limits.worst[1],
-        "past_limit_share": limits and limits.share,
+        # on the measured stretch, as the analysis takes it
+        "past_limit_max": None if limits is None else limits.worst[1],
+        "past_limit_share": None if limits is None else limits.share,
         "v_over_v_open": ratios.tolist(),
         "tau_u_ratio": report.ratios.tolist(),
         "periods_to": {distance_label(d): periods_to[d] for d in trial.distances},

@@ -457,7 +457,7 @@ def limit_rows(results: Results) -> list[list]:
 def limit_table(rows: list[list]) -> str:
     """The markdown table of :func:`limit_rows`."""
     return (f"A joint past its URDF limit by more than {LIMIT_TOLERANCE:g} (rad or m) counts "
-            "as past; the figures are of the whole trial, the start pad too (docs/sim.md, "
+            "as past; the figures are of the measured stretch, as every row's (docs/sim.md, "
             "\"The knees' hard stop\").\n\n" + markdown_table(
                 ["gait", "R_g", "N", "trials", "largest excursion: median", "largest",
                  "samples past a limit (mean share)"],

@@ -51,6 +51,14 @@ def test_excursions_past_either_limit_and_their_share_of_the_samples():
     assert excursions.samples == 4 and excursions.tolerance == TOLERANCE
 
 
+def test_only_the_samples_from_the_start_count():
+    states = series(("hinge",), [[-0.5], [0.1], [-0.1]])   # stamps 0, 10 and 20 ms
+    excursions = limit_excursions(URDF, states, start_ns=10_000_000)
+    assert excursions.largest == pytest.approx({"hinge": 0.1})
+    assert excursions.samples == 2 and excursions.share == pytest.approx(0.5)
+    assert limit_excursions(URDF, states, start_ns=30_000_000) is None
+
+
 def test_no_limited_joint_in_the_states_gives_none():
     assert limit_excursions(URDF, series(("wheel",), [[1.0]])) is None
     assert limit_excursions(URDF, series(("hinge",), np.zeros((0, 1)))) is None
@@ -62,8 +70,10 @@ def test_analyze_reports_them_and_names_a_urdf_that_is_not_xml():
     report = analyze(run)
     assert report.limits.largest == pytest.approx({"hinge": 0.3})
     assert summary(report)["joint_limits"]["share_past"] == pytest.approx(0.5)
-    assert "joints past their limits: 50.0% of the 2 joint_states samples more than 0.05; " \
-           "furthest hinge, 0.300" in summary_text(report)
+    assert "joints past their limits: 50.0% of the 2 joint_states samples more than 0.05 " \
+           "rad; furthest hinge, 0.300 rad" in summary_text(report)
+    run.joint_states = series(("hinge",), [[0.0], [0.6]])
+    assert "0.05 rad; none past" in summary_text(analyze(run))
     run.robot_description = "<robot"
     report = analyze(run)
     assert report.limits is None

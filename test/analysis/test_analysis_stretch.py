@@ -107,13 +107,17 @@ def test_from_the_pad_exit_only_what_follows_the_start_line_is_measured(bag):
     assert (d1, d2) == (0.05, 5.0) and t2 is None
     assert np.interp(start + t1, times, displacement) == pytest.approx(line + 0.05, abs=1e-9)
     assert report.loss.n == len(report.observed)
+    # the joints past their limits too: the joint_states samples from the line on
+    states = run.joint_states
+    assert report.limits.samples == np.count_nonzero(states.stamps >= report.stretch_start)
+    assert 0 < report.limits.samples < everything.limits.samples
 
 
 def test_a_robot_that_never_left_the_pad_has_nothing_measured(bag):
     run = on_pad_terrain(load_run(bag), 2.0)
     report = analyze(run, Options(distances=(0.05,), measure_from="pad_exit"))
     assert report.bacs == [] and report.cycles == [] and report.stretch_start is None
-    assert report.transport_times == [(0.05, None)]
+    assert report.transport_times == [(0.05, None)] and report.limits is None
     assert len(report.missing) == 1 and report.missing[0].startswith(
         "--measure-from pad_exit: the robot never reached the start line (its feet reach "
         "0.245 m from the head: the head had to travel 2.245 m, it travelled 0.")

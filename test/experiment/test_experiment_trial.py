@@ -191,14 +191,18 @@ def test_on_flat_ground_the_row_has_no_turn_though_the_head_swings(tmp_path):
 
 def test_the_row_says_how_far_the_joints_went_past_their_limits(tmp_path):
     """On rough ground the simulator's knees are pushed past their stop at 0 (docs/sim.md,
-    "The knees' hard stop"): the row's figures are those of the bag's joint_states against
-    the bag's URDF, recomputed here from the knees alone, the joints that go past."""
+    "The knees' hard stop"): the row's figures are those of the bag's joint_states from the
+    gait's start (the measured stretch of a gait_start trial) against the bag's URDF,
+    recomputed here from the knees alone, the joints that go past."""
     trial = TrialSpec("default", (), 3, 0.32, 0, "uniform", (4.0,), 3)
     row = run_job(trial, str(tmp_path), 0.1)
     run = load_run(tmp_path / row["bag"])
     robot = build_stack(trial).robot
     states = run.joint_states
-    knees = states.position[:, [states.names.index(n) for n in robot.knee_joint_names]]
+    start_ns = round(run.gait_parameters[-1][1]["start_time"] * 1e9)
+    knees = states.position[states.stamps >= start_ns][
+        :, [states.names.index(n) for n in robot.knee_joint_names]]
+    assert 0 < len(knees) < len(states)
     past = np.maximum(-knees, knees - robot.leg.compliance_upper)
     assert row["past_limit_max"] == pytest.approx(past.max()) and past.max() > 0.05
     assert row["past_limit_share"] == pytest.approx(np.mean((past > 0.05).any(axis=1)))
