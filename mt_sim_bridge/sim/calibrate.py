@@ -4,11 +4,11 @@ For a gait and a robot of N modules on flat ground (R_g = 0) it measures, in the
 bridge runs (same :class:`~mt_sim_bridge.sim.world.WorldSettings`):
 
 * **thrust f(t)** over one gait period, as the paper defines it: the external force needed
-  to keep the robot in place. ``base_link`` (the head) is pinned on a pivot (a
-  point-to-point constraint: the robot may turn about it, see ``World.pin_base``) and the
-  x component of the constraint force is read every physics step; f is the opposite
-  of that force (positive when the robot pushes forward), averaged per command period and
-  over ``periods`` periods after ``settle`` periods of settling;
+  to keep the robot in place. ``base_link``'s (the head's) x is held by a stiff horizontal
+  spring-damper (the head stays free to rise, fall and turn, see ``World.pin_base``) and
+  the pin's force is read every physics step; f is the opposite of that force (positive
+  when the robot pushes forward), averaged per command period and over ``periods`` periods
+  after ``settle`` periods of settling;
 * **each module's thrust** f_i(t) in the same pinned periods: the x component of the
   ground's force on the module's two feet (they sum to f on average; the pin also carries
   the body's inertia). Module i moves like module 0 delayed by ``i dphi / omega``, so

@@ -74,18 +74,29 @@ SERVO_MATRIX_PERIOD = 0.2
 # frames pybullet keeps lag the joint readings by up to a step (15 mrad at most in nine
 # trials of N = 3, 5 and 8 on R_g = 0.32), and the bound there reached 1.16 rad at most.
 UPRIGHT_TILT = math.pi / 2 - 0.25
+# World.pin_base's horizontal spring-damper on base_link (N/m, N s/m): stiff enough that the
+# head of N = 3..8 moved at most 6 to 15 mm under the gait's thrust (prototype, docs/sim.md),
+# critically damped for N = 3 (1.24 kg) and at 0.6 of critical for N = 8 (3.34 kg); applied
+# from the state before each step, which is stable at these gains and the 1/240 s step.
+PIN_STIFFNESS = 2000.0
+PIN_DAMPING = 100.0
 
 # Frozen pybullet solver settings (fixedTimeStep is added from WorldSettings). The values
 # are pybullet 3.2's defaults for a multibody world except numSolverIterations and
-# enableConeFriction, chosen for speed (docs/sim.md, "Solver").
+# enableConeFriction, chosen for speed (docs/sim.md, "World physics"), and useSplitImpulse
+# and erp, chosen so that the knees' joint limit holds: under split impulse a multibody
+# limit gets no position correction (a limited pendulum pressed with 1 N m rested 0.117 rad
+# past its stop), and at erp 0.2 a knee carrying load still crept past it (the default gait
+# of N = 6 on R_g = 0.32: a knee more than 0.05 rad past in 53 % of the samples with split
+# impulse, 34 % without it at erp 0.2, 4.9 % at erp 0.8; docs/sim.md, "The knees' hard stop").
 SOLVER = {
     "numSubSteps": 0,
     "numSolverIterations": 20,
     "numNonContactInnerIterations": 1,
     "solverResidualThreshold": 1e-7,
-    "useSplitImpulse": 1,
+    "useSplitImpulse": 0,
     "splitImpulsePenetrationThreshold": -0.04,
-    "erp": 0.2,
+    "erp": 0.8,
     "contactERP": 0.08,
     "frictionERP": 0.2,
     "globalCFM": 0.0,
@@ -289,7 +300,8 @@ class World:
         self._in_contact = [False] * len(robot.leg_names)
         self._normal_force = [0.0] * len(robot.leg_names)
         self._base_force: tuple[float, float, float] | None = None
-        self._pin: int | None = None
+        self._pin_x: float | None = None   # m, where pin_base holds base_link's x
+        self._pin_force = 0.0              # N, the pin's x force in the last step
         self._reading: StateReading | None = None   # of the state since the last change
         # the knee springs' torques of the state now, when a state reading had them: the
         # next step applies them without reading the knees again (see :meth:`step`)
@@ -352,7 +364,7 @@ class World:
         p, body, knees, client = self._p, self._body, self._knees, self._client
         stiffness, damping = self._stiffness, self.settings.knee_damping
         get_states, set_torques = p.getJointStates, p.setJointMotorControlArray
-        force = self._base_force
+        force, pin_x = self._base_force, self._pin_x
         for _ in range(n):
             forces = self._knee_torques
             if forces is None:
@@ -365,6 +377,8 @@ class World:
             if force is not None:
                 p.applyExternalForce(body, -1, force, (0.0, 0.0, 0.0), p.WORLD_FRAME,
                                      physicsClientId=client)
+            if pin_x is not None:
+                self._apply_pin(pin_x)
             p.stepSimulation(physicsClientId=client)
         self.step_count += n
         self._reading = None
@@ -518,23 +532,29 @@ class World:
     # -- calibration helpers --------------------------------------------------------------
 
     def pin_base(self) -> None:
-        """Hold ``base_link``'s origin where it is now (a point-to-point constraint to the
-        world), leaving the robot free to turn about it, as on a pivoted force sensor: a
-        rigid pin would also hold the head module's heading, and a module that cannot turn
-        sweeps its legs through no stroke (its feet then push almost nothing)."""
-        if self._pin is not None:
-            return
-        position = self._call("getBasePositionAndOrientation", self._body)[0]
-        self._pin = self._call("createConstraint", self._body, -1, -1, -1,
-                               self._p.JOINT_POINT2POINT, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
-                               position)
+        """Hold ``base_link``'s x where it is now with a stiff horizontal spring-damper
+        (:data:`PIN_STIFFNESS`, :data:`PIN_DAMPING`), as a force sensor on a carriage free to
+        rise and fall would: the head may rise, fall, slide sideways and turn. A pin that
+        also held the head's height made it a lever against which the lift motors pressed
+        the feet down once the knees' stop held (pinned thrust per module 2 to 7 times
+        higher, beyond friction on the robot's weight); one that held its heading too left
+        the head module's legs no stroke."""
+        if self._pin_x is None:
+            self._pin_x = float(self._call("getBasePositionAndOrientation", self._body)[0][0])
+
+    def _apply_pin(self, pin_x: float) -> None:
+        """This step's force of the pin (see :meth:`pin_base`), from the state before it."""
+        x = self._call("getBasePositionAndOrientation", self._body)[0][0]
+        vx = self._call("getBaseVelocity", self._body)[0][0]
+        self._pin_force = -PIN_STIFFNESS * (x - pin_x) - PIN_DAMPING * vx
+        self._call("applyExternalForce", self._body, -1, (self._pin_force, 0.0, 0.0),
+                   (0.0, 0.0, 0.0), self._p.WORLD_FRAME)
 
     def holding_force(self) -> np.ndarray:
-        """World-frame force (N) the pin applied to the robot in the last step."""
-        if self._pin is None:
+        """World-frame force (N) the pin applied to the robot in the last step (x only)."""
+        if self._pin_x is None:
             raise RuntimeError("the base is not pinned")
-        # pybullet reports a point-to-point constraint's force as applied to the world
-        return -np.array(self._call("getConstraintState", self._pin)[:3])
+        return np.array([self._pin_force, 0.0, 0.0])
 
     def close(self) -> None:
         """Disconnect the pybullet client (idempotent)."""

@@ -156,14 +156,10 @@ def test_knees_fold_backward_only():
     assert np.all(folds[+1.0] <= robot.leg.compliance_upper + 0.02)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="known defect (docs/sim.md, 'The knees' hard stop'): with pybullet's "
-                          "split impulse a joint limit loses its position correction")
 def test_the_knee_stop_holds_while_walking_on_rough_ground():
     """Feet landing on block edges load the knees against their stop at 0 hard and often;
-    the stop must hold there as on flat ground. It does not yet: the knees sit past it in
-    half the samples of this walk, up to 0.51 rad; with split impulse off and erp 0.8
-    they do so in 5 % of them, up to 0.20 rad."""
+    the stop must hold there as on flat ground. With split impulse (world.SOLVER before
+    the fix) the knees sat past it in half the samples of this walk, up to 0.51 rad."""
     robot = load_robot(3)
     with World(robot, Terrain.generate(SMALL_RUGOSE)) as world:
         deepest = []
@@ -192,13 +188,33 @@ def test_pinned_base_reports_the_holding_force():
     robot = load_robot(3)
     with World(robot, FLAT) as world:
         world.step(120)
+        x_before = world.base_state().position[0]
         world.pin_base()
         world.set_base_force((2.0, 0.0, 0.0))
-        world.step(60)
+        world.step(240)
         x_after = world.base_state().position[0]
         force = world.holding_force()
-    assert abs(x_after) < 1e-3
-    assert force[0] == pytest.approx(-2.0, abs=0.2)
+        ground = sum(world.foot_forces_x())
+    # at rest the pin and the feet's friction share the push: the pin's force is what the
+    # ground does not take (the thrust when walking); 2 N on the 2000 N/m spring is 1 mm
+    assert abs(x_after - x_before) < 2e-3
+    assert force[0] < -1.0
+    assert force[0] + ground + 2.0 == pytest.approx(0.0, abs=0.05)
+    assert force[1] == force[2] == 0.0
+
+
+def test_the_pin_holds_only_the_heads_x():
+    """A pin that held the head's height made it a lever for the lift motors: pulled up,
+    the pinned head must rise (the robot turning about its feet)."""
+    robot = load_robot(3)
+    with World(robot, FLAT) as world:
+        world.step(120)
+        start = world.base_state().position
+        world.pin_base()
+        world.set_base_force((0.0, 0.0, 0.6 * robot.mass * GRAVITY))
+        world.step(60)
+        end = world.base_state().position
+    assert end[2] - start[2] > 0.01
 
 
 def test_commands_are_clamped_and_checked():
