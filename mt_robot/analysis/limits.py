@@ -20,7 +20,8 @@ from mt_robot.analysis.run import JointSeries
 
 #: Excursion (rad or m) a sample may have before it counts as past the limit: 0.05 rad,
 #: 3 degrees, about what a stop gives and a hobby servo's gear backlash. (The simulator's
-#: knees on flat ground go past theirs by 0.03 to 0.09 rad for N = 4..8, 0.13 for N = 3.)
+#: knees on flat ground go past theirs by 0.02 to 0.06 rad for N = 3..8 on fig4's measured
+#: stretch, since the stop holds; by 0.03 to 0.13 before.)
 TOLERANCE = 0.05
 LIMITED_TYPES = ("revolute", "prismatic")
 
