@@ -1,9 +1,9 @@
 """The gait drives the simulated robot: forward with direction +1, much less so with -1.
 
 Documented figures (docs/sim.md, "Locomotion"): on flat ground, with the default gait
-(``GaitParams()``), N = 3 walks 0.61 body lengths per cycle forward and N = 6 0.32; with
-direction -1 the passive knees' rectification leaves N = 3 creeping forward (+0.08) and
-N = 6 walking slowly backward (-0.04). The tests check the direction by the difference
+(``GaitParams()``), N = 3 walks 0.62 body lengths per cycle forward and N = 6 0.33; with
+direction -1 the passive knees' rectification leaves N = 3 creeping forward (+0.06) and
+N = 6 walking slowly backward (-0.05). The tests check the direction by the difference
 forward minus backward, the flat-ground speed v_open per cycle of every N = 3..8 within
 +-15 % of their mean, and a vertical body wave (CM) lowering v_open and the measured
 contact.
