@@ -37,7 +37,7 @@ from mt_robot.ros.wire import JointStateFrames
 from mt_robot.ros.clock_ticker import ClockTicker
 from mt_robot.ros.direct_take import (MessageWaiter, TakenByOwner, no_callback,
                                       take_serialized)
-from mt_robot.ros.qos import LATCHED
+from mt_robot.ros.qos import LATCHED, STREAM
 from mt_robot.contract.description import load_robot
 from mt_robot.contract.parameters import ParamSpec
 from mt_robot.ros.node_support import (StartupError, declare_parameters,
@@ -134,8 +134,8 @@ class GaitNode(Node):
         # serialized once, stamped and filled per tick (see mt_robot.ros.wire)
         self._commands = JointStateFrames(self.robot.joint_names, ("position", "velocity"))
         self._contacts = JointStateFrames(self.robot.leg_names, ("position",))
-        self._command_pub = self.create_publisher(JointState, "joint_commands", 10)
-        self._contact_pub = self.create_publisher(JointState, "contacts/intended", 10)
+        self._command_pub = self.create_publisher(JointState, "joint_commands", STREAM)
+        self._contact_pub = self.create_publisher(JointState, "contacts/intended", STREAM)
         self._params_pub = self.create_publisher(String, "gait_parameters", LATCHED)
         self.create_publisher(String, "robot_description", LATCHED).publish(
             String(data=self.robot.to_urdf()))
@@ -266,7 +266,7 @@ class _Feedback:
         self.loop = GaitFeedback(self.settings, 2 * node.robot.n_modules, node.runner.params)
         legs = node.robot.leg_names
         self._state = JointState(name=[*legs, *STATE_NAMES])
-        self._state_pub = node.create_publisher(JointState, "feedback/state", 10)
+        self._state_pub = node.create_publisher(JointState, "feedback/state", STREAM)
         source = values["feedback_source"]
         self.source = ContactSource(source, legs, values["feedback_effort_threshold"],
                                     node.robot.to_urdf() if source == "effort" else "")

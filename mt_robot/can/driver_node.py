@@ -30,6 +30,7 @@ from mt_robot.contract.parameters import ParamSpec
 from mt_robot.ros.direct_take import ServiceThread, TakenByOwner
 from mt_robot.ros.node_support import (StartupError, declare_parameters,
                                        robot_parameters, run_node)
+from mt_robot.ros.qos import STREAM
 
 NODE_NAME = "can_driver_node"
 DEFAULTS = DriverSettings()
@@ -136,7 +137,7 @@ class CanDriverNode(LifecycleNode):
         self.runner: CycleRunner | None = None
         self._probe_timeout = values["probe_timeout"]
 
-        self._states_pub = self.create_lifecycle_publisher(JointState, "joint_states", 10)
+        self._states_pub = self.create_lifecycle_publisher(JointState, "joint_states", STREAM)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, "diagnostics", 10)
         self.create_subscription(JointState, "joint_commands", self._on_commands,
                                  COMMANDS_QOS)

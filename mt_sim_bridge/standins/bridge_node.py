@@ -32,7 +32,7 @@ from mt_robot.contract.paramfile import ConfigError
 from mt_robot.ros.direct_take import MessageWaiter, TakenByOwner, no_callback, take_serialized
 from mt_robot.ros.node_support import (StartupError, declare_parameters,
                                        refuse_unknown_parameters, robot_parameters, run_node)
-from mt_robot.ros.qos import LATCHED
+from mt_robot.ros.qos import LATCHED, STREAM
 from mt_sim_bridge.sim.bridge_loop import SETTING_NAMES, BridgeLoop
 from mt_sim_bridge.sim.config import NODE_NAME, SETTINGS, config_from_values
 from mt_sim_bridge.sim.session import SimSession
@@ -76,10 +76,10 @@ class SimBridgeNode(Node):
             raise StartupError(f"parameter {err}") from None
         session = SimSession(robot, config, terrain)
 
-        self.clock_pub = self.create_publisher(Clock, "/clock", 10)
-        self.joint_pub = self.create_publisher(JointState, "joint_states", 10)
-        self.contact_pub = self.create_publisher(JointState, "contacts/measured", 10)
-        self.odom_pub = self.create_publisher(Odometry, "odom", 10)
+        self.clock_pub = self.create_publisher(Clock, "/clock", STREAM)
+        self.joint_pub = self.create_publisher(JointState, "joint_states", STREAM)
+        self.contact_pub = self.create_publisher(JointState, "contacts/measured", STREAM)
+        self.odom_pub = self.create_publisher(Odometry, "odom", STREAM)
         self.settings_pub = self.create_publisher(String, "sim_settings", LATCHED)
         self.summary_pub = self.create_publisher(String, "trial_summary", LATCHED)
         self.create_publisher(String, "robot_description", LATCHED).publish(

@@ -13,6 +13,7 @@ from mcap_ros2.decoder import DecoderFactory
 from nav_msgs.msg import Odometry
 from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -244,6 +245,57 @@ def test_records_a_simulated_run_on_sim_time(ros_node, tmp_path):
     assert all(0 <= b.c1 + b.tau_u <= b.tau for b in report.observed if not b.lost)
     assert report.cycles and report.transport is not None
     assert report.run.sim_settings["leg_names"] == list(report.legs)
+
+
+def test_a_recorder_stalled_for_a_second_misses_no_state_message(ros_node, tmp_path):
+    """A recorder the machine starves (here frozen with SIGSTOP for 1 s, about 180 state
+    messages per topic of a lock-step run) must still get every message of the bridge's
+    and gait_node's streams: their publishers keep enough history to resend what it has
+    not acknowledged (mt_robot.ros.qos.STREAM; with 10 messages it lost 54 of 254
+    contacts/measured messages here)."""
+    topics = ("contacts/measured", "joint_states", "odom", "joint_commands",
+              "contacts/intended")
+    published = {t: ros_node.collect(t, Odometry if t == "odom" else JointState,
+                                     RELIABLE_DEEP) for t in topics}
+    bag = tmp_path / "stalled"
+    sim = ["--ros-args", "-p", "use_sim_time:=true", "-p", "n_modules:=2"]
+    recorder = NodeProcess("recorder_node", *sim[:3], "-p", f"output:={bag}", "-p", NOT_OURS)
+    bridge = NodeProcess("sim_bridge_node", *sim)
+    gait = NodeProcess("gait_node", *sim, "-p", "period:=0.6", "-p", "ramp_time:=0.0")
+    try:
+        wait_until(lambda: all(recording(ros_node, "/" + topic) for topic in topics), 90,
+                   "the recorder to subscribe to the bridge's topics")
+        seen = len(published["contacts/measured"])
+        wait_until(lambda: len(published["contacts/measured"]) > seen + 60, 90,
+                   "1 s of sim time")
+        recorder.process.send_signal(signal.SIGSTOP)
+        stalled_from = len(published["contacts/measured"])
+        try:
+            wait_until(lambda: len(published["contacts/measured"]) > stalled_from + 120, 90,
+                       "2 s of sim time with the recorder stopped")
+        finally:
+            recorder.process.send_signal(signal.SIGCONT)
+        resumed = len(published["contacts/measured"])
+        wait_until(lambda: len(published["contacts/measured"]) > resumed + 60, 90,
+                   "1 s of sim time after it")
+    finally:
+        gait.stop(timeout=30)
+        bridge.stop(timeout=30)
+        code = recorder.stop(timeout=30)
+    assert code == 0, recorder.output()
+    with BagReader(bag) as reader:
+        for topic in topics:
+            stamps = [m.header.stamp for _, m in published[topic]]
+            keys = [(st.sec, st.nanosec) for st in stamps]
+            recorded = set()
+            for message in reader.messages(topics=["/" + topic]):
+                msg_type = Odometry if topic == "odom" else JointState
+                stamp = deserialize_message(message.data, msg_type).header.stamp
+                recorded.add((stamp.sec, stamp.nanosec))
+            first, last = min(recorded), max(recorded)
+            expected = [k for k in keys if first <= k <= last]
+            missing = [k for k in expected if k not in recorded]
+            assert len(expected) > 200 and not missing, (topic, len(missing), len(expected))
 
 
 @pytest.mark.parametrize("args, message", [
