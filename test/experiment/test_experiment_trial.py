@@ -194,8 +194,8 @@ def test_the_row_says_how_far_the_joints_went_past_their_limits(tmp_path):
     at 0 (docs/sim.md, "The knees' hard stop"): the row's figures are those of the bag's
     joint_states from the gait's start (the measured stretch of a gait_start trial)
     against the bag's URDF, recomputed here from the knees alone, the joints that go past
-    (0.03 rad at most in this trial)."""
-    trial = TrialSpec("default", (), 3, 0.32, 0, "uniform", (4.0,), 3)
+    (0.16 rad at most, and more than 0.05 rad in 4 % of the samples, in this trial)."""
+    trial = TrialSpec("default", (), 3, 0.32, 3, "uniform", (4.0,), 3)
     row = run_job(trial, str(tmp_path), 0.1)
     run = load_run(tmp_path / row["bag"])
     robot = build_stack(trial).robot
@@ -205,8 +205,9 @@ def test_the_row_says_how_far_the_joints_went_past_their_limits(tmp_path):
         :, [states.names.index(n) for n in robot.knee_joint_names]]
     assert 0 < len(knees) < len(states)
     past = np.maximum(-knees, knees - robot.leg.compliance_upper)
-    assert row["past_limit_max"] == pytest.approx(past.max()) and past.max() > 0.01
-    assert row["past_limit_share"] == pytest.approx(np.mean((past > 0.05).any(axis=1)))
+    assert row["past_limit_max"] == pytest.approx(past.max()) and past.max() > 0.05
+    share = np.mean((past > 0.05).any(axis=1))
+    assert row["past_limit_share"] == pytest.approx(share) and share > 0
 
 
 def test_a_trial_whose_world_cannot_be_made_leaves_its_bag_closed(tmp_path, monkeypatch):
