@@ -299,7 +299,7 @@ class World:
         self._stiffness = robot.leg.compliance_stiffness
         self._in_contact = [False] * len(robot.leg_names)
         self._normal_force = [0.0] * len(robot.leg_names)
-        self._base_force: tuple[float, float, float] | None = None
+        self._base_force: np.ndarray | None = None   # N, world frame
         self._pin_x: float | None = None   # m, where pin_base holds base_link's x
         self._pin_force = 0.0              # N, the pin's x force in the last step
         self._reading: StateReading | None = None   # of the state since the last change
@@ -356,7 +356,7 @@ class World:
     def set_base_force(self, force: tuple[float, float, float] | None) -> None:
         """Apply a constant world-frame force (N) at ``base_link``'s origin every step, or
         none (``None``)."""
-        self._base_force = None if force is None else tuple(float(f) for f in force)
+        self._base_force = None if force is None else np.array(force, dtype=float)
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` fixed time steps (knee springs and base force applied every
@@ -374,11 +374,8 @@ class World:
             self._knee_torques = None
             if self._servo is not None:
                 self._apply_servo()
-            if force is not None:
-                p.applyExternalForce(body, -1, force, (0.0, 0.0, 0.0), p.WORLD_FRAME,
-                                     physicsClientId=client)
-            if pin_x is not None:
-                self._apply_pin(pin_x)
+            if force is not None or pin_x is not None:
+                self._apply_base_force(force, pin_x)
             p.stepSimulation(physicsClientId=client)
         self.step_count += n
         self._reading = None
@@ -542,13 +539,20 @@ class World:
         if self._pin_x is None:
             self._pin_x = float(self._call("getBasePositionAndOrientation", self._body)[0][0])
 
-    def _apply_pin(self, pin_x: float) -> None:
-        """This step's force of the pin (see :meth:`pin_base`), from the state before it."""
-        x = self._call("getBasePositionAndOrientation", self._body)[0][0]
-        vx = self._call("getBaseVelocity", self._body)[0][0]
-        self._pin_force = -PIN_STIFFNESS * (x - pin_x) - PIN_DAMPING * vx
-        self._call("applyExternalForce", self._body, -1, (self._pin_force, 0.0, 0.0),
-                   (0.0, 0.0, 0.0), self._p.WORLD_FRAME)
+    def _apply_base_force(self, force: np.ndarray | None, pin_x: float | None) -> None:
+        """This step's external force on ``base_link``: the constant one and the pin's (see
+        :meth:`pin_base`, from the state before the step), at the link's origin. pybullet
+        takes a WORLD_FRAME force's position in world coordinates: given (0, 0, 0), as
+        until 2026-12-25, a force acted at the world origin and added the torque
+        (origin - base) x force (a pitch torque of height times force)."""
+        position = self._call("getBasePositionAndOrientation", self._body)[0]
+        total = np.zeros(3) if force is None else force.copy()
+        if pin_x is not None:
+            vx = self._call("getBaseVelocity", self._body)[0][0]
+            self._pin_force = -PIN_STIFFNESS * (position[0] - pin_x) - PIN_DAMPING * vx
+            total[0] += self._pin_force
+        self._call("applyExternalForce", self._body, -1, total.tolist(), position,
+                   self._p.WORLD_FRAME)
 
     def holding_force(self) -> np.ndarray:
         """World-frame force (N) the pin applied to the robot in the last step (x only)."""

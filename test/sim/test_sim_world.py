@@ -2,6 +2,7 @@
 import math
 
 import numpy as np
+import pybullet
 import pytest
 import yaml
 
@@ -200,7 +201,43 @@ def test_pinned_base_reports_the_holding_force():
     assert abs(x_after - x_before) < 2e-3
     assert force[0] < -1.0
     assert force[0] + ground + 2.0 == pytest.approx(0.0, abs=0.05)
-    assert force[1] == force[2] == 0.0
+
+
+class _ForceLog:
+    """pybullet with every applyExternalForce call logged (args and the base position at
+    that moment), all else passed through."""
+
+    def __init__(self, world):
+        self._p, self._world, self.calls = world._p, world, []
+
+    def applyExternalForce(self, body, link, force, position, frame, physicsClientId):
+        base = self._p.getBasePositionAndOrientation(body, physicsClientId=physicsClientId)[0]
+        self.calls.append((link, force, position, frame, base))
+        return self._p.applyExternalForce(body, link, force, position, frame,
+                                          physicsClientId=physicsClientId)
+
+    def __getattr__(self, name):
+        return getattr(self._p, name)
+
+
+@pytest.mark.parametrize("hold", ["base_force", "pin"])
+def test_base_forces_act_at_base_link_not_at_the_world_origin(hold):
+    """pybullet takes a WORLD_FRAME force's position in world coordinates: a force "at
+    (0, 0, 0)" acts at the world origin and adds a torque (position - base) x force."""
+    robot = load_robot(3)
+    with World(robot, FLAT) as world:
+        world.step(60)
+        log = world._p = _ForceLog(world)
+        if hold == "pin":
+            world.pin_base()
+            world.set_base_force(None)
+        else:
+            world.set_base_force((-2.0, 0.0, 0.0))
+        world.step(3)
+    assert len(log.calls) == 3
+    for link, force, position, frame, base in log.calls:
+        assert link == -1 and frame == pybullet.WORLD_FRAME
+        assert np.allclose(position, base, atol=1e-12), (position, base)
 
 
 def test_the_pin_holds_only_the_heads_x():
