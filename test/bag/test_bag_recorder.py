@@ -22,7 +22,7 @@ from std_msgs.msg import String
 from mt_robot.analysis.report import analyze
 from mt_robot.analysis.run import load_run
 from mt_robot.bag.qos import load_profiles
-from mt_robot.bag.reader import BagReader
+from mt_robot.bag.reader import BagError, BagReader
 from mt_robot.bag.recover import recover
 from test_bag_writer import plain
 from test_support.processes import NodeProcess
@@ -247,55 +247,65 @@ def test_records_a_simulated_run_on_sim_time(ros_node, tmp_path):
     assert report.run.sim_settings["leg_names"] == list(report.legs)
 
 
+def recorded_stamps(bag, topic: str) -> set:
+    """The header stamps (sec, nanosec) of ``topic`` in the bag as far as it is written
+    (a recorder still running has closed a chunk at least every flush_period)."""
+    msg_type = Odometry if topic == "odom" else JointState
+    try:
+        with BagReader(bag) as reader:
+            return {(s.sec, s.nanosec) for s in (
+                deserialize_message(m.data, msg_type).header.stamp
+                for m in reader.messages(topics=["/" + topic]))}
+    except BagError:   # nothing written yet
+        return set()
+
+
 def test_a_recorder_stalled_for_a_second_misses_no_state_message(ros_node, tmp_path):
     """A recorder the machine starves (here frozen with SIGSTOP for 1 s, about 180 state
     messages per topic of a lock-step run) must still get every message of the bridge's
     and gait_node's streams: their publishers keep enough history to resend what it has
     not acknowledged (mt_robot.ros.qos.STREAM; with 10 messages it lost 54 of 254
-    contacts/measured messages here)."""
+    contacts/measured messages here). It gets them at a writer's next heartbeat (Fast
+    DDS: every 3 s), so the publishers run on until the bag holds the stall."""
     topics = ("contacts/measured", "joint_states", "odom", "joint_commands",
               "contacts/intended")
     published = {t: ros_node.collect(t, Odometry if t == "odom" else JointState,
                                      RELIABLE_DEEP) for t in topics}
+    key = lambda message: (message.header.stamp.sec, message.header.stamp.nanosec)
     bag = tmp_path / "stalled"
     sim = ["--ros-args", "-p", "use_sim_time:=true", "-p", "n_modules:=2"]
     recorder = NodeProcess("recorder_node", *sim[:3], "-p", f"output:={bag}", "-p", NOT_OURS)
     bridge = NodeProcess("sim_bridge_node", *sim)
     gait = NodeProcess("gait_node", *sim, "-p", "period:=0.6", "-p", "ramp_time:=0.0")
+    measured = published["contacts/measured"]
     try:
         wait_until(lambda: all(recording(ros_node, "/" + topic) for topic in topics), 90,
                    "the recorder to subscribe to the bridge's topics")
-        seen = len(published["contacts/measured"])
-        wait_until(lambda: len(published["contacts/measured"]) > seen + 60, 90,
-                   "1 s of sim time")
+        seen = len(measured)
+        wait_until(lambda: len(measured) > seen + 60, 90, "1 s of sim time")
         recorder.process.send_signal(signal.SIGSTOP)
-        stalled_from = len(published["contacts/measured"])
+        stall_start = key(measured[-1][1])
         try:
-            wait_until(lambda: len(published["contacts/measured"]) > stalled_from + 120, 90,
+            stalled_from = len(measured)
+            wait_until(lambda: len(measured) > stalled_from + 120, 90,
                        "2 s of sim time with the recorder stopped")
         finally:
             recorder.process.send_signal(signal.SIGCONT)
-        resumed = len(published["contacts/measured"])
-        wait_until(lambda: len(published["contacts/measured"]) > resumed + 60, 90,
-                   "1 s of sim time after it")
+        stall_end = {t: key(published[t][-1][1]) for t in topics}
+        wait_until(lambda: all(stall_end[t] in recorded_stamps(bag, t) for t in topics), 60,
+                   "the recorder to get the messages of its stall")
     finally:
         gait.stop(timeout=30)
         bridge.stop(timeout=30)
         code = recorder.stop(timeout=30)
     assert code == 0, recorder.output()
-    with BagReader(bag) as reader:
-        for topic in topics:
-            stamps = [m.header.stamp for _, m in published[topic]]
-            keys = [(st.sec, st.nanosec) for st in stamps]
-            recorded = set()
-            for message in reader.messages(topics=["/" + topic]):
-                msg_type = Odometry if topic == "odom" else JointState
-                stamp = deserialize_message(message.data, msg_type).header.stamp
-                recorded.add((stamp.sec, stamp.nanosec))
-            first, last = min(recorded), max(recorded)
-            expected = [k for k in keys if first <= k <= last]
-            missing = [k for k in expected if k not in recorded]
-            assert len(expected) > 200 and not missing, (topic, len(missing), len(expected))
+    for topic in topics:
+        recorded = recorded_stamps(bag, topic)
+        first, last = min(recorded), max(recorded)
+        assert first <= stall_start and last >= stall_end[topic], topic
+        expected = [key(m) for _, m in published[topic] if first <= key(m) <= last]
+        missing = [k for k in expected if k not in recorded]
+        assert len(expected) > 150 and not missing, (topic, len(missing), len(expected))
 
 
 @pytest.mark.parametrize("args, message", [
