@@ -247,15 +247,19 @@ def test_records_a_simulated_run_on_sim_time(ros_node, tmp_path):
     assert report.run.sim_settings["leg_names"] == list(report.legs)
 
 
+def stamp_key(message) -> tuple[int, int]:
+    """A message's header stamp as (sec, nanosec)."""
+    return message.header.stamp.sec, message.header.stamp.nanosec
+
+
 def recorded_stamps(bag, topic: str) -> set:
     """The header stamps (sec, nanosec) of ``topic`` in the bag as far as it is written
     (a recorder still running has closed a chunk at least every flush_period)."""
     msg_type = Odometry if topic == "odom" else JointState
     try:
         with BagReader(bag) as reader:
-            return {(s.sec, s.nanosec) for s in (
-                deserialize_message(m.data, msg_type).header.stamp
-                for m in reader.messages(topics=["/" + topic]))}
+            return {stamp_key(deserialize_message(m.data, msg_type))
+                    for m in reader.messages(topics=["/" + topic])}
     except BagError:   # nothing written yet
         return set()
 
@@ -271,7 +275,6 @@ def test_a_recorder_stalled_for_a_second_misses_no_state_message(ros_node, tmp_p
               "contacts/intended")
     published = {t: ros_node.collect(t, Odometry if t == "odom" else JointState,
                                      RELIABLE_DEEP) for t in topics}
-    key = lambda message: (message.header.stamp.sec, message.header.stamp.nanosec)
     bag = tmp_path / "stalled"
     sim = ["--ros-args", "-p", "use_sim_time:=true", "-p", "n_modules:=2"]
     recorder = NodeProcess("recorder_node", *sim[:3], "-p", f"output:={bag}", "-p", NOT_OURS)
@@ -284,14 +287,14 @@ def test_a_recorder_stalled_for_a_second_misses_no_state_message(ros_node, tmp_p
         seen = len(measured)
         wait_until(lambda: len(measured) > seen + 60, 90, "1 s of sim time")
         recorder.process.send_signal(signal.SIGSTOP)
-        stall_start = key(measured[-1][1])
+        stall_start = stamp_key(measured[-1][1])
         try:
             stalled_from = len(measured)
             wait_until(lambda: len(measured) > stalled_from + 120, 90,
                        "2 s of sim time with the recorder stopped")
         finally:
             recorder.process.send_signal(signal.SIGCONT)
-        stall_end = {t: key(published[t][-1][1]) for t in topics}
+        stall_end = {t: stamp_key(published[t][-1][1]) for t in topics}
         wait_until(lambda: all(stall_end[t] in recorded_stamps(bag, t) for t in topics), 60,
                    "the recorder to get the messages of its stall")
     finally:
@@ -303,7 +306,7 @@ def test_a_recorder_stalled_for_a_second_misses_no_state_message(ros_node, tmp_p
         recorded = recorded_stamps(bag, topic)
         first, last = min(recorded), max(recorded)
         assert first <= stall_start and last >= stall_end[topic], topic
-        expected = [key(m) for _, m in published[topic] if first <= key(m) <= last]
+        expected = [stamp_key(m) for _, m in published[topic] if first <= stamp_key(m) <= last]
         missing = [k for k in expected if k not in recorded]
         assert len(expected) > 150 and not missing, (topic, len(missing), len(expected))
 
