@@ -282,8 +282,9 @@ def test_a_recorder_stalled_for_a_second_misses_no_state_message(ros_node, tmp_p
     gait = NodeProcess("gait_node", *sim, "-p", "period:=0.6", "-p", "ramp_time:=0.0")
     measured = published["contacts/measured"]
     try:
-        wait_until(lambda: all(recording(ros_node, "/" + topic) for topic in topics), 90,
-                   "the recorder to subscribe to the bridge's topics")
+        wait_until(lambda: all(recording(ros_node, "/" + topic) and published[topic]
+                               for topic in topics), 90,
+                   "the recorder to subscribe to the streams, and the test to get each")
         seen = len(measured)
         wait_until(lambda: len(measured) > seen + 60, 90, "1 s of sim time")
         recorder.process.send_signal(signal.SIGSTOP)
