@@ -9,10 +9,11 @@ Streams (``/clock``, ``joint_states``, ``contacts/measured``, ``odom``,
 ``joint_commands``, ``contacts/intended``, ``feedback/state``) are published
 :data:`STREAM`: reliable, volatile, keeping the last :data:`STREAM_HISTORY` messages. A
 reliable writer resends to a reader only what its history still holds, so the history is
-how long a reader may lag and still miss nothing: with 10 messages a recorder the machine
-stalled for 60 ms lost messages (a lock-step run publishes each state topic at about 180
-Hz of wall time; ``test_bag_recorder.py`` freezes the recorder for 1 s). The depth asks
-nothing of a subscriber, whose own depth decides what it keeps.
+how long a reader may lag and still miss nothing: a lock-step run publishes each state
+topic at about 180 Hz of wall time, so 10 messages were 55 ms of it, and a recorder frozen
+for 1 s lost 54 of 254 ``contacts/measured`` messages (``test_bag_recorder.py``). The
+reader gets what it missed at the writer's next heartbeat (Fast DDS: every 3 s). The depth
+asks nothing of a subscriber, whose own depth decides what it keeps.
 """
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
