@@ -247,6 +247,11 @@ def test_records_a_simulated_run_on_sim_time(ros_node, tmp_path):
     assert report.run.sim_settings["leg_names"] == list(report.legs)
 
 
+#: The bridge's and gait_node's streams the stalled recorder must keep, with their types.
+STREAMS = {"contacts/measured": JointState, "joint_states": JointState, "odom": Odometry,
+           "joint_commands": JointState, "contacts/intended": JointState}
+
+
 def stamp_key(message) -> tuple[int, int]:
     """A message's header stamp as (sec, nanosec)."""
     return message.header.stamp.sec, message.header.stamp.nanosec
@@ -255,10 +260,9 @@ def stamp_key(message) -> tuple[int, int]:
 def recorded_stamps(bag, topic: str) -> set:
     """The header stamps (sec, nanosec) of ``topic`` in the bag as far as it is written
     (a recorder still running has closed a chunk at least every flush_period)."""
-    msg_type = Odometry if topic == "odom" else JointState
     try:
         with BagReader(bag) as reader:
-            return {stamp_key(deserialize_message(m.data, msg_type))
+            return {stamp_key(deserialize_message(m.data, STREAMS[topic]))
                     for m in reader.messages(topics=["/" + topic])}
     except BagError:   # nothing written yet
         return set()
@@ -271,10 +275,8 @@ def test_a_recorder_stalled_for_a_second_misses_no_state_message(ros_node, tmp_p
     not acknowledged (mt_robot.ros.qos.STREAM; with 10 messages it lost 54 of 254
     contacts/measured messages here). It gets them at a writer's next heartbeat (Fast
     DDS: every 3 s), so the publishers run on until the bag holds the stall."""
-    topics = ("contacts/measured", "joint_states", "odom", "joint_commands",
-              "contacts/intended")
-    published = {t: ros_node.collect(t, Odometry if t == "odom" else JointState,
-                                     RELIABLE_DEEP) for t in topics}
+    topics = tuple(STREAMS)
+    published = {t: ros_node.collect(t, STREAMS[t], RELIABLE_DEEP) for t in topics}
     bag = tmp_path / "stalled"
     sim = ["--ros-args", "-p", "use_sim_time:=true", "-p", "n_modules:=2"]
     recorder = NodeProcess("recorder_node", *sim[:3], "-p", f"output:={bag}", "-p", NOT_OURS)
