@@ -25,7 +25,8 @@ from mt_sim_bridge.experiment.trial import (TOPICS, TrialBag, TrialSpec, build_s
                                                simulate)
 from test_support.processes import NodeProcess
 
-N, RUGOSITY, SEED, PERIODS = 3, 0.17, 5, 2
+# 10 periods: the span for the equivalence (20 s of sim time, about 7 s here)
+N, RUGOSITY, SEED, PERIODS = 3, 0.17, 5, 10
 
 
 def messages(bag) -> tuple[dict, dict]:
