@@ -228,6 +228,14 @@ def test_report_with_the_model_uses_the_cache_and_compares(tmp_path):
     assert cell["in_words"].startswith("model 75% faster")
     boxes = read_csv(out / "fig4e.csv")
     assert {r["source"] for r in boxes} == {"simulation", "model"} and len(boxes) == 16
+    # 4C: the model's T_[D] beside the shortest and longest robot's, at every D (2 bacs,
+    # 1 period, per 0.2 m for N = 2 on R_g = 0.1, as above)
+    lines = [r for r in read_csv(out / "fig4c.csv") if r["source"] == "model"]
+    assert {(r["gait"], r["rugosity"], r["N"]) for r in lines} == {
+        ("default", rugosity, n) for rugosity in ("0.1", "0.3") for n in ("2", "4")}
+    assert len(lines) == 8
+    assert [float(r["median"]) for r in lines if (r["rugosity"], r["N"]) == ("0.1", "2")] \
+        == pytest.approx([1.0, 3.0])
     text = (out / "summary.md").read_text()
     assert "## Model against simulation: T_[D = 60 cm] (gait periods)" in text
     assert "| default | 0.1 | 2 | 0.000 | 12 ± 2 (3/3) | 3 ± 0 (500/500) | -75% |" in text
