@@ -3,6 +3,7 @@ refusal of another spec's folder (mt_sim_bridge.experiment.results, ``experiment
 import csv
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -192,7 +193,8 @@ def test_a_killed_run_resumes_with_only_the_missing_trials(tmp_path):
 def test_ctrl_c_ends_a_run_with_its_rows_kept_and_says_how_to_resume(tmp_path):
     """Ctrl-C (SIGINT to the process group, as a terminal sends it) with the progress bar
     on: exit 130, the rows written kept, the message the last thing on stderr (the bar's
-    last line used to come after it), and the same command resumes."""
+    last line used to come after it), and the same command resumes, its bar counting the
+    jobs left with an ETA."""
     spec_path = tmp_path / "tiny.yaml"
     spec_path.write_text(yaml.safe_dump(TINY))
     out = tmp_path / "out"
@@ -216,10 +218,16 @@ def test_ctrl_c_ends_a_run_with_its_rows_kept_and_says_how_to_resume(tmp_path):
     assert err.rstrip("\n").splitlines()[-1] == (
         "experiment run: interrupted; the rows written are kept, run the "
         "same command again to resume"), err
-    second = subprocess.run(command + ["--no-progress"], capture_output=True, text=True,
-                            timeout=300)
+    second = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert second.returncode == 0, second.stdout + second.stderr
     assert f"{4 - len(kept)} trials run, {len(kept)} already done, 0 failed" in second.stdout
+    # the resumed run's bar counts the jobs left from none to all, with "elapsed<ETA" (no
+    # ETA before the first ends)
+    states = re.findall(r"(\d+)/(\d+) \[\d\d:\d\d<(\d\d:\d\d|\?)", second.stderr)
+    total = 4 - len(kept)   # the v_open references ran before the first row
+    assert states[0] == ("0", str(total), "?"), second.stderr
+    assert states[-1][:2] == (str(total), str(total)), second.stderr
+    assert all(eta != "?" for done, _, eta in states if done != "0"), second.stderr
 
 
 def _rows(out) -> int:
