@@ -15,6 +15,13 @@ modules has N legs in stance in each half period: the model's robot of N legs wi
 tau = period / 2. Its thrust profile over one bac is the calibrated profile of the whole
 period folded onto its two halves (their mean), which keeps mean(f) and so C_s.
 
+**Two models per cell.** The *calibrated* model takes gamma from the drag runs, so its
+nominal speed C_s = mean(f) / gamma need not be the robot's free speed v_open (C_s / v_open
+in ``calibration.csv``); the *speed-matched* model (:func:`speed_matched`) is the same
+model with gamma = mean(f) / v_open, so C_s = v_open: what the framework's noise (lost and
+shortened bacs at the terrain's b-hat) predicts once the nominal speed is the robot's, the
+drag calibration left out.
+
 **T_[D] in the model** is the first time the displacement D-hat(t) = tau sum_i v-hat_i
 reaches D, linear within the bac that crosses it (the model's body moves at constant speed
 within a bac), in gait periods. The model runs for as many periods as the simulated
@@ -29,7 +36,7 @@ import importlib.util
 import json
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -129,6 +136,16 @@ def bac_model(calibration: Path, period: float) -> TransportModel:
     profile, gamma, v_open = load_calibration(calibration)
     return TransportModel(folded_profile(profile), gamma=gamma,
                           tau=period / BACS_PER_PERIOD, v_open=v_open)
+
+
+def speed_matched(model: TransportModel) -> TransportModel:
+    """``model`` with gamma = mean(f) / v_open, so that its nominal speed C_s is v_open."""
+    return replace(model, gamma=model.profile.mean / model.v_open)
+
+
+#: The models of every cell, as ``model_comparison.csv`` names them.
+CALIBRATED, SPEED_MATCHED = "calibrated", "speed-matched"
+MODELS = (CALIBRATED, SPEED_MATCHED)
 
 
 def crossing_periods(displacement: np.ndarray, distance: float) -> np.ndarray:
@@ -239,7 +256,7 @@ def _differs(mean: float) -> str:
     return f"model {abs(mean):.0%} {'slower' if mean > 0 else 'faster'}"
 
 
-COMPARISON_COLUMNS = ["gait", "rugosity", "N", "b_hat", "sim_trials", "sim_reached",
+COMPARISON_COLUMNS = ["gait", "rugosity", "N", "model", "b_hat", "sim_trials", "sim_reached",
                       "sim_mean", "sim_sd", "model_trials", "model_reached", "model_mean",
                       "model_sd", "mean_relative_difference", "sd_relative_difference",
                       "in_words"]
@@ -250,6 +267,7 @@ class Comparison:
     """T_[D] of one (gait, R_g, N) cell in the simulation and in the model."""
 
     key: tuple[str, float, int]
+    model: str   # one of MODELS
     simulated: TransportTimes
     modelled: TransportTimes
     b: float
@@ -258,15 +276,15 @@ class Comparison:
     def row(self) -> list:
         gait, rugosity, n = self.key
         s, m, d = self.simulated, self.modelled, self.discrepancy
-        return [gait, rugosity, n, self.b, s.n, s.reached, s.mean.value, s.sd.value, m.n,
+        return [gait, rugosity, n, self.model, self.b, s.n, s.reached, s.mean.value, s.sd.value, m.n,
                 m.reached, m.mean.value, m.sd.value, "" if d.mean is None else d.mean,
                 "" if d.spread is None else d.spread, d.words]
 
 
-def compare(key: tuple[str, float, int], simulated: TransportTimes,
+def compare(key: tuple[str, float, int], model: str, simulated: TransportTimes,
             prediction: Prediction, distance: float) -> Comparison:
     modelled = prediction.times(distance)
-    return Comparison(key, simulated, modelled, prediction.b,
+    return Comparison(key, model, simulated, modelled, prediction.b,
                       discrepancy(simulated, modelled))
 
 
@@ -404,12 +422,14 @@ def predict_sweep(results: Results, losses: dict[tuple[str, float], Loss], perio
                   n_trials: int, seed: int,
                   calibrate: Callable[[CalibrationInputs, Path], None] = run_calibration,
                   progress: Callable[[str], None] = lambda text: None
-                  ) -> tuple[dict[tuple[str, float, int], Prediction],
+                  ) -> tuple[dict[str, dict[tuple[str, float, int], Prediction]],
                              list[CalibrationRecord], list[str]]:
-    """The model's T_[D] for every (gait, R_g, N) of the sweep, the calibrations it used
-    and notes on the cells it could not predict."""
+    """The T_[D] of each of :data:`MODELS` for every (gait, R_g, N) of the sweep (by model,
+    then cell), the calibrations they used and notes on the cells they could not
+    predict."""
     cells = results.groups()
-    predictions, records, notes = {}, [], []
+    predictions = {name: {} for name in MODELS}
+    records, notes = [], []
     usable = {key: loss.rate.b_hat for key, loss in losses.items()
               if loss.rate is not None and loss.rate.b_hat < 1.0}
     notes += [f"no model for {gait} on R_g = {rugosity:g}: no b-hat below 1 (no bac observed, "
@@ -435,10 +455,15 @@ def predict_sweep(results: Results, losses: dict[tuple[str, float], Loss], perio
             notes.append(f"the model of {gait} N = {n} is of the stack in force now, not the "
                          f"one the sweep's bags recorded: {'; '.join(differences)}")
         records.append(CalibrationRecord(gait, n, path, computed, seconds, model, matches))
+        # a calibration's mean thrust is positive (load_calibration), so is its gamma here
+        models = {CALIBRATED: model, SPEED_MATCHED: speed_matched(model)}
         for key in sorted(k for k in cells if k[0] == gait and k[2] == n):
             b = usable.get(key[:2])
-            if b is not None:
-                predictions[key] = predict(model, b, n, results.distances, cap, n_trials, seed)
+            if b is None:
+                continue
+            for name, each in models.items():
+                predictions[name][key] = predict(each, b, n, results.distances, cap,
+                                                 n_trials, seed)
     return predictions, records, notes
 
 
@@ -450,3 +475,8 @@ COMPARISON_NOTE = (
     "T_[D]; means agree within noise when they differ by at most 2 standard errors, unless "
     "one is a lower bound (censored) above the other: the gap is then 'at least' the one "
     "measured.")
+
+SPEED_MATCHED_NOTE = (
+    "The model as above with gamma = mean thrust / v_open, so that its nominal speed C_s is "
+    "the robot's v_open (C_s / v_open = 1 in place of the calibration's): what the bac "
+    "losses at b-hat predict once the flat-ground speed is the robot's.")

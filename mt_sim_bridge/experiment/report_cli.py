@@ -101,7 +101,7 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
     distance = args.distance
     losses = report.losses(results, {gait: prediction.contact_resolution(
         results.spec, gait, min(results.sizes)) for gait in results.gaits})
-    predictions, calibrations = {}, []
+    predictions, calibrations = {name: {} for name in prediction.MODELS}, []
     if not args.no_model:
         predictions, calibrations, notes = prediction.predict_sweep(
             results, losses, args.calibration_periods, args.model_trials,
@@ -110,9 +110,10 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
     points, bag_notes = _cycle_points(results, args.bags_per_cell)
     made.notes += bag_notes
     made.files += figures.fig4b(points, results, out)
-    made.files += figures.fig4c(results, predictions, out)
+    drawn = predictions[prediction.CALIBRATED]   # the figures draw the calibrated model
+    made.files += figures.fig4c(results, drawn, out)
     made.files += figures.fig4d(results, out)
-    made.files += figures.fig4e(results, distance, predictions, out)
+    made.files += figures.fig4e(results, distance, drawn, out)
     made.files += figures.figS5(results, losses, out)
     made.files += figures.speed(results, out)
     feedback = report.feedback_cells(results)
@@ -128,9 +129,10 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
     if limits:
         made.files.append(report.write_rows(out / "joint_limits.csv", report.LIMIT_COLUMNS,
                                             limits))
-    comparisons = [prediction.compare(key, report.trial_times(trials, distance),
-                                      predictions[key], distance)
-                   for key, trials in results.groups().items() if key in predictions]
+    comparisons = [prediction.compare(key, name, report.trial_times(trials, distance),
+                                      predictions[name][key], distance)
+                   for name in prediction.MODELS
+                   for key, trials in results.groups().items() if key in predictions[name]]
     if not args.no_model:
         made.files.append(report.write_rows(out / "calibration.csv",
                                             prediction.CALIBRATION_COLUMNS,
@@ -174,7 +176,12 @@ def _sections(results, distance, losses, calibrations, comparisons, feedback, li
                          prediction.calibration_table(calibrations)))
         sections.append((f"Model against simulation: T_[D = {label}] (gait periods)",
                          prediction.COMPARISON_NOTE + "\n\n"
-                         + prediction.comparison_table(comparisons)))
+                         + prediction.comparison_table(
+                             [c for c in comparisons if c.model == prediction.CALIBRATED])))
+        sections.append((f"Speed-matched model against simulation: T_[D = {label}] "
+                         "(gait periods)", prediction.SPEED_MATCHED_NOTE + "\n\n"
+                         + prediction.comparison_table(
+                             [c for c in comparisons if c.model == prediction.SPEED_MATCHED])))
     sections.append(("Files", "\n".join(f"- `{path.name}`" for path in files)))
     if notes:
         sections.append(("Notes", "\n".join(f"- {note}" for note in notes)))

@@ -105,6 +105,19 @@ def test_folded_profile_is_the_mean_of_the_two_halves():
     assert folded.mean == pytest.approx(profile.mean)
 
 
+def test_the_speed_matched_model_walks_at_v_open(tmp_path):
+    # thrust 3 N, gamma 10: C_s = 0.3 m/s against a v_open of 0.1 m/s
+    model = prediction.bac_model(constant_calibration(tmp_path / "c.yaml", thrust=3.0),
+                                 period=2.0)
+    matched = prediction.speed_matched(model)
+    assert model.c_s == pytest.approx(0.3) and matched.c_s == pytest.approx(0.1)
+    assert matched.gamma == pytest.approx(30.0)
+    assert (matched.profile, matched.tau, matched.v_open) == (model.profile, model.tau, 0.1)
+    # without loss 0.55 m takes 5.5 bacs at C_s = v_open, 2.75 periods
+    exact = prediction.predict(matched, 0.0, 2, (0.55,), cap=100, n_trials=50).times(0.55)
+    assert exact.mean.value == pytest.approx(2.75, rel=1e-6)
+
+
 def test_crossing_is_linear_within_the_bac():
     displacement = np.array([[0.1, 0.2, 0.3], [0.05, 0.1, 0.15], [0.3, 0.4, 0.5]])
     bacs = prediction.crossing_periods(displacement, 0.25)
@@ -217,8 +230,9 @@ def test_report_with_the_model_uses_the_cache_and_compares(tmp_path):
     assert len(calibrations) == 4 and {c["computed_now"] for c in calibrations} == {"0"}
     assert {c["stack_as_in_the_bags"] for c in calibrations} == {"no bag to check"}
     comparison = read_csv(out / "model_comparison.csv")
-    assert len(comparison) == 8
-    cell = next(r for r in comparison if (r["gait"], r["rugosity"], r["N"])
+    assert len(comparison) == 16   # 8 cells, the calibrated and the speed-matched model
+    calibrated = [r for r in comparison if r["model"] == "calibrated"]
+    cell = next(r for r in calibrated if (r["gait"], r["rugosity"], r["N"])
                 == ("default", "0.1", "2"))
     # default on R_g = 0.1 loses no bac: every model trial takes 0.6 m / (0.1 m/s * 1 s)
     # = 6 bacs = 3 periods, against the simulation's 10, 12, 14
@@ -226,6 +240,16 @@ def test_report_with_the_model_uses_the_cache_and_compares(tmp_path):
     assert float(cell["sim_mean"]) == pytest.approx(12.0)
     assert float(cell["mean_relative_difference"]) == pytest.approx(-0.75)
     assert cell["in_words"].startswith("model 75% faster")
+    # N = 4's thrust of 2 N gives C_s = 0.2 m/s, twice its v_open of 0.1 m/s: 0.6 m is 3 bacs
+    # = 1.5 periods in the calibrated model, 6 bacs = 3 periods in the speed-matched one
+    # (gamma = 2 N / 0.1 m/s), against the simulation's 8 and 9 (two reached)
+    long = {r["model"]: r for r in comparison
+            if (r["gait"], r["rugosity"], r["N"]) == ("default", "0.1", "4")}
+    assert float(long["calibrated"]["model_mean"]) == pytest.approx(1.5)
+    assert float(long["speed-matched"]["model_mean"]) == pytest.approx(3.0)
+    assert float(long["speed-matched"]["sim_mean"]) == pytest.approx(8.5)
+    assert float(long["speed-matched"]["mean_relative_difference"]) == \
+        pytest.approx((3.0 - 8.5) / 8.5)
     boxes = read_csv(out / "fig4e.csv")
     assert {r["source"] for r in boxes} == {"simulation", "model"} and len(boxes) == 16
     # 4C: the model's T_[D] beside the shortest and longest robot's, at every D (2 bacs,
@@ -239,6 +263,8 @@ def test_report_with_the_model_uses_the_cache_and_compares(tmp_path):
     text = (out / "summary.md").read_text()
     assert "## Model against simulation: T_[D = 60 cm] (gait periods)" in text
     assert "| default | 0.1 | 2 | 0.000 | 12 ± 2 (3/3) | 3 ± 0 (500/500) | -75% |" in text
+    matched = text.split("## Speed-matched model against simulation: T_[D = 60 cm]")[1]
+    assert "| default | 0.1 | 4 | 0.000 | 8.5 ± 0.707 (2/2) | 3 ± " in matched
     assert "cached" in text
 
 
