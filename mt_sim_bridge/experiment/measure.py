@@ -124,6 +124,7 @@ def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: fl
         # on the measured stretch, as the analysis takes it
         "past_limit_max": None if limits is None else limits.worst[1],
         "past_limit_share": None if limits is None else limits.share,
+        "body_load_share": result.terrain_load.body_share(start),
         "v_over_v_open": ratios.tolist(),
         "tau_u_ratio": report.ratios.tolist(),
         "periods_to": {distance_label(d): periods_to[d] for d in trial.distances},

@@ -67,6 +67,8 @@ class Trial:
     # samples with one past by more than the tolerance (None in results from before)
     past_limit_max: float | None = None
     past_limit_share: float | None = None
+    # the share of the terrain's normal force on links other than the feet (None: before)
+    body_load_share: float | None = None
 
     @property
     def group(self) -> tuple[str, float, int]:
@@ -130,7 +132,8 @@ def _trial(document: dict, distances: tuple[float, ...], path: Path) -> Trial:
             tau_u_ratio=tuple(float(v) for v in document.get("tau_u_ratio") or ()),
             speed_bl_per_cycle=_float(document.get("speed_bl_per_cycle")),
             past_limit_max=_float(document.get("past_limit_max")),
-            past_limit_share=_float(document.get("past_limit_share")))
+            past_limit_share=_float(document.get("past_limit_share")),
+            body_load_share=_float(document.get("body_load_share")))
     except (KeyError, TypeError, ValueError) as error:
         raise ResultsError(f"{path}: trial {document.get('trial_id')!r}: bad or missing value "
                            f"({type(error).__name__}: {error})") from None
@@ -437,33 +440,38 @@ def speed_table(results: Results) -> str:
 
 
 LIMIT_COLUMNS = ["gait", "rugosity", "N", "trials", "median_past_limit_max",
-                 "largest_past_limit_max", "mean_past_limit_share"]
+                 "largest_past_limit_max", "mean_past_limit_share", "mean_body_load_share"]
 
 
 def limit_rows(results: Results) -> list[list]:
     """Per gait, R_g and N with the figures: the trials, the median and largest of their
-    largest excursion past a joint limit, the mean share of samples past one (LIMIT_COLUMNS);
+    largest excursion past a joint limit, the mean share of samples past one, the mean
+    share of the terrain's load off the feet (LIMIT_COLUMNS; None where no trial has it);
     none for results from before the figures were kept."""
     rows = []
     for (gait, rugosity, n_modules), trials in results.groups().items():
         known = [t for t in trials if t.past_limit_max is not None]
         if known:
             largest = [t.past_limit_max for t in known]
+            loads = [t.body_load_share for t in trials if t.body_load_share is not None]
             rows.append([gait, rugosity, n_modules, len(known), float(np.median(largest)),
-                         max(largest), float(np.mean([t.past_limit_share for t in known]))])
+                         max(largest), float(np.mean([t.past_limit_share for t in known])),
+                         float(np.mean(loads)) if loads else None])
     return rows
 
 
 def limit_table(rows: list[list]) -> str:
     """The markdown table of :func:`limit_rows`."""
     return (f"A joint past its URDF limit by more than {LIMIT_TOLERANCE:g} (rad or m) counts "
-            "as past; the figures are of the measured stretch, as every row's (docs/sim.md, "
-            "\"The knees' hard stop\").\n\n" + markdown_table(
+            "as past (docs/sim.md, \"The knees' hard stop\"); the load off the feet is the "
+            "share of the terrain's normal force on the modules, brackets and upper legs "
+            "rather than the feet (the simulator's, not in the bags). The figures are of the "
+            "measured stretch, as every row's.\n\n" + markdown_table(
                 ["gait", "R_g", "N", "trials", "largest excursion: median", "largest",
-                 "samples past a limit (mean share)"],
+                 "samples past a limit (mean share)", "load off the feet (mean share)"],
                 [[gait, f"{rugosity:g}", n, count, _fmt(median, 3), _fmt(largest, 3),
-                  f"{100 * share:.1f} %"]
-                 for gait, rugosity, n, count, median, largest, share in rows]))
+                  f"{100 * share:.1f} %", "–" if load is None else f"{100 * load:.1f} %"]
+                 for gait, rugosity, n, count, median, largest, share, load in rows]))
 
 
 def measure_from(spec: dict) -> str:

@@ -164,7 +164,7 @@ def _sections(results, distance, losses, calibrations, comparisons, feedback, li
         ("Speed per gait, R_g and N", report.speed_note(results.spec) + "\n\n" + report.speed_table(results)),
     ]
     if limits:
-        sections.append(("Joints past their limits per gait, R_g and N",
+        sections.append(("Joints past their limits and load off the feet per gait, R_g and N",
                          report.limit_table(limits)))
     if feedback:
         sections.append(("A_v of the feedback gaits (feedback/state in the bags)",

@@ -31,11 +31,11 @@ HEAD_COLUMNS = ("spec_hash", "trial_id", "gait", "n_modules", "rugosity", "seed"
                 "distribution", "outcome", "periods_run", "run_up_periods", "distance")
 TAIL_COLUMNS = ("b_hat", "b_hat_low", "b_hat_high", "tau_u_ratio_mean", "v_open",
                 "speed_bl_per_cycle", "v_over_v_open_mean", "lateral_drift",
-                "heading_change", "past_limit_max", "past_limit_share", "wall_s", "cpu_s",
-                "bag")
+                "heading_change", "past_limit_max", "past_limit_share", "body_load_share",
+                "wall_s", "cpu_s", "bag")
 #: Columns added to trials.csv since a spec's results could first be written: a folder
 #: whose header lacks them resumes (its finished rows keep those cells empty).
-LATER_COLUMNS = ("past_limit_max", "past_limit_share")
+LATER_COLUMNS = ("past_limit_max", "past_limit_share", "body_load_share")
 
 
 class ResultsError(ValueError):
@@ -124,8 +124,8 @@ class ResultsDir:
         if not lines:
             return []
         header, *body = list(csv.reader(lines))
-        if header != self.columns and header != [c for c in self.columns
-                                                 if c not in LATER_COLUMNS]:
+        missing = set(LATER_COLUMNS) - set(header)   # a folder from before they were added
+        if header != [c for c in self.columns if c not in missing]:
             raise ResultsError(f"{self.out / CSV_FILE} has other columns than spec "
                                f"{self.spec.name!r}; choose another --out")
         return [dict(zip(header, row)) for row in body if len(row) == len(header)]

@@ -365,13 +365,38 @@ class TrialBag:
 @dataclass(frozen=True)
 class SimResult:
     """How a simulation went: outcome, gait start and last sim time (ns), the bridge's
-    trial summary, and what the analysis reads from the bag."""
+    trial summary, what the analysis reads from the bag, and the terrain's load at each
+    state publication (:class:`TerrainLoad`; the simulator's alone, not in the bag)."""
 
     outcome: str
     start_ns: int
     end_ns: int
     summary: TrialSummary
     run: RunData
+    terrain_load: "TerrainLoad"
+
+
+class TerrainLoad:
+    """The terrain's normal force on the feet (lower legs and feet, all legs) and on the
+    rest of the robot (:meth:`~mt_sim_bridge.sim.world.World.body_normal_force`), N, at
+    each state publication: where the robot rests on the blocks besides its feet."""
+
+    def __init__(self):
+        self._rows = array("d")
+
+    def sample(self, stamp_ns: int, world) -> None:
+        """The load at the state just published (its reading is cached: no pybullet call)."""
+        self._rows.extend((stamp_ns, sum(world.state_reading().normal_force),
+                           world.body_normal_force()))
+
+    def body_share(self, from_ns: int | None) -> float | None:
+        """The rest of the robot's share of the normal force summed over the samples from
+        ``from_ns`` on (None: none there, or no load)."""
+        if from_ns is None:
+            return None
+        rows = np.frombuffer(self._rows, dtype=float).reshape(-1, 3)
+        feet, body = rows[rows[:, 0] >= from_ns, 1:].sum(axis=0)
+        return float(body / (feet + body)) if feet + body > 0 else None
 
 
 class _Feedback:
@@ -475,6 +500,7 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path,
         bag.write("/sim_settings", string_message(
             settings_document(config, session.terrain, robot)), 0)
         watch = _Watch(trial, stack, session)
+        load = TerrainLoad()
         # with feedback on, gait_node takes the state messages one by one
         states = _LaidOut(bag, STATE_TOPICS, frames.pack_readings) if gait.feedback is None \
             else None
@@ -511,6 +537,7 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path,
             if session.advance(command):
                 publish_state()
                 watch.sample(session, gait.start_ns)
+                load.sample(session.time_ns, session.world)
                 bag.write_batch()
         if session.command_due():   # gait_node sees the last clock value too
             gait.tick(session.time_ns)
@@ -519,7 +546,7 @@ def simulate(trial: TrialSpec, stack: Stack, bag_dir: Path,
         outcome = session.trial_outcome()
         outcome, end_ns = STALLED if outcome == COMPLETED else outcome, session.time_ns
     return SimResult(outcome, gait.start_ns or 0, end_ns, summary,
-                     bag.collector.run_data(bag_dir))
+                     bag.collector.run_data(bag_dir), load)
 
 
 class _LaidOut:

@@ -279,7 +279,8 @@ def test_joints_past_their_limits_are_tabled_where_the_trials_have_the_figures(r
     for k, document in enumerate(documents):
         if (document["gait"], document["n_modules"], document["rugosity"]) == ("default", 2, 0.3):
             document.update(past_limit_max=[0.2, 0.6, 0.4, 1.1][k % 4],
-                            past_limit_share=[0.01, 0.03, 0.02, 0.1][k % 4])
+                            past_limit_share=[0.01, 0.03, 0.02, 0.1][k % 4],
+                            body_load_share=[0.1, 0.2, 0.3, 0.2][k % 4])
     folder = write_results(results_dir.parent / "with_limits", documents)
     report_cli.run(parse([str(folder), "--no-model"]))
     rows = read_csv(folder / "report" / "joint_limits.csv")
@@ -289,9 +290,10 @@ def test_joints_past_their_limits_are_tabled_where_the_trials_have_the_figures(r
     assert float(row["median_past_limit_max"]) == pytest.approx(0.5)
     assert float(row["largest_past_limit_max"]) == pytest.approx(1.1)
     assert float(row["mean_past_limit_share"]) == pytest.approx(0.04)
+    assert float(row["mean_body_load_share"]) == pytest.approx(0.2)
     text = (folder / "report" / "summary.md").read_text()
-    assert "## Joints past their limits per gait, R_g and N" in text
-    assert "| default | 0.3 | 2 | 4 | 0.5 | 1.1 | 4.0 % |" in text
+    assert "## Joints past their limits and load off the feet per gait, R_g and N" in text
+    assert "| default | 0.3 | 2 | 4 | 0.5 | 1.1 | 4.0 % | 20.0 % |" in text
 
 
 def test_the_summary_says_where_t_d_counts_from(results_dir):

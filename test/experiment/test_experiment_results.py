@@ -36,7 +36,7 @@ def test_columns_follow_the_schema():
         "outcome", "periods_run", "run_up_periods", "distance", "periods_to_30cm", "periods_to_60cm", "b_hat",
         "b_hat_low", "b_hat_high", "tau_u_ratio_mean", "v_open", "speed_bl_per_cycle",
         "v_over_v_open_mean", "lateral_drift", "heading_change", "past_limit_max",
-        "past_limit_share", "wall_s", "cpu_s", "bag"]
+        "past_limit_share", "body_load_share", "wall_s", "cpu_s", "bag"]
 
 
 def test_prepare_keeps_only_rows_in_both_tables_and_drops_torn_lines(tmp_path):
@@ -60,15 +60,18 @@ def test_prepare_keeps_only_rows_in_both_tables_and_drops_torn_lines(tmp_path):
     assert not list((tmp_path / "bags").iterdir())
 
 
-def test_a_folder_from_before_the_later_columns_resumes_with_them_empty(tmp_path):
-    """A sweep interrupted before trials.csv had past_limit_max and past_limit_share (the
-    same spec) resumes: its rows are kept, the header gains the columns, the old rows'
-    cells are empty. Another header is still refused."""
+@pytest.mark.parametrize("later", [("past_limit_max", "past_limit_share", "body_load_share"),
+                                   ("body_load_share",)])
+def test_a_folder_from_before_the_later_columns_resumes_with_them_empty(tmp_path, later):
+    """A sweep interrupted before trials.csv had the ``later`` columns (the same spec:
+    past_limit_max and past_limit_share, then body_load_share, were added in turn) resumes:
+    its rows are kept, the header gains the columns, the old rows' cells are empty.
+    Another header is still refused."""
     spec = parse_spec(TINY)
     results = ResultsDir(tmp_path, spec)
     results.prepare()
-    results.append(fields("a", past_limit_max=0.4, past_limit_share=0.1))
-    old = [c for c in columns(spec) if c not in ("past_limit_max", "past_limit_share")]
+    results.append(fields("a", past_limit_max=0.4, past_limit_share=0.1, body_load_share=0.2))
+    old = [c for c in columns(spec) if c not in later]
     with open(tmp_path / CSV_FILE, newline="") as stream:
         row = next(r for r in csv.DictReader(stream))
     with open(tmp_path / CSV_FILE, "w", newline="") as stream:
@@ -77,12 +80,14 @@ def test_a_folder_from_before_the_later_columns_resumes_with_them_empty(tmp_path
         writer.writerow([row[c] for c in old])
     documents = [json.loads(line) for line in (tmp_path / JSONL_FILE).read_text().splitlines()]
     for document in documents:
-        del document["past_limit_max"], document["past_limit_share"]
+        for column in later:
+            del document[column]
     (tmp_path / JSONL_FILE).write_text("".join(json.dumps(d) + "\n" for d in documents))
     assert results.prepare() == {"a"}
     with open(tmp_path / CSV_FILE, newline="") as stream:
         rows = list(csv.DictReader(stream))
-    assert list(rows[0]) == columns(spec) and rows[0]["past_limit_max"] == ""
+    assert list(rows[0]) == columns(spec)
+    assert [rows[0][c] for c in later] == [""] * len(later)
     with open(tmp_path / CSV_FILE, "w", newline="") as stream:
         csv.writer(stream, lineterminator="\n").writerow(old[:-1])
     with pytest.raises(ResultsError, match="has other columns"):

@@ -211,6 +211,16 @@ def test_the_row_says_how_far_the_joints_went_past_their_limits(tmp_path):
     assert row["past_limit_share"] == pytest.approx(share) and share > 0
 
 
+def test_the_row_says_how_much_of_the_terrains_load_is_off_the_feet(tmp_path):
+    """On flat ground only the feet touch; on R_g = 0.32 the modules and upper legs rest on
+    blocks at times (6 % of the normal force in this trial)."""
+    flat, rough = (run_job(TrialSpec("default", (), 3, rugosity, 3, "uniform", (4.0,), 3),
+                           str(tmp_path / str(rugosity)), 0.1)
+                   for rugosity in (0.0, 0.32))
+    assert flat["body_load_share"] == 0.0
+    assert 0.02 < rough["body_load_share"] < 0.2
+
+
 def test_a_trial_whose_world_cannot_be_made_leaves_its_bag_closed(tmp_path, monkeypatch):
     """A worker runs trial after trial: one that fails before it steps (the terrain or the
     world cannot be made) must not keep its bag's file open."""

@@ -67,6 +67,22 @@ def test_standing_robot_carries_its_weight_on_all_feet():
     assert contacts.in_contact.all()
     assert contacts.normal_force.sum() == pytest.approx(mass * GRAVITY, rel=0.03)
     assert base.position[2] == pytest.approx(robot.stance_height, abs=3e-3)
+    assert world.body_normal_force() == 0.0   # nothing but the feet touches the ground
+
+
+def test_a_robot_with_every_foot_raised_rests_on_its_body():
+    """The load off the feet: with every lift at its upper limit the feet are off the
+    ground and the modules carry the weight."""
+    robot = load_robot(3)
+    lifted = np.array([robot.joints[k].upper if name.endswith("_lift") else 0.0
+                       for k, name in enumerate(robot.joint_names)])
+    with World(robot, FLAT) as world:
+        world.step(120)
+        world.command(lifted)
+        world.step(480)
+        feet, body = world.contact_sample().normal_force.sum(), world.body_normal_force()
+    assert feet == 0.0
+    assert body == pytest.approx(robot.mass * GRAVITY, rel=0.05)
 
 
 def test_a_lifted_leg_leaves_contact_with_hysteresis():
