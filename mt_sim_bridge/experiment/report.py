@@ -460,6 +460,44 @@ def limit_rows(results: Results) -> list[list]:
     return rows
 
 
+LOAD_SPEED_COLUMNS = ["gait", "rugosity", "trials", "within_n_correlation", "within_n_slope"]
+
+
+def load_speed_rows(results: Results) -> list[list]:
+    """Per gait and R_g whose trials have the load off the feet: how a trial's mean
+    v / v_open goes with its ``body_load_share`` among trials of the same N (each N's means
+    taken off both, so that their common trend with N does not count): the trials with
+    both, the correlation and the least-squares slope (v / v_open per unit share)
+    (LOAD_SPEED_COLUMNS; None where the load does not vary within an N, as on flat
+    ground)."""
+    cells: dict[tuple[str, float], list[tuple[int, float, float]]] = {}
+    for (gait, rugosity, n_modules), trials in results.groups().items():
+        cells.setdefault((gait, rugosity), []).extend(
+            (n_modules, t.body_load_share, float(np.mean(t.v_over_v_open))) for t in trials
+            if t.body_load_share is not None and t.v_over_v_open)
+    rows = []
+    for (gait, rugosity), points in cells.items():
+        if points:
+            fit = within_group_fit(*(np.array(column) for column in zip(*points)))
+            rows.append([gait, rugosity, len(points), *(fit or (None, None))])
+    return rows
+
+
+def within_group_fit(groups: np.ndarray, x: np.ndarray, y: np.ndarray
+                     ) -> tuple[float, float] | None:
+    """The correlation and least-squares slope of ``y`` on ``x`` once each group's means
+    are taken off both (None: ``x`` or ``y`` does not vary within any group)."""
+    x, y = x.astype(float), y.astype(float)
+    for group in np.unique(groups):
+        members = groups == group
+        x[members] -= x[members].mean()
+        y[members] -= y[members].mean()
+    sxx, syy, sxy = x @ x, y @ y, x @ y
+    if sxx <= 0 or syy <= 0:
+        return None
+    return float(sxy / math.sqrt(sxx * syy)), float(sxy / sxx)
+
+
 def limit_table(rows: list[list]) -> str:
     """The markdown table of :func:`limit_rows`."""
     return (f"A joint past its URDF limit by more than {LIMIT_TOLERANCE:g} (rad or m) counts "
@@ -472,6 +510,17 @@ def limit_table(rows: list[list]) -> str:
                 [[gait, f"{rugosity:g}", n, count, _fmt(median, 3), _fmt(largest, 3),
                   f"{100 * share:.1f} %", "–" if load is None else f"{100 * load:.1f} %"]
                  for gait, rugosity, n, count, median, largest, share, load in rows]))
+
+
+def load_speed_table(rows: list[list]) -> str:
+    """The markdown table of :func:`load_speed_rows`."""
+    return ("How a trial's speed goes with its load off the feet among trials of the same N "
+            "(each N's means taken off both): a negative slope says the trials that rest "
+            "more on the blocks walk slower.\n\n" + markdown_table(
+                ["gait", "R_g", "trials", "correlation within N",
+                 "slope (v / v_open per unit share)"],
+                [[gait, f"{rugosity:g}", count, _fmt(r, 2), _fmt(slope, 2)]
+                 for gait, rugosity, count, r, slope in rows]))
 
 
 def measure_from(spec: dict) -> str:

@@ -129,6 +129,10 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
     if limits:
         made.files.append(report.write_rows(out / "joint_limits.csv", report.LIMIT_COLUMNS,
                                             limits))
+    load_speed = report.load_speed_rows(results)
+    if load_speed:
+        made.files.append(report.write_rows(out / "load_speed.csv",
+                                            report.LOAD_SPEED_COLUMNS, load_speed))
     comparisons = [prediction.compare(key, name, report.trial_times(trials, distance),
                                       predictions[name][key], distance)
                    for name in prediction.MODELS
@@ -141,7 +145,7 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
                                             prediction.COMPARISON_COLUMNS,
                                             [c.row() for c in comparisons]))
     sections = _sections(results, distance, losses, calibrations, comparisons, feedback,
-                         limits, args.no_model, made.notes, made.files)
+                         limits, load_speed, args.no_model, made.notes, made.files)
     made.files.append(report.write_summary(out / "summary.md",
                                            f"Sweep report: "
                                            f"{results.spec.get('name', results.folder.name)}",
@@ -150,7 +154,7 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
 
 
 def _sections(results, distance, losses, calibrations, comparisons, feedback, limits,
-              no_model, notes, files) -> list[tuple[str, str]]:
+              load_speed, no_model, notes, files) -> list[tuple[str, str]]:
     """The sections of summary.md."""
     from mt_sim_bridge.experiment import prediction
     label = f"{distance * 100:g} cm"
@@ -166,6 +170,9 @@ def _sections(results, distance, losses, calibrations, comparisons, feedback, li
     if limits:
         sections.append(("Joints past their limits and load off the feet per gait, R_g and N",
                          report.limit_table(limits)))
+    if load_speed:
+        sections.append(("Speed against the load off the feet per gait and R_g",
+                         report.load_speed_table(load_speed)))
     if feedback:
         sections.append(("A_v of the feedback gaits (feedback/state in the bags)",
                          report.feedback_table(feedback)))

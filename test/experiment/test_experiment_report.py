@@ -6,6 +6,7 @@ The expected numbers are worked out by hand from the fixture below, not by the c
 import argparse
 import csv
 import json
+import math
 
 import matplotlib.image
 import numpy as np
@@ -294,6 +295,48 @@ def test_joints_past_their_limits_are_tabled_where_the_trials_have_the_figures(r
     text = (folder / "report" / "summary.md").read_text()
     assert "## Joints past their limits and load off the feet per gait, R_g and N" in text
     assert "| default | 0.3 | 2 | 4 | 0.5 | 1.1 | 4.0 % | 20.0 % |" in text
+
+
+def test_within_group_fit_leaves_out_the_trend_between_groups():
+    """Across groups y rises with x, within each it falls: the fit is the within one."""
+    groups = np.array([2, 2, 2, 4, 4])
+    x, y = np.array([0.1, 0.2, 0.3, 0.5, 0.6]), np.array([0.9, 0.8, 0.7, 1.6, 1.4])
+    r, slope = report.within_group_fit(groups, x, y)
+    # centred: x (-0.1, 0, 0.1, -0.05, 0.05), y (0.1, 0, -0.1, 0.1, -0.1)
+    assert slope == pytest.approx(-0.03 / 0.025)
+    assert r == pytest.approx(-0.03 / math.sqrt(0.025 * 0.04))
+    assert np.corrcoef(x, y)[0, 1] > 0.8          # what pooling the groups would say
+    assert report.within_group_fit(groups, np.array([0.0] * 5), y) is None
+
+
+def test_the_speed_against_the_load_off_the_feet_is_fitted_within_each_n(results_dir):
+    report_cli.run(parse([str(results_dir), "--no-model"]))
+    assert not (results_dir / "report" / "load_speed.csv").exists()   # results from before
+    loads = {("default", 2, 0.3): ([0.1, 0.2, 0.3, 0.2], [0.9, 0.8, 0.7, 0.8]),
+             ("default", 4, 0.3): ([0.5, 0.6], [1.6, 1.4]),
+             ("default", 2, 0.1): ([0.0, 0.0, 0.0], [0.9, 1.0, 1.1])}
+    documents = trial_documents()
+    for document in documents:
+        cell = (document["gait"], document["n_modules"], document["rugosity"])
+        if cell in loads:
+            share, speed = (values[document["seed"]] for values in loads[cell])
+            document.update(past_limit_max=0.1, past_limit_share=0.0, body_load_share=share,
+                            v_over_v_open=[speed - 0.1, speed + 0.1])
+    folder = write_results(results_dir.parent / "with_loads", documents)
+    report_cli.run(parse([str(folder), "--no-model"]))
+    rows = {(r["gait"], r["rugosity"]): r for r in read_csv(folder / "report" / "load_speed.csv")}
+    assert set(rows) == {("default", "0.3"), ("default", "0.1")}
+    rough = rows["default", "0.3"]
+    assert rough["trials"] == "6"
+    # N = 2: slope -1 about its means; N = 4: -2; together sxy -0.03, sxx 0.025, syy 0.04
+    assert float(rough["within_n_slope"]) == pytest.approx(-1.2)
+    assert float(rough["within_n_correlation"]) == pytest.approx(-0.03 / math.sqrt(0.001))
+    flat = rows["default", "0.1"]
+    assert (flat["trials"], flat["within_n_correlation"], flat["within_n_slope"]) == ("3", "", "")
+    text = (folder / "report" / "summary.md").read_text()
+    assert "## Speed against the load off the feet per gait and R_g" in text
+    assert "| default | 0.3 | 6 | -0.95 | -1.2 |" in text
+    assert "| default | 0.1 | 3 | – | – |" in text
 
 
 def test_the_summary_says_where_t_d_counts_from(results_dir):
