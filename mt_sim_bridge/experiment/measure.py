@@ -18,10 +18,12 @@ from pathlib import Path
 import numpy as np
 
 from mt_gait.gait import GaitParams
+from mt_robot.analysis.bacs import Bac
 from mt_robot.analysis.motion import period_mean
 from mt_robot.analysis.report import Options, Report, analyze
 from mt_robot.analysis.stretch import PAD_EXIT
 from mt_robot.bag.writer import default_file_name
+from mt_robot.contract.description import SIDES
 from mt_sim_bridge.experiment.spec import distance_label, periods_to_column
 from mt_sim_bridge.experiment.trial import SimResult, TrialSpec, build_stack, simulate
 
@@ -129,7 +131,22 @@ def trial_fields(trial: TrialSpec, result: SimResult, report: Report, period: fl
         "tau_u_ratio": report.ratios.tolist(),
         "periods_to": {distance_label(d): periods_to[d] for d in trial.distances},
     })
+    fields["bacs_per_pair"], fields["lost_per_pair"] = bacs_per_pair(report.bacs,
+                                                                     trial.n_modules)
     return fields
+
+
+def bacs_per_pair(bacs: list[Bac], n_modules: int) -> tuple[list[int], list[int]]:
+    """The observed and the lost bacs of each leg pair (module), head first: where along
+    the body the bacs are lost. A leg's index in leg order over the sides per module is its
+    module (:attr:`~mt_robot.contract.description.RobotDescription.leg_names`)."""
+    observed, lost = [0] * n_modules, [0] * n_modules
+    for bac in bacs:
+        if bac.observed:
+            module = bac.leg_index // len(SIDES)
+            observed[module] += 1
+            lost[module] += bac.lost
+    return observed, lost
 
 
 def _stretch_speed(report: Report, result: SimResult, body_length: float,

@@ -69,6 +69,9 @@ class Trial:
     past_limit_share: float | None = None
     # the share of the terrain's normal force on links other than the feet (None: before)
     body_load_share: float | None = None
+    # each leg pair's observed and lost bacs, head first (empty in results from before)
+    bacs_per_pair: tuple[int, ...] = ()
+    lost_per_pair: tuple[int, ...] = ()
 
     @property
     def group(self) -> tuple[str, float, int]:
@@ -133,7 +136,9 @@ def _trial(document: dict, distances: tuple[float, ...], path: Path) -> Trial:
             speed_bl_per_cycle=_float(document.get("speed_bl_per_cycle")),
             past_limit_max=_float(document.get("past_limit_max")),
             past_limit_share=_float(document.get("past_limit_share")),
-            body_load_share=_float(document.get("body_load_share")))
+            body_load_share=_float(document.get("body_load_share")),
+            bacs_per_pair=tuple(int(v) for v in document.get("bacs_per_pair") or ()),
+            lost_per_pair=tuple(int(v) for v in document.get("lost_per_pair") or ()))
     except (KeyError, TypeError, ValueError) as error:
         raise ResultsError(f"{path}: trial {document.get('trial_id')!r}: bad or missing value "
                            f"({type(error).__name__}: {error})") from None
@@ -458,6 +463,41 @@ def limit_rows(results: Results) -> list[list]:
                          max(largest), float(np.mean([t.past_limit_share for t in known])),
                          float(np.mean(loads)) if loads else None])
     return rows
+
+
+PAIR_LOSS_COLUMNS = ["gait", "rugosity", "N", "pair", "bacs", "lost", "b_hat"]
+
+
+def pair_loss_rows(results: Results) -> list[list]:
+    """Per gait, R_g, N and leg pair (0 the head's): the observed and lost bacs pooled
+    over the cell's trials and their ratio, b-hat (PAIR_LOSS_COLUMNS; None without bacs);
+    none for a cell whose trials do not have the counts (results from before)."""
+    rows = []
+    for (gait, rugosity, n_modules), trials in results.groups().items():
+        counted = [t for t in trials if len(t.bacs_per_pair) == n_modules]
+        if counted:
+            bacs = np.sum([t.bacs_per_pair for t in counted], axis=0)
+            lost = np.sum([t.lost_per_pair for t in counted], axis=0)
+            rows += [[gait, rugosity, n_modules, pair, int(b), int(k), k / b if b else None]
+                     for pair, (b, k) in enumerate(zip(bacs, lost))]
+    return rows
+
+
+def pair_loss_table(rows: list[list]) -> str:
+    """The markdown table of :func:`pair_loss_rows`, a row per cell: b-hat of the head
+    pair, of the middle pairs pooled and of the tail pair."""
+    cells: dict[tuple[str, float, int], list[tuple[int, int]]] = {}
+    for gait, rugosity, n_modules, _, bacs, lost, _ in rows:
+        cells.setdefault((gait, rugosity, n_modules), []).append((bacs, lost))
+
+    def b_hat(counts) -> str:
+        bacs, lost = (sum(column) for column in zip(*counts)) if counts else (0, 0)
+        return f"{lost / bacs:.3f} ({bacs})" if bacs else "–"
+    return ("The lost bacs' share per leg pair, pooled over the seeds (the observed bacs in "
+            "brackets): the model's b is the same for every leg.\n\n" + markdown_table(
+                ["gait", "R_g", "N", "head pair", "middle pairs", "tail pair"],
+                [[gait, f"{rugosity:g}", n, b_hat(counts[:1]), b_hat(counts[1:-1]),
+                  b_hat(counts[-1:])] for (gait, rugosity, n), counts in cells.items()]))
 
 
 LOAD_SPEED_COLUMNS = ["gait", "rugosity", "trials", "within_n_correlation", "within_n_slope"]

@@ -125,6 +125,10 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
                                         report.time_rows(results, distance)))
     made.files.append(report.write_rows(out / "b_hat.csv", report.LOSS_COLUMNS,
                                         report.loss_rows(losses)))
+    pair_losses = report.pair_loss_rows(results)
+    if pair_losses:
+        made.files.append(report.write_rows(out / "b_hat_per_pair.csv",
+                                            report.PAIR_LOSS_COLUMNS, pair_losses))
     limits = report.limit_rows(results)
     if limits:
         made.files.append(report.write_rows(out / "joint_limits.csv", report.LIMIT_COLUMNS,
@@ -145,7 +149,8 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
                                             prediction.COMPARISON_COLUMNS,
                                             [c.row() for c in comparisons]))
     sections = _sections(results, distance, losses, calibrations, comparisons, feedback,
-                         limits, load_speed, args.no_model, made.notes, made.files)
+                         limits, load_speed, pair_losses, args.no_model, made.notes,
+                         made.files)
     made.files.append(report.write_summary(out / "summary.md",
                                            f"Sweep report: "
                                            f"{results.spec.get('name', results.folder.name)}",
@@ -154,7 +159,7 @@ def make_report(results: report.Results, out: Path, args: argparse.Namespace) ->
 
 
 def _sections(results, distance, losses, calibrations, comparisons, feedback, limits,
-              load_speed, no_model, notes, files) -> list[tuple[str, str]]:
+              load_speed, pair_losses, no_model, notes, files) -> list[tuple[str, str]]:
     """The sections of summary.md."""
     from mt_sim_bridge.experiment import prediction
     label = f"{distance * 100:g} cm"
@@ -164,6 +169,11 @@ def _sections(results, distance, losses, calibrations, comparisons, feedback, li
          report.censoring_note(results.spec) + "\n\n" + report.time_table(results, distance)),
         ("Loss rate b-hat per gait and R_g (pooled over N and seeds)",
          report.loss_table(losses)),
+    ]
+    if pair_losses:
+        sections.append(("Loss rate b-hat per gait, R_g, N and leg pair",
+                         report.pair_loss_table(pair_losses)))
+    sections += [
         ("Open-loop speed v_open (flat ground, v_open.json)", report.v_open_table(results)),
         ("Speed per gait, R_g and N", report.speed_note(results.spec) + "\n\n" + report.speed_table(results)),
     ]

@@ -339,6 +339,30 @@ def test_the_speed_against_the_load_off_the_feet_is_fitted_within_each_n(results
     assert "| default | 0.1 | 3 | – | – |" in text
 
 
+def test_b_hat_per_leg_pair_pools_the_seeds_and_leaves_out_trials_without_counts(results_dir):
+    report_cli.run(parse([str(results_dir), "--no-model"]))
+    assert not (results_dir / "report" / "b_hat_per_pair.csv").exists()   # results from before
+    counts = {("default", 4, 0.3): [([10, 10, 10, 10], [1, 2, 3, 0]),
+                                    ([10, 10, 10, 10], [1, 0, 1, 4])],
+              ("default", 2, 0.3): [([5, 5], [1, 0])] * 3 + [None]}   # the last from before
+    documents = trial_documents()
+    for document in documents:
+        cell = (document["gait"], document["n_modules"], document["rugosity"])
+        if cell in counts and counts[cell][document["seed"]] is not None:
+            document["bacs_per_pair"], document["lost_per_pair"] = counts[cell][document["seed"]]
+    folder = write_results(results_dir.parent / "with_pairs", documents)
+    report_cli.run(parse([str(folder), "--no-model"]))
+    rows = [(r["N"], r["pair"], r["bacs"], r["lost"], float(r["b_hat"]))
+            for r in read_csv(folder / "report" / "b_hat_per_pair.csv")]
+    assert rows == [("2", "0", "15", "3", 0.2), ("2", "1", "15", "0", 0.0),
+                    ("4", "0", "20", "2", 0.1), ("4", "1", "20", "2", 0.1),
+                    ("4", "2", "20", "4", 0.2), ("4", "3", "20", "4", 0.2)]
+    text = (folder / "report" / "summary.md").read_text()
+    assert "## Loss rate b-hat per gait, R_g, N and leg pair" in text
+    assert "| default | 0.3 | 2 | 0.200 (15) | – | 0.000 (15) |" in text
+    assert "| default | 0.3 | 4 | 0.100 (20) | 0.150 (40) | 0.200 (20) |" in text
+
+
 def test_the_summary_says_where_t_d_counts_from(results_dir):
     """A spec written before ``measure_from`` existed measured from the gait's start; one
     from the pad's exit says so beside every table it changes."""

@@ -13,6 +13,7 @@ import pytest
 import yaml
 from mcap.reader import make_reader
 
+from mt_robot.analysis.bacs import Bac
 from mt_robot.analysis.cli import run as analyze_run
 from mt_robot.analysis.report import Options, analyze
 from mt_robot.analysis.run import load_run
@@ -20,7 +21,7 @@ from mt_robot.bag.reader import BagReader
 from mt_robot.tools.cli import build_parser
 from mt_robot.contract.paths import config_file
 from mt_sim_bridge.experiment import trial as trial_module
-from mt_sim_bridge.experiment.measure import run_job, trial_fields
+from mt_sim_bridge.experiment.measure import bacs_per_pair, run_job, trial_fields
 from mt_sim_bridge.experiment.trial import (TOPICS, TrialBag, TrialSpec, build_stack,
                                                simulate)
 from test_support.processes import NodeProcess
@@ -259,6 +260,16 @@ def test_a_references_v_open_is_its_steady_cycles_median_speed(tmp_path):
     assert fields["v_open"] == pytest.approx(np.median(velocities[1:]) * gait.period)
 
 
+def test_bacs_are_counted_per_leg_pair_head_first():
+    """Observed bacs count to their leg's module, lost ones twice (observed and lost), and
+    unobserved ones (no contact samples then) not at all."""
+    def bac(leg_index, tau_u):
+        return Bac(f"leg_{leg_index // 2}_{('left', 'right')[leg_index % 2]}", leg_index,
+                   0, 0, 10, None if not tau_u else 0, tau_u)
+    bacs = [bac(0, 5), bac(1, 0), bac(2, 7), bac(5, 0), bac(5, 0), bac(4, None)]
+    assert bacs_per_pair(bacs, 3) == ([2, 1, 2], [1, 0, 2])
+
+
 def test_from_the_pad_exit_the_cap_counts_from_the_start_line(tmp_path):
     """With ``pad_exit`` the distances and the period cap count from the time the head
     crosses the start line (the pad's end, 0.2 m, plus the feet's reach, 0.345 m for
@@ -276,6 +287,13 @@ def test_from_the_pad_exit_the_cap_counts_from_the_start_line(tmp_path):
     assert row["run_up_periods"] == pytest.approx(
         (report.stretch_start - report.t0) / (stack.gait.period * 1e9))
     assert row["b_hat"] == report.loss.b_hat and len(row["tau_u_ratio"]) == report.loss.n
+    # each leg pair's bacs, by the legs' names (leg_<module>_<side>)
+    observed = [b for b in report.bacs if b.observed]
+    assert sum(row["bacs_per_pair"]) == report.loss.n == len(observed)
+    for module in range(3):
+        pair = [b for b in observed if b.leg.startswith(f"leg_{module}_")]
+        assert row["bacs_per_pair"][module] == len(pair) > 0
+        assert row["lost_per_pair"][module] == sum(b.lost for b in pair)
     times, displacement = report.transport
     moved = (displacement[-1] - report.stretch_offset) / stack.robot.body_length
     assert row["speed_bl_per_cycle"] == pytest.approx(moved / row["periods_run"])
@@ -290,6 +308,7 @@ def test_a_robot_that_never_reaches_the_start_line_stalls_with_nothing_measured(
     assert row["outcome"] == "stalled" and row["periods_run"] == 0.0
     assert row["run_up_periods"] is None and row["periods_to"] == {"0.25": None}
     assert row["b_hat"] is None and row["tau_u_ratio"] == [] and row["v_over_v_open"] == []
+    assert row["bacs_per_pair"] == row["lost_per_pair"] == [0, 0]
     assert row["speed_bl_per_cycle"] is None and 0.2 < row["distance"] < 0.44
     end = load_run(tmp_path / row["bag"]).odom.stamps[-1] / 1e9
     assert stack.gait.ramp_time + 3 * stack.gait.period <= end < 7.0 + 1 / 60 + 1e-9
