@@ -123,7 +123,7 @@ def _trial(document: dict, distances: tuple[float, ...], path: Path) -> Trial:
     """A Trial of one trials.jsonl document; ResultsError when a value is missing or bad."""
     try:
         periods_to = document["periods_to"]
-        return Trial(
+        trial = Trial(
             trial_id=document["trial_id"], gait=document["gait"],
             n_modules=int(document["n_modules"]), rugosity=float(document["rugosity"]),
             seed=int(document["seed"]), outcome=document["outcome"],
@@ -139,6 +139,11 @@ def _trial(document: dict, distances: tuple[float, ...], path: Path) -> Trial:
             body_load_share=_float(document.get("body_load_share")),
             bacs_per_pair=tuple(int(v) for v in document.get("bacs_per_pair") or ()),
             lost_per_pair=tuple(int(v) for v in document.get("lost_per_pair") or ()))
+        pairs = {len(trial.bacs_per_pair), len(trial.lost_per_pair)}
+        if pairs != {0} and pairs != {trial.n_modules}:
+            raise ValueError(f"bacs_per_pair and lost_per_pair have {sorted(pairs)} entries, "
+                             f"not one per leg pair ({trial.n_modules})")
+        return trial
     except (KeyError, TypeError, ValueError) as error:
         raise ResultsError(f"{path}: trial {document.get('trial_id')!r}: bad or missing value "
                            f"({type(error).__name__}: {error})") from None
@@ -474,7 +479,7 @@ def pair_loss_rows(results: Results) -> list[list]:
     none for a cell whose trials do not have the counts (results from before)."""
     rows = []
     for (gait, rugosity, n_modules), trials in results.groups().items():
-        counted = [t for t in trials if len(t.bacs_per_pair) == n_modules]
+        counted = [t for t in trials if t.bacs_per_pair]
         if counted:
             bacs = np.sum([t.bacs_per_pair for t in counted], axis=0)
             lost = np.sum([t.lost_per_pair for t in counted], axis=0)

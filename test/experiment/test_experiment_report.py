@@ -132,6 +132,8 @@ def test_a_line_cut_short_by_a_running_sweep_is_left_out(results_dir):
     ("outcome", "unknown outcome(s) exploded"),
     ("number", "trial 'default-N2-R0.3-s0': bad or missing value"),
     ("key", "trial 'default-N2-R0.3-s1': bad or missing value (KeyError"),
+    ("pairs", "trial 'default-N2-R0.3-s2': bad or missing value (ValueError: bacs_per_pair "
+              "and lost_per_pair have [1, 2] entries, not one per leg pair (2))"),
 ])
 def test_unusable_folders_are_named(tmp_path, damage, message):
     documents = trial_documents()
@@ -144,6 +146,8 @@ def test_unusable_folders_are_named(tmp_path, damage, message):
         documents[3]["periods_run"] = "many"
     elif damage == "key":
         del documents[4]["periods_to"]
+    elif damage == "pairs":
+        documents[5].update(bacs_per_pair=[3, 3], lost_per_pair=[1])
     if damage != "missing":
         write_results(folder, documents)
     with pytest.raises(report.ResultsError) as error:
