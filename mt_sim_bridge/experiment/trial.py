@@ -377,20 +377,20 @@ class SimResult:
 
 
 class TerrainLoad:
-    """The terrain's normal force on the feet (lower legs and feet, all legs) and on the
-    rest of the robot (:meth:`~mt_sim_bridge.sim.world.World.body_normal_force`), N, at
+    """The weight the terrain carries on the feet (lower legs and feet, all legs) and on
+    the rest of the robot (:meth:`~mt_sim_bridge.sim.world.World.vertical_load`), N, at
     each state publication: where the robot rests on the blocks besides its feet."""
 
     def __init__(self):
         self._rows = array("d")
 
     def sample(self, stamp_ns: int, world) -> None:
-        """The load at the state just published (its reading is cached: no pybullet call)."""
-        self._rows.extend((stamp_ns, sum(world.state_reading().normal_force),
-                           world.body_normal_force()))
+        """The load at the state just published (no pybullet call)."""
+        self._rows.append(stamp_ns)
+        self._rows.extend(world.vertical_load())
 
     def body_share(self, from_ns: int | None) -> float | None:
-        """The rest of the robot's share of the normal force summed over the samples from
+        """The rest of the robot's share of the vertical load summed over the samples from
         ``from_ns`` on (None: none there, or no load)."""
         if from_ns is None:
             return None

@@ -299,7 +299,7 @@ class World:
         self._stiffness = robot.leg.compliance_stiffness
         self._in_contact = [False] * len(robot.leg_names)
         self._normal_force = [0.0] * len(robot.leg_names)
-        self._body_normal_force = 0.0
+        self._vertical_load = (0.0, 0.0)   # N: the terrain's on the feet, on the rest
         self._base_force: np.ndarray | None = None   # N, world frame
         self._pin_x: float | None = None   # m, where pin_base holds base_link's x
         self._pin_force = 0.0              # N, the pin's x force in the last step
@@ -405,20 +405,25 @@ class World:
     def _sample_contacts(self) -> None:
         # Plain lists: for a few dozen contact points numpy's per-call cost dominates.
         force = [0.0] * len(self._in_contact)
-        leg_of, body, elsewhere = self._foot_link_leg, self._body, 0.0
+        leg_of, body = self._foot_link_leg, self._body
+        feet_up = body_up = 0.0
         for point in self._call("getContactPoints", bodyA=body):
             if point[2] == body:
                 continue
+            # the normal force's vertical part (the normal on the terrain points at the
+            # robot): what a link carries, not what it pushes against a block's face
+            up = point[9] * point[7][2]
             leg = leg_of.get(point[3])
             if leg is None:
-                elsewhere += point[9]
+                body_up += up
             else:
                 force[leg] += point[9]
+                feet_up += up
         self._in_contact = contact_hysteresis(self._in_contact, force,
                                               self.settings.contact_on_force,
                                               self.settings.contact_off_force)
         self._normal_force = force
-        self._body_normal_force = elsewhere
+        self._vertical_load = (feet_up, body_up)
 
     # -- measurements ---------------------------------------------------------------------
 
@@ -494,11 +499,13 @@ class World:
         """Contacts sampled at the end of the last :meth:`step` call."""
         return ContactSample(np.array(self._in_contact), np.array(self._normal_force))
 
-    def body_normal_force(self) -> float:
-        """The terrain's normal force on every link but the feet (lower legs and feet): the
-        modules, brackets and upper legs resting on blocks, N, at the end of the last
-        :meth:`step` call. Simulation only: a robot has no sensor for it."""
-        return self._body_normal_force
+    def vertical_load(self) -> tuple[float, float]:
+        """The vertical part of the terrain's normal forces on the feet (lower legs and
+        feet, all legs) and on every other link (the modules, brackets and upper legs
+        resting on blocks), N, at the end of the last :meth:`step` call: the weight each
+        carries, a push against a block's side face counting only by its slope.
+        Simulation only: a robot has no sensor for it."""
+        return self._vertical_load
 
     def base_xy(self) -> tuple[float, float]:
         """Horizontal position of ``base_link`` in the world frame, m (cheap)."""

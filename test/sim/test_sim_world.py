@@ -61,13 +61,16 @@ def test_standing_robot_carries_its_weight_on_all_feet():
         world.step(240)
         contacts = world.contact_sample()
         base = world.base_state()
+        feet, body = world.vertical_load()
     mass = robot.n_modules * (robot.module.mass + 2 * (robot.leg.mass + robot.leg.foot_mass)) \
         + (robot.n_modules - 1) * robot.module.bracket_mass
     assert robot.mass == pytest.approx(mass)
     assert contacts.in_contact.all()
     assert contacts.normal_force.sum() == pytest.approx(mass * GRAVITY, rel=0.03)
     assert base.position[2] == pytest.approx(robot.stance_height, abs=3e-3)
-    assert world.body_normal_force() == 0.0   # nothing but the feet touches the ground
+    # flat ground: the normals are vertical but where a foot touches a seam of two blocks
+    assert feet == pytest.approx(contacts.normal_force.sum(), rel=0.01)
+    assert body == 0.0   # nothing but the feet touches the ground
 
 
 def test_a_robot_with_every_foot_raised_rests_on_its_body():
@@ -80,9 +83,30 @@ def test_a_robot_with_every_foot_raised_rests_on_its_body():
         world.step(120)
         world.command(lifted)
         world.step(480)
-        feet, body = world.contact_sample().normal_force.sum(), world.body_normal_force()
-    assert feet == 0.0
+        feet, body = world.vertical_load()
+        touching = world.contact_sample().normal_force.sum()
+    assert feet == touching == 0.0
     assert body == pytest.approx(robot.mass * GRAVITY, rel=0.05)
+
+
+def test_a_push_against_a_blocks_face_is_no_load():
+    """Pushed by 15 N into a wall of blocks 0.3 m high just ahead of its head, the robot
+    presses the wall with its head module (about 15 N of normal force, all horizontal)
+    while its feet carry its weight and what the wall's friction adds to it: the body
+    carries none."""
+    spec = TerrainSpec(extent=(-0.6, 0.6, -0.4, 0.4), pad=(-0.6, 0.1, -0.3, 0.3))
+    heights = np.zeros(spec.shape)
+    heights[round((0.1 - spec.extent[0]) / spec.block_size):, :] = 0.3   # from x = 0.1 m
+    robot = load_robot(3)
+    with World(robot, Terrain(spec, heights)) as world:
+        world.step(240)
+        world.set_base_force((15.0, 0.0, 0.0))
+        world.step(480)
+        feet, body = world.vertical_load()
+        head_x = world.base_xy()[0]
+    assert head_x + robot.module.length / 2 == pytest.approx(0.1, abs=0.01)   # at the wall
+    assert body == pytest.approx(0.0, abs=0.1)
+    assert feet > 0.95 * robot.mass * GRAVITY
 
 
 def test_a_lifted_leg_leaves_contact_with_hysteresis():
