@@ -119,6 +119,28 @@ def _float(value) -> float | None:
     return None if value is None else float(value)
 
 
+def _counts(document: dict, key: str) -> tuple[int, ...]:
+    """A list of counts (non-negative integers) of a document; () where it has none."""
+    values = document.get(key) or []
+    if not isinstance(values, list) or not all(
+            isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in values):
+        raise ValueError(f"{key} is {values!r}, not a list of counts")
+    return tuple(values)
+
+
+def _check_pairs(trial: Trial) -> None:
+    """ValueError unless the per-pair counts are absent or one per leg pair, with no more
+    lost than observed."""
+    pairs = {len(trial.bacs_per_pair), len(trial.lost_per_pair)}
+    if pairs != {0} and pairs != {trial.n_modules}:
+        raise ValueError(f"bacs_per_pair and lost_per_pair have {sorted(pairs)} entries, "
+                         f"not one per leg pair ({trial.n_modules})")
+    if any(lost > observed for observed, lost in zip(trial.bacs_per_pair,
+                                                     trial.lost_per_pair)):
+        raise ValueError(f"lost_per_pair {list(trial.lost_per_pair)} exceeds bacs_per_pair "
+                         f"{list(trial.bacs_per_pair)}")
+
+
 def _trial(document: dict, distances: tuple[float, ...], path: Path) -> Trial:
     """A Trial of one trials.jsonl document; ResultsError when a value is missing or bad."""
     try:
@@ -137,12 +159,9 @@ def _trial(document: dict, distances: tuple[float, ...], path: Path) -> Trial:
             past_limit_max=_float(document.get("past_limit_max")),
             past_limit_share=_float(document.get("past_limit_share")),
             body_load_share=_float(document.get("body_load_share")),
-            bacs_per_pair=tuple(int(v) for v in document.get("bacs_per_pair") or ()),
-            lost_per_pair=tuple(int(v) for v in document.get("lost_per_pair") or ()))
-        pairs = {len(trial.bacs_per_pair), len(trial.lost_per_pair)}
-        if pairs != {0} and pairs != {trial.n_modules}:
-            raise ValueError(f"bacs_per_pair and lost_per_pair have {sorted(pairs)} entries, "
-                             f"not one per leg pair ({trial.n_modules})")
+            bacs_per_pair=_counts(document, "bacs_per_pair"),
+            lost_per_pair=_counts(document, "lost_per_pair"))
+        _check_pairs(trial)
         return trial
     except (KeyError, TypeError, ValueError) as error:
         raise ResultsError(f"{path}: trial {document.get('trial_id')!r}: bad or missing value "
@@ -470,39 +489,42 @@ def limit_rows(results: Results) -> list[list]:
     return rows
 
 
-PAIR_LOSS_COLUMNS = ["gait", "rugosity", "N", "pair", "bacs", "lost", "b_hat"]
+PAIR_LOSS_COLUMNS = ["gait", "rugosity", "N", "pair", "trials", "bacs", "lost", "b_hat"]
 
 
 def pair_loss_rows(results: Results) -> list[list]:
-    """Per gait, R_g, N and leg pair (0 the head's): the observed and lost bacs pooled
-    over the cell's trials and their ratio, b-hat (PAIR_LOSS_COLUMNS; None without bacs);
-    none for a cell whose trials do not have the counts (results from before)."""
+    """Per gait, R_g, N and leg pair (0 the head's): the trials with the counts, the
+    observed and lost bacs pooled over them and their ratio, b-hat (PAIR_LOSS_COLUMNS;
+    None without bacs); none for a cell whose trials do not have the counts (results from
+    before; a resumed cell may have them for some trials only)."""
     rows = []
     for (gait, rugosity, n_modules), trials in results.groups().items():
         counted = [t for t in trials if t.bacs_per_pair]
         if counted:
             bacs = np.sum([t.bacs_per_pair for t in counted], axis=0)
             lost = np.sum([t.lost_per_pair for t in counted], axis=0)
-            rows += [[gait, rugosity, n_modules, pair, int(b), int(k), k / b if b else None]
-                     for pair, (b, k) in enumerate(zip(bacs, lost))]
+            rows += [[gait, rugosity, n_modules, pair, len(counted), int(b), int(k),
+                      k / b if b else None] for pair, (b, k) in enumerate(zip(bacs, lost))]
     return rows
 
 
 def pair_loss_table(rows: list[list]) -> str:
-    """The markdown table of :func:`pair_loss_rows`, a row per cell: b-hat of the head
-    pair, of the middle pairs pooled and of the tail pair."""
-    cells: dict[tuple[str, float, int], list[tuple[int, int]]] = {}
-    for gait, rugosity, n_modules, _, bacs, lost, _ in rows:
-        cells.setdefault((gait, rugosity, n_modules), []).append((bacs, lost))
+    """The markdown table of :func:`pair_loss_rows`, a row per cell: the trials, b-hat of
+    the head pair, of the middle pairs pooled and of the tail pair (a one-module robot's
+    pair is its head's)."""
+    cells: dict[tuple[str, float, int, int], list[tuple[int, int]]] = {}
+    for gait, rugosity, n_modules, _, trials, bacs, lost, _ in rows:
+        cells.setdefault((gait, rugosity, n_modules, trials), []).append((bacs, lost))
 
     def b_hat(counts) -> str:
         bacs, lost = (sum(column) for column in zip(*counts)) if counts else (0, 0)
         return f"{lost / bacs:.3f} ({bacs})" if bacs else "–"
     return ("The lost bacs' share per leg pair, pooled over the seeds (the observed bacs in "
             "brackets): the model's b is the same for every leg.\n\n" + markdown_table(
-                ["gait", "R_g", "N", "head pair", "middle pairs", "tail pair"],
-                [[gait, f"{rugosity:g}", n, b_hat(counts[:1]), b_hat(counts[1:-1]),
-                  b_hat(counts[-1:])] for (gait, rugosity, n), counts in cells.items()]))
+                ["gait", "R_g", "N", "trials", "head pair", "middle pairs", "tail pair"],
+                [[gait, f"{rugosity:g}", n, trials, b_hat(counts[:1]), b_hat(counts[1:-1]),
+                  b_hat(counts[1:][-1:])]
+                 for (gait, rugosity, n, trials), counts in cells.items()]))
 
 
 LOAD_SPEED_COLUMNS = ["gait", "rugosity", "trials", "within_n_correlation", "within_n_slope"]
@@ -533,12 +555,15 @@ def within_group_fit(groups: np.ndarray, x: np.ndarray, y: np.ndarray
     """The correlation and least-squares slope of ``y`` on ``x`` once each group's means
     are taken off both (None: ``x`` or ``y`` does not vary within any group)."""
     x, y = x.astype(float), y.astype(float)
+    # what centring leaves of values constant within each group is rounding: below this
+    # share of their square sum the centred sums count as 0
+    x_scale, y_scale = 1e-12 * (x @ x), 1e-12 * (y @ y)
     for group in np.unique(groups):
         members = groups == group
         x[members] -= x[members].mean()
         y[members] -= y[members].mean()
     sxx, syy, sxy = x @ x, y @ y, x @ y
-    if sxx <= 0 or syy <= 0:
+    if sxx <= x_scale or syy <= y_scale:
         return None
     return float(sxy / math.sqrt(sxx * syy)), float(sxy / sxx)
 

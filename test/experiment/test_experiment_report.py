@@ -134,6 +134,10 @@ def test_a_line_cut_short_by_a_running_sweep_is_left_out(results_dir):
     ("key", "trial 'default-N2-R0.3-s1': bad or missing value (KeyError"),
     ("pairs", "trial 'default-N2-R0.3-s2': bad or missing value (ValueError: bacs_per_pair "
               "and lost_per_pair have [1, 2] entries, not one per leg pair (2))"),
+    ("more_lost", "trial 'default-N2-R0.3-s2': bad or missing value (ValueError: "
+                  "lost_per_pair [1, 4] exceeds bacs_per_pair [3, 3])"),
+    ("not_counts", "trial 'default-N2-R0.3-s2': bad or missing value (ValueError: "
+                   "bacs_per_pair is '33', not a list of counts)"),
 ])
 def test_unusable_folders_are_named(tmp_path, damage, message):
     documents = trial_documents()
@@ -148,6 +152,10 @@ def test_unusable_folders_are_named(tmp_path, damage, message):
         del documents[4]["periods_to"]
     elif damage == "pairs":
         documents[5].update(bacs_per_pair=[3, 3], lost_per_pair=[1])
+    elif damage == "more_lost":
+        documents[5].update(bacs_per_pair=[3, 3], lost_per_pair=[1, 4])
+    elif damage == "not_counts":
+        documents[5].update(bacs_per_pair="33", lost_per_pair=[1, 0])
     if damage != "missing":
         write_results(folder, documents)
     with pytest.raises(report.ResultsError) as error:
@@ -311,6 +319,8 @@ def test_within_group_fit_leaves_out_the_trend_between_groups():
     assert r == pytest.approx(-0.03 / math.sqrt(0.025 * 0.04))
     assert np.corrcoef(x, y)[0, 1] > 0.8          # what pooling the groups would say
     assert report.within_group_fit(groups, np.array([0.0] * 5), y) is None
+    # constant within each group: centring leaves rounding (~1e-17), not a slope
+    assert report.within_group_fit(groups, np.array([0.1, 0.1, 0.1, 0.7, 0.7]), y) is None
 
 
 def test_the_speed_against_the_load_off_the_feet_is_fitted_within_each_n(results_dir):
@@ -356,15 +366,20 @@ def test_b_hat_per_leg_pair_pools_the_seeds_and_leaves_out_trials_without_counts
             document["bacs_per_pair"], document["lost_per_pair"] = counts[cell][document["seed"]]
     folder = write_results(results_dir.parent / "with_pairs", documents)
     report_cli.run(parse([str(folder), "--no-model"]))
-    rows = [(r["N"], r["pair"], r["bacs"], r["lost"], float(r["b_hat"]))
+    rows = [(r["N"], r["pair"], r["trials"], r["bacs"], r["lost"], float(r["b_hat"]))
             for r in read_csv(folder / "report" / "b_hat_per_pair.csv")]
-    assert rows == [("2", "0", "15", "3", 0.2), ("2", "1", "15", "0", 0.0),
-                    ("4", "0", "20", "2", 0.1), ("4", "1", "20", "2", 0.1),
-                    ("4", "2", "20", "4", 0.2), ("4", "3", "20", "4", 0.2)]
+    assert rows == [("2", "0", "3", "15", "3", 0.2), ("2", "1", "3", "15", "0", 0.0),
+                    ("4", "0", "2", "20", "2", 0.1), ("4", "1", "2", "20", "2", 0.1),
+                    ("4", "2", "2", "20", "4", 0.2), ("4", "3", "2", "20", "4", 0.2)]
     text = (folder / "report" / "summary.md").read_text()
     assert "## Loss rate b-hat per gait, R_g, N and leg pair" in text
-    assert "| default | 0.3 | 2 | 0.200 (15) | – | 0.000 (15) |" in text
-    assert "| default | 0.3 | 4 | 0.100 (20) | 0.150 (40) | 0.200 (20) |" in text
+    assert "| default | 0.3 | 2 | 3 | 0.200 (15) | – | 0.000 (15) |" in text
+    assert "| default | 0.3 | 4 | 2 | 0.100 (20) | 0.150 (40) | 0.200 (20) |" in text
+
+
+def test_a_one_module_robots_pair_is_its_heads():
+    table = report.pair_loss_table([["default", 0.3, 1, 0, 2, 10, 1, 0.1]])
+    assert "| default | 0.3 | 1 | 2 | 0.100 (10) | – | – |" in table
 
 
 def test_the_summary_says_where_t_d_counts_from(results_dir):
