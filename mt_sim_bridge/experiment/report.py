@@ -67,7 +67,8 @@ class Trial:
     # samples with one past by more than the tolerance (None in results from before)
     past_limit_max: float | None = None
     past_limit_share: float | None = None
-    # the share of the terrain's normal force on links other than the feet (None: before)
+    # the share of the weight the terrain carries that rests on links other than the feet
+    # (None: before)
     body_load_share: float | None = None
     # each leg pair's observed and lost bacs, head first (empty in results from before)
     bacs_per_pair: tuple[int, ...] = ()
@@ -572,8 +573,9 @@ def limit_table(rows: list[list]) -> str:
     """The markdown table of :func:`limit_rows`."""
     return (f"A joint past its URDF limit by more than {LIMIT_TOLERANCE:g} (rad or m) counts "
             "as past (docs/sim.md, \"The knees' hard stop\"); the load off the feet is the "
-            "share of the terrain's normal force on the modules, brackets and upper legs "
-            "rather than the feet (the simulator's, not in the bags). The figures are of the "
+            "share of the weight the terrain carries (the vertical part of its normal forces) "
+            "that rests on the modules, brackets and upper legs rather than the feet (the "
+            "simulator's, not in the bags). The figures are of the "
             "measured stretch, as every row's.\n\n" + markdown_table(
                 ["gait", "R_g", "N", "trials", "largest excursion: median", "largest",
                  "samples past a limit (mean share)", "load off the feet (mean share)"],
