@@ -276,9 +276,10 @@ class Comparison:
     def row(self) -> list:
         gait, rugosity, n = self.key
         s, m, d = self.simulated, self.modelled, self.discrepancy
-        return [gait, rugosity, n, self.model, self.b, s.n, s.reached, s.mean.value, s.sd.value, m.n,
-                m.reached, m.mean.value, m.sd.value, "" if d.mean is None else d.mean,
-                "" if d.spread is None else d.spread, d.words]
+        return [gait, rugosity, n, self.model, self.b, s.n, s.reached, s.mean.value,
+                s.sd.value, m.n, m.reached, m.mean.value, m.sd.value,
+                "" if d.mean is None else d.mean, "" if d.spread is None else d.spread,
+                d.words]
 
 
 def compare(key: tuple[str, float, int], model: str, simulated: TransportTimes,
